@@ -77,3 +77,42 @@ def h_error_at(err: pd.DataFrame, times_s) -> dict[str, float | None]:
     return {f"{int(x)}s": (float(np.interp(x, t, err.h_m)) if t[-1] >= x else None)
             for x in times_s}
 
+
+
+def outage_drift(err: pd.DataFrame, outages) -> list[dict]:
+    """Per GNSS outage (start_s, duration_s): the largest horizontal error inside it and the
+    growth from its start (drift)."""
+    out = []
+    t = err.index.to_numpy()
+    h = err.h_m.to_numpy()
+    for start, dur in outages:
+        inside = (t >= start) & (t <= start + dur)
+        if not inside.any():
+            out.append({"start_s": float(start), "duration_s": float(dur), "max_h_m": None,
+                        "max_h_drift_m": None, "end_h_m": None})
+            continue
+        hh = h[inside]
+        out.append({"start_s": float(start), "duration_s": float(dur),
+                    "max_h_m": float(hh.max()), "max_h_drift_m": float(np.max(np.abs(hh - hh[0]))),
+                    "end_h_m": float(hh[-1])})
+    return out
+
+
+def run_metrics(result, err: pd.DataFrame, err_smoothed: pd.DataFrame | None, truth, sensors,
+                **info) -> dict:
+    """metrics.json of a run: the free-inertial metrics of ``err``, plus for filter schemes
+    the smoothed solution's metrics, consistency against the filter's covariance and the
+    GNSS bookkeeping (rejections, divergence), plus the outage drift table."""
+    m = metrics(err, **info)
+    outages = list(getattr(sensors.gnss_config, "outages", ()))
+    m["outages"] = outage_drift(err, outages)
+    if err_smoothed is not None:
+        sm = metrics(err_smoothed)
+        m["smoothed"] = {k: sm[k] for k in ("position", "velocity", "attitude")}
+        m["smoothed"]["outages"] = outage_drift(err_smoothed, outages)
+    if result.sigma is not None:
+        from analysis.consistency import consistency
+
+        m["consistency"] = consistency(err, result.sigma)
+    m.update({k: v for k, v in result.info.items()})
+    return m

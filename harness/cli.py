@@ -293,6 +293,11 @@ def build_parser() -> argparse.ArgumentParser:
     ls = sub.add_parser("list", help="list aircraft, profiles, maneuvers or IMU classes")
     ls.add_argument("what", choices=("aircraft", "profiles", "maneuvers", "imu"))
     ls.set_defaults(func=cmd_list)
+    from harness import campaign_cli
+    from harness.telemetry import cli as telemetry_cli
+
+    telemetry_cli.register(sub)
+    campaign_cli.register(sub)
     return ap
 
 

@@ -44,3 +44,31 @@ def instance_table(inst: ImuInstance) -> dict:
         v = getattr(inst, name)
         out[name] = v.tolist() if hasattr(v, "tolist") else v
     return out
+
+
+@dataclass(frozen=True)
+class RunOutputs:
+    """Everything one (truth, IMU class, scheme, seed) run produced."""
+
+    sensors: SensorOutputs
+    result: "NavResult"  # noqa: F821
+    errors: pd.DataFrame
+    errors_smoothed: pd.DataFrame | None
+    metrics: dict
+
+
+def run_navigation(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | ImuSpec,
+                   scheme: str, seed: int, gnss_cfg: GnssConfig, imu_rate_hz: float = 100.0,
+                   sensors: SensorOutputs | None = None, **nav_options) -> RunOutputs:
+    """Sensors -> navigation -> scoring for one run on a given truth (the unit of work of
+    ``harness fly --scheme``, ``harness compare`` and campaigns). ``nav_options`` go to
+    :func:`harness.nav.navigate.navigate` (init, errors, gravity, ...)."""
+    from analysis.scoring import nav_errors, run_metrics
+    from harness.nav.navigate import navigate
+
+    s = sensors or emulate_sensors(truth, aircraft, imu, gnss_cfg, seed, imu_rate_hz=imu_rate_hz)
+    res = navigate(scheme, truth, s, aircraft, **nav_options)
+    err = nav_errors(res.nav, truth)
+    err_s = nav_errors(res.nav_smoothed, truth) if res.nav_smoothed is not None else None
+    m = run_metrics(res, err, err_s, truth, s, imu=s.imu_spec.name, scheme=scheme, seed=seed)
+    return RunOutputs(s, res, err, err_s, m)

@@ -1,0 +1,1 @@
+"""MAVLink telemetry out (live UDP, .tlog): the only package that imports pymavlink."""
