@@ -36,6 +36,12 @@ def nav_errors(nav: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
         out[f"{a}_m_s"] = nav[b].to_numpy() - tr[b].to_numpy()
     out.update({"roll_rad": frames.wrap_pi(er), "pitch_rad": frames.wrap_pi(ep),
                 "yaw_rad": frames.wrap_pi(ey)})
+    # NED small-angle attitude error: C_nb_nav C_nb_true^T = I + [psi_n x]
+    dC = frames.quat_to_dcm(c.vec(nav, c.QUAT_COLS)) @ np.swapaxes(
+        frames.quat_to_dcm(c.vec(tr, c.QUAT_COLS)), 1, 2)
+    out.update({"psi_n_rad": 0.5 * (dC[:, 2, 1] - dC[:, 1, 2]),
+                "psi_e_rad": 0.5 * (dC[:, 0, 2] - dC[:, 2, 0]),
+                "psi_d_rad": 0.5 * (dC[:, 1, 0] - dC[:, 0, 1])})
     for col in c.RATE_COLS + c.SPECIFIC_FORCE_COLS:
         out[col] = nav[col].to_numpy() - tr[col].to_numpy()
     return pd.DataFrame(out, index=nav.index)
@@ -110,9 +116,12 @@ def run_metrics(result, err: pd.DataFrame, err_smoothed: pd.DataFrame | None, tr
         sm = metrics(err_smoothed)
         m["smoothed"] = {k: sm[k] for k in ("position", "velocity", "attitude")}
         m["smoothed"]["outages"] = outage_drift(err_smoothed, outages)
-    if result.sigma is not None:
+    if result.covariance is not None:
         from analysis.consistency import consistency
 
-        m["consistency"] = consistency(err, result.sigma)
+        m["consistency"] = consistency(err, result.covariance, "filtered", result.innovations)
+        if err_smoothed is not None:
+            m["smoothed"]["consistency"] = consistency(err_smoothed, result.covariance,
+                                                       "smoothed")
     m.update({k: v for k, v in result.info.items()})
     return m

@@ -54,15 +54,17 @@ def _at_epoch(mean: np.ndarray) -> np.ndarray:
     return out
 
 
-def nav_frame(ins: InsTrajectory, imu: pd.DataFrame, lever_b_m, gps_week0: int = 2300,
-              gps_tow0_s: float = 345600.0) -> pd.DataFrame:
-    """Turn an IMU-point trajectory into the NavSolution DataFrame at the CG."""
+def nav_frame(ins: InsTrajectory, imu: pd.DataFrame | None, lever_b_m, gps_week0: int = 2300,
+              gps_tow0_s: float = 345600.0, w_ib_b=None, f_ib_b=None) -> pd.DataFrame:
+    """Turn an IMU-point trajectory into the NavSolution DataFrame at the CG. Body rate and
+    specific force are the IMU's (``imu`` columns) or the corrected ``w_ib_b``/``f_ib_b``
+    interval means a filter gives."""
     lev = np.asarray(lever_b_m, dtype=float)
     t = ins.t_s
     # The IMU's rate and specific force are interval means, i.e. values at mid-interval
     # t_k - dt/2; extrapolate half an interval (causally) to the sample time t_k.
-    w = _at_epoch(c.vec(imu, c.RATE_COLS))
-    f = _at_epoch(c.vec(imu, c.SPECIFIC_FORCE_COLS))
+    w = _at_epoch(c.vec(imu, c.RATE_COLS) if w_ib_b is None else np.asarray(w_ib_b))
+    f = _at_epoch(c.vec(imu, c.SPECIFIC_FORCE_COLS) if f_ib_b is None else np.asarray(f_ib_b))
     wdot = np.gradient(w, t, axis=0) if len(t) > 2 else np.zeros_like(w)
     r_cg, v_cg = frames.lever_arm_point(ins.C_eb, ins.r_e, ins.v_e, w, -lev)  # IMU -> CG
     lat, lon, alt = frames.ecef_to_lla(r_cg)

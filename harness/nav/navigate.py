@@ -1,20 +1,227 @@
-"""``navigate(scheme, truth, sensors, aircraft, ...)``: run one navigation scheme."""
+"""``navigate(scheme, truth, sensors, aircraft, ...)``: run one navigation scheme.
+
+``truth`` is used only by ``init="truth"`` (the controlled-experiment start); the filters
+never see it otherwise.
+"""
 from __future__ import annotations
 
-from harness.nav.free import InitialErrors, run_free
-from harness.nav.schemes import NavResult, check_scheme
+import math
+
+import numpy as np
+import pandas as pd
+
+from harness import conventions as c
+from harness import frames
+from harness.nav import smoother
+from harness.nav.filter import FilterOptions, FilterPass, forward
+from harness.nav.free import InitialErrors, nav_frame, run_free, truth_initial_state
+from harness.nav.schemes import INNOVATION_COLS, SIGMA_COLS, NavResult, check_scheme
+from harness.nav.strapdown import InsTrajectory
+
+INIT_MODES = ("truth", "gnss", "ground")
 
 
 def navigate(scheme: str, truth, sensors, aircraft, init: str = "truth",
-             errors: InitialErrors = InitialErrors(), gravity: str = "jsbsim",
-             **filter_options) -> NavResult:
+             errors: InitialErrors | None = None, gravity: str = "jsbsim",
+             options: FilterOptions | None = None) -> NavResult:
     """The NavResult of ``scheme`` ("free", "loose", "tight") over the emulated sensors."""
     check_scheme(scheme)
+    if init not in INIT_MODES:
+        raise ValueError(f"init {init!r} unknown; choose one of {', '.join(INIT_MODES)}")
     lever = aircraft.imu_lever_arm_b_m
     if scheme == "free":
-        if filter_options:
-            raise ValueError(f"options {sorted(filter_options)} apply to filter schemes only")
-        nav = run_free(truth, sensors.imu, lever, errors, gravity=gravity, init=init,
-                       fixes=sensors.gnss, antenna_b_m=aircraft.gnss_antenna_b_m)
+        if init == "ground":
+            raise ValueError("init 'ground' needs a filter scheme (loose or tight): the fine "
+                             "alignment runs in the filter")
+        nav = run_free(truth, sensors.imu, lever, errors or InitialErrors(), gravity=gravity,
+                       init=init, fixes=sensors.gnss, antenna_b_m=aircraft.gnss_antenna_b_m)
         return NavResult("free", nav)
-    raise ValueError(f"scheme {scheme!r} is not implemented yet")
+    opts = options or FilterOptions()
+    start, align = _start(init, truth, sensors, aircraft, errors, opts)
+    fp = forward(scheme, sensors.imu, sensors, aircraft, start, opts, gravity)
+    return _outputs(scheme, fp, sensors, aircraft, opts, align)
+
+
+# ------------------------------------------------------------------------------ start
+def _draw_errors(seed: int, unc) -> InitialErrors:
+    from harness.sensors.streams import sensor_rngs
+
+    rng = sensor_rngs(seed)["nav_init"]
+    z = rng.standard_normal(9)
+    return InitialErrors(tuple(z[0:3] * unc.pos_m), tuple(z[3:6] * unc.vel_m_s),
+                         (z[6] * unc.tilt_rad, z[7] * unc.tilt_rad, z[8] * unc.heading_rad))
+
+
+def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
+    """(k0, C_eb, v_e, r_e, unc, heading_known) and an alignment record."""
+    from harness.nav.filter import InitialUncertainty
+
+    imu = sensors.imu
+    t = imu.index.to_numpy(dtype=float)
+    lever = np.asarray(aircraft.imu_lever_arm_b_m, float)
+    unc = opts.init_sigma
+    if init == "truth":
+        if errors is None:
+            errors = _draw_errors(sensors.seed, unc) if opts.draw_init_errors else InitialErrors()
+        C, v, r = truth_initial_state(truth, float(t[0]), lever, errors)
+        return (0, C, v, r, unc, True), {"mode": "truth", "errors": {
+            "pos_n_m": list(errors.pos_n_m), "vel_n_m_s": list(errors.vel_n_m_s),
+            "att_rad": list(errors.att_rad)}}
+    if errors is not None and errors != InitialErrors():
+        raise ValueError(f"initial errors apply to init 'truth' only, not {init!r}")
+    fixes = sensors.gnss
+    ok = fixes[fixes.fix_type >= 3]
+    if init == "gnss":
+        from harness.nav.alignment import airborne_init
+
+        a = airborne_init(fixes, aircraft.gnss_antenna_b_m)
+        t_fix = float(ok.index[0])
+        k0 = int(np.searchsorted(t, t_fix - 1e-9))
+        r = a.r_e + a.C_eb @ lever  # CG -> IMU
+        u = InitialUncertainty(a.pos_sigma_m, a.vel_sigma_m_s, a.tilt_sigma_rad, a.yaw_sigma_rad)
+        return (k0, a.C_eb, a.v_e, r, u, True), {"mode": "gnss", "t_s": t[k0]}
+    # ground: coarse alignment, then the filter with zero-velocity updates
+    from harness.nav.alignment import coarse_align
+
+    if opts.align_s <= opts.coarse_align_s:
+        raise ValueError(f"init 'ground': the stationary time align_s = {opts.align_s} s must "
+                         f"exceed the coarse alignment ({opts.coarse_align_s} s); give the "
+                         "profile's time on the ground with --align-s")
+    k0 = int(np.searchsorted(t, t[0] + opts.coarse_align_s - 1e-9))
+    before = ok[ok.index <= t[k0]]
+    if before.empty:
+        raise ValueError("init 'ground': no GNSS fix during the coarse alignment")
+    fx = before.iloc[-1]
+    al = coarse_align(imu.iloc[:k0 + 1], fx.lat_rad, sensors.imu_spec, external_heading_rad=0.0,
+                      external_heading_sigma_rad=math.radians(30.0))
+    C_en = frames.C_en(fx.lat_rad, fx.lon_rad)
+    C = C_en @ frames.euler_to_dcm(al.roll_rad, al.pitch_rad, al.yaw_rad)
+    lev_ant = np.asarray(aircraft.gnss_antenna_b_m, float) - lever
+    r = frames.lla_to_ecef(fx.lat_rad, fx.lon_rad, fx.alt_m) - C @ lev_ant
+    u = InitialUncertainty(float(fx.sigma_n_m), 0.05, max(al.tilt_sigma_rad, 1e-4),
+                           al.yaw_sigma_rad)
+    rec = {"mode": "ground", "gyrocompassed": al.gyrocompassed, "note": al.note,
+           "coarse_roll_deg": math.degrees(al.roll_rad), "coarse_pitch_deg": math.degrees(al.pitch_rad),
+           "coarse_yaw_deg": math.degrees(al.yaw_rad),
+           "yaw_sigma_deg": math.degrees(al.yaw_sigma_rad), "t_s": t[k0]}
+    return (k0, C, np.zeros(3), r, u, al.gyrocompassed), rec
+
+
+# ------------------------------------------------------------------------------ outputs
+def _rates(ins, imu):
+    """Corrected interval-mean rate and specific force per sample (row 0: the IMU's)."""
+    dt = ins.dt.copy()
+    dt[0] = np.inf
+    w = ins.dth_c / dt[:, None]
+    f = ins.dv_c / dt[:, None]
+    w[0] = c.vec(imu.iloc[[0]], c.RATE_COLS)[0]
+    f[0] = c.vec(imu.iloc[[0]], c.SPECIFIC_FORCE_COLS)[0]
+    return w, f
+
+
+def _nav_cov(P, C_ne):
+    """9x9 covariance of (NED position, NED velocity, NED small-angle attitude)."""
+    J = len(P)
+    M = np.zeros((J, 9, 9))
+    for i in range(3):
+        M[:, 3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_ne
+    return M @ P[:, :9, :9] @ np.swapaxes(M, 1, 2)
+
+
+def _euler_cov(Ppsi_n, C_nb):
+    """Covariance of (roll, pitch, yaw) errors from that of psi_n (NED small angles):
+    psi_n = E d(euler), E = [e_roll, e_pitch, e_yaw] (rotation axes in NED)."""
+    roll, pitch, yaw = frames.dcm_to_euler(C_nb)
+    cy, sy, cp, sp = np.cos(yaw), np.sin(yaw), np.cos(pitch), np.sin(pitch)
+    E = np.zeros((len(yaw), 3, 3))
+    E[:, :, 0] = np.stack([cy * cp, sy * cp, -sp], -1)
+    E[:, :, 1] = np.stack([-sy, cy, np.zeros_like(sy)], -1)
+    E[:, 2, 2] = 1.0
+    Ei = np.linalg.inv(E)
+    return Ei @ Ppsi_n @ np.swapaxes(Ei, 1, 2)
+
+
+def _sigma_frame(fp: FilterPass, P) -> tuple[pd.DataFrame, np.ndarray]:
+    ins = fp.ins
+    k = fp.k_epoch
+    lat, lon, _ = frames.ecef_to_lla(ins.r_out[k])
+    C_ne = frames.C_ne(lat, lon)
+    cov = _nav_cov(P, C_ne)
+    C_nb = C_ne @ ins.C_out[k]
+    ceul = _euler_cov(cov[:, 6:9, 6:9], C_nb)
+    d = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0, None))
+    de = np.sqrt(np.clip(np.diagonal(ceul, axis1=1, axis2=2), 0, None))
+    db = np.sqrt(np.clip(np.diagonal(P[:, 9:15, 9:15], axis1=1, axis2=2), 0, None))
+    vals = np.concatenate([d[:, :6], de, db], axis=1)
+    df = pd.DataFrame(vals, columns=list(SIGMA_COLS), index=pd.Index(fp.t_epoch, name=c.INDEX))
+    for i, name in enumerate(("sigma_psi_n_rad", "sigma_psi_e_rad", "sigma_psi_d_rad")):
+        df[name] = d[:, 6 + i]
+    n = fp.layout.n
+    full = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0, None))
+    if fp.layout.scale_factors:
+        for i, name in enumerate(("sigma_sax", "sigma_say", "sigma_saz", "sigma_sgx",
+                                  "sigma_sgy", "sigma_sgz")):
+            df[name] = full[:, 15 + i]
+    if fp.layout.gnss_gm >= 0:
+        for i, ax in enumerate("ned"):
+            df[f"sigma_gnss_err_{ax}_m"] = full[:, fp.layout.gnss_gm + i]
+    if fp.layout.clock >= 0:
+        df["sigma_clock_bias_m"] = full[:, fp.layout.clock]
+        df["sigma_clock_drift_m_s"] = full[:, fp.layout.clock + 1]
+    del n
+    return df, cov
+
+
+def _states_frame(fp: FilterPass, x) -> pd.DataFrame:
+    """Estimated sensor errors per epoch: totals b_hat + residual estimate."""
+    lay = fp.layout
+    b = fp.bias.copy()
+    b[:, 0:6] += x[:, 9:15]
+    if lay.scale_factors:
+        b[:, 6:12] += x[:, 15:21]
+    cols = {}
+    for i, ax in enumerate("xyz"):
+        cols[f"accel_bias_{ax}_m_s2"] = b[:, i]
+        cols[f"gyro_bias_{ax}_rad_s"] = b[:, 3 + i]
+        if lay.scale_factors:
+            cols[f"accel_scale_{ax}"] = b[:, 6 + i]
+            cols[f"gyro_scale_{ax}"] = b[:, 9 + i]
+    if lay.gnss_gm >= 0:
+        for i, ax in enumerate("ned"):
+            cols[f"gnss_err_{ax}_m"] = x[:, lay.gnss_gm + i]
+    if lay.clock >= 0:
+        cols["clock_bias_m"] = x[:, lay.clock]
+        cols["clock_drift_m_s"] = x[:, lay.clock + 1]
+    return pd.DataFrame(cols, index=pd.Index(fp.t_epoch, name=c.INDEX))
+
+
+def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResult:
+    ins = fp.ins
+    lever = aircraft.imu_lever_arm_b_m
+    k0 = fp.k_epoch[0]
+    sl = slice(k0, None)
+    imu = sensors.imu
+    w, f = _rates(ins, imu)
+    tr = InsTrajectory(ins.t[sl], ins.C_out[sl], ins.v_out[sl], ins.r_out[sl])
+    week0, tow0 = sensors.gnss_config.start_gps_week, sensors.gnss_config.start_tow_s
+    nav = nav_frame(tr, None, lever, week0, tow0, w_ib_b=w[sl], f_ib_b=f[sl])
+    # smoother
+    xs, Ps = smoother.rts(fp.x_prior, fp.P_prior, fp.x_post, fp.P_post, fp.Phi)
+    err = smoother.corrections(ins.t, fp.k_epoch, xs, fp.x_post, fp.layout.feedback_mask)[sl]
+    C_s, v_s, r_s = smoother.apply(ins.C_out[sl], ins.v_out[sl], ins.r_out[sl], err)
+    nav_s = nav_frame(InsTrajectory(ins.t[sl], C_s, v_s, r_s), None, lever, week0, tow0,
+                      w_ib_b=w[sl] - err[:, 12:15], f_ib_b=f[sl] - err[:, 9:12])
+    sigma, cov = _sigma_frame(fp, fp.P_post)
+    sigma_s, cov_s = _sigma_frame(fp, Ps)
+    innov = pd.DataFrame(fp.innovations, columns=list(INNOVATION_COLS))
+    info = dict(fp.info)
+    gnss = {k: info.pop(k) for k in ("fixes_used", "rejected", "accepted", "rejected_frac",
+                                     "rejected_by_kind", "clock_initialised_s")}
+    div = {k: info.pop(k) for k in ("non_pd_events", "rejected_runs")}
+    div["diverged"] = bool(div["non_pd_events"] or div["rejected_runs"])
+    filt = {"states": fp.layout.n, "scale_factors": opts.scale_factors,
+            "cov_rate_hz": opts.cov_rate_hz, "gate_prob": opts.gate_prob,
+            "epochs": info.pop("epochs"), "heading_resets": info.pop("heading_resets")}
+    return NavResult(scheme, nav, nav_s, sigma, sigma_s, innov, _states_frame(fp, fp.x_post),
+                     {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align},
+                     covariance={"t_s": fp.t_epoch, "filtered": cov, "smoothed": cov_s})

@@ -47,6 +47,9 @@ class NavResult:
     innovations: pd.DataFrame | None = None
     states: pd.DataFrame | None = None
     info: dict = field(default_factory=dict)  # filter bookkeeping for metrics.json
+    #: {"t_s": (J,), "filtered": (J, 9, 9), "smoothed": (J, 9, 9)}: covariance of the NED
+    #: position, NED velocity and NED small-angle attitude errors at the filter epochs
+    covariance: dict | None = None
 
 
 def check_scheme(name: str) -> str:

@@ -196,3 +196,57 @@ class Strapdown:
         dvv = np.asarray(dv, dtype=float)
         _step(self.C, self.v, self.r, dth, dvv, self._dth_p, self._dv_p, float(dt), *self._g)
         self._dth_p, self._dv_p = dth.copy(), dvv.copy()
+
+
+@numba.njit(cache=True)
+def _run_corrected(C, v, r, dth_raw, dv_raw, dt, i0, i1, bg, ba, sg, sa, gm, j2, a,
+                   C_out, v_out, r_out, dth_c, dv_c):
+    """Integrate samples (i0, i1] in place from (C, v, r) at sample i0, correcting the raw
+    increments with the current sensor-error estimates first:
+        dtheta_c = (dtheta - b_g dt)(1 - s_g),   dv_c = (dv - b_a dt)(1 - s_a)."""
+    for k in range(i0 + 1, i1 + 1):
+        for j in range(3):
+            dth_c[k, j] = (dth_raw[k, j] - bg[j] * dt[k]) * (1.0 - sg[j])
+            dv_c[k, j] = (dv_raw[k, j] - ba[j] * dt[k]) * (1.0 - sa[j])
+        _step(C, v, r, dth_c[k], dv_c[k], dth_c[k - 1], dv_c[k - 1], dt[k], gm, j2, a)
+        C_out[k] = C
+        v_out[k] = v
+        r_out[k] = r
+
+
+class SegmentIntegrator:
+    """Strapdown over a whole record in segments between filter epochs, with the sensor
+    corrections of the moment (the closed-loop filters' mechanization). Keeps the full
+    IMU-rate trajectory and the corrected increments."""
+
+    def __init__(self, t_s, dtheta, dv, C_eb0, v_e0, r_e0, gravity: str = "jsbsim"):
+        self.t = np.ascontiguousarray(t_s, dtype=np.float64)
+        n = self.t.size
+        self.dth_raw = np.ascontiguousarray(dtheta, dtype=np.float64)
+        self.dv_raw = np.ascontiguousarray(dv, dtype=np.float64)
+        if self.dth_raw.shape != (n, 3) or self.dv_raw.shape != (n, 3):
+            raise ValueError("increments must be (N, 3) with N = len(t_s)")
+        self.dt = np.zeros(n)
+        self.dt[1:] = np.diff(self.t)
+        self.g = gravity_constants(gravity)
+        self.C_out, self.v_out, self.r_out = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3))
+        self.dth_c, self.dv_c = np.zeros((n, 3)), np.zeros((n, 3))
+        self.C = np.array(C_eb0, dtype=float)
+        self.v = np.array(v_e0, dtype=float)
+        self.r = np.array(r_e0, dtype=float)
+        self.C_out[0], self.v_out[0], self.r_out[0] = self.C, self.v, self.r
+        self.bg, self.ba, self.sg, self.sa = (np.zeros(3) for _ in range(4))
+        self.k = 0  # last integrated sample
+
+    def run_to(self, k1: int) -> None:
+        if k1 > self.k:
+            gm, j2, a = self.g
+            _run_corrected(self.C, self.v, self.r, self.dth_raw, self.dv_raw, self.dt, self.k, k1,
+                           self.bg, self.ba, self.sg, self.sa, gm, j2, a, self.C_out,
+                           self.v_out, self.r_out, self.dth_c, self.dv_c)
+            self.k = k1
+
+    def set_state(self, C, v, r) -> None:
+        """Replace the state at the current sample (after a filter correction)."""
+        self.C[:], self.v[:], self.r[:] = C, v, r
+        self.C_out[self.k], self.v_out[self.k], self.r_out[self.k] = C, v, r

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 #: Stream names in their fixed spawn order. Append new names at the end only.
-SENSOR_STREAMS: tuple[str, ...] = ("imu", "gnss", "air_data", "magnetometer")
+SENSOR_STREAMS: tuple[str, ...] = ("imu", "gnss", "air_data", "magnetometer", "nav_init")
 
 
 def sensor_rngs(seed: int) -> dict[str, np.random.Generator]:

@@ -1,0 +1,227 @@
+"""The INS error-state model of the closed-loop filters (Earth frame; Groves 2nd ed. 14.2.3).
+
+Error definitions (estimate minus truth, Groves' sign convention):
+    dr = r_hat - r,  dv = v_hat - v           (ECEF, IMU point, m and m/s)
+    C_eb_hat = (I + [psi x]) C_eb             (psi: small attitude error, ECEF axes, rad)
+    x_ba = f_hat - f,  x_bg = w_hat - w       (residual sensor errors after the corrections
+                                               already applied, body axes)
+Continuous dynamics (C = C_eb_hat, f and w the corrected IMU outputs, Omega = [w_ie x]):
+    d(dr)/dt  = dv
+    d(dv)/dt  = G dr - 2 Omega dv - [(C f) x] psi + C x_ba + C diag(f) s_a
+    d(psi)/dt = -Omega psi + C x_bg + C diag(w) s_g
+    d(x_ba)/dt = w_ba,  d(x_bg)/dt = w_bg     (random walks, see below)
+    s_a, s_g  constant scale-factor residuals (optional, the 21-state filter)
+    G = -(mu / r^3) (I - 3 u u^T) + diag(w_ie^2, w_ie^2, 0)   (gravity-minus-centrifugal
+                                                               gradient)
+Extra (non-feedback) states: the loosely coupled filter's GNSS fix error as a first-order
+Gauss-Markov process per NED axis (the receiver's correlated error), and the tightly coupled
+filter's receiver clock bias and drift (m, m/s).
+
+Noise (from the IMU *class* spec, never from the drawn sensor): velocity random walk and
+angle random walk as white specific force / rate; each bias as a random walk whose PSD is
+the in-run Gauss-Markov driving noise 2 sigma_bi^2 / tau plus the rate random walk K^2; the
+turn-on bias sits in the initial covariance. This keeps the constant turn-on bias a
+constant in the filter (a Gauss-Markov state would pull it back towards zero).
+
+Discretisation: the transition over a filter interval is the product of sub-step
+transitions Phi_j = I + F_j h + (F_j h)^2 / 2 (second order; F_j from the mean specific
+force and rate of sub-step j and the attitude at its middle); the process noise is
+integrated with the trapezoidal rule over the interval, Q_d = (Phi Q_c Phi^T + Q_c) T / 2,
+which is the second-order (van Loan series) discrete noise. The sub-step rate is
+``cov_rate_hz``; benchmarks/bench_filter.py measures its effect (README).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from harness import earth
+from harness.nav.strapdown import gravity_constants
+
+W_IE = earth.OMEGA_IE_RAD_S
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Indices of the error-state blocks (-1: absent)."""
+
+    n: int
+    scale_factors: bool
+    gnss_gm: int   # first index of the 3 NED fix-error states, or -1
+    clock: int     # index of the clock bias (drift follows), or -1
+
+    POS = 0
+    VEL = 3
+    ATT = 6
+    BA = 9
+    BG = 12
+    FEEDBACK = 15  # states 0..14 (and the scale factors) are fed back and reset
+
+    @property
+    def sa(self) -> int:
+        return 15 if self.scale_factors else -1
+
+    @property
+    def sg(self) -> int:
+        return 18 if self.scale_factors else -1
+
+    @property
+    def feedback_mask(self) -> np.ndarray:
+        m = np.zeros(self.n, dtype=bool)
+        m[:21 if self.scale_factors else 15] = True
+        return m
+
+
+def layout(scheme: str, scale_factors: bool) -> StateLayout:
+    n = 21 if scale_factors else 15
+    gm = clk = -1
+    if scheme == "loose":
+        gm, n = n, n + 3
+    elif scheme == "tight":
+        clk, n = n, n + 2
+    else:
+        raise ValueError(f"no filter layout for scheme {scheme!r}")
+    return StateLayout(n, scale_factors, gm, clk)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Continuous-time PSDs and time constants the filter believes (SI)."""
+
+    vrw: float      # m/s^2/sqrt(Hz)
+    arw: float      # rad/s/sqrt(Hz)
+    q_ba: float     # (m/s^2)^2 / s
+    q_bg: float     # (rad/s)^2 / s
+    gm_sigma_ned: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gm_tau_s: float = 1.0
+    clock_sf: float = 0.0  # m^2/s
+    clock_sg: float = 0.0  # m^2/s^3
+
+
+def imu_noise(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0) -> tuple[float, ...]:
+    """(vrw, arw, q_ba, q_bg) of an ImuSpec (the class the filter believes)."""
+    def q_bias(sigma_bi, tau, rrw):
+        gm = 2.0 * sigma_bi**2 / tau if (sigma_bi > 0 and math.isfinite(tau) and tau > 0) else 0.0
+        return gm + rrw**2
+    return (math.hypot(spec.vrw_m_s2_rt_hz, vrw_extra), math.hypot(spec.arw_rad_s_rt_hz, arw_extra),
+            q_bias(spec.accel_bias_instability_m_s2, spec.accel_bias_corr_time_s,
+                   spec.accel_rrw_m_s2_rt_s),
+            q_bias(spec.gyro_bias_instability_rad_s, spec.gyro_bias_corr_time_s,
+                   spec.gyro_rrw_rad_s_rt_s))
+
+
+def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:
+    """Q_c (n x n). Velocity/attitude white noise is isotropic, so frame-free; the GNSS
+    Gauss-Markov PSD 2 sigma^2 / tau is diagonal in NED (its states are NED)."""
+    q = np.zeros((lay.n, lay.n))
+    for i in range(3):
+        q[3 + i, 3 + i] = nm.vrw**2
+        q[6 + i, 6 + i] = nm.arw**2
+        q[9 + i, 9 + i] = nm.q_ba
+        q[12 + i, 12 + i] = nm.q_bg
+    if lay.gnss_gm >= 0:
+        for i in range(3):
+            q[lay.gnss_gm + i, lay.gnss_gm + i] = 2.0 * nm.gm_sigma_ned[i] ** 2 / nm.gm_tau_s
+    if lay.clock >= 0:
+        q[lay.clock, lay.clock] = nm.clock_sf
+        q[lay.clock + 1, lay.clock + 1] = nm.clock_sg
+    return q
+
+
+@numba.njit(cache=True)
+def _fill_F(F, C, f_b, w_b, r, gm_mu, sa, sg, gmi, gm_tau, clk):
+    F[:, :] = 0.0
+    for i in range(3):
+        F[i, 3 + i] = 1.0
+    # gravity gradient G = -(mu/r^3)(I - 3 u u^T) + centrifugal gradient
+    rr = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
+    k = gm_mu / (rr * rr * rr)
+    for i in range(3):
+        for j in range(3):
+            F[3 + i, j] = 3.0 * k * r[i] * r[j] / (rr * rr)
+        F[3 + i, i] -= k
+    F[3, 0] += W_IE * W_IE
+    F[4, 1] += W_IE * W_IE
+    # -2 Omega_ie
+    F[3, 4] = 2.0 * W_IE
+    F[4, 3] = -2.0 * W_IE
+    # -[(C f) x]
+    fe = C @ f_b
+    F[3, 7] = fe[2]
+    F[3, 8] = -fe[1]
+    F[4, 6] = -fe[2]
+    F[4, 8] = fe[0]
+    F[5, 6] = fe[1]
+    F[5, 7] = -fe[0]
+    # -Omega_ie psi
+    F[6, 7] = W_IE
+    F[7, 6] = -W_IE
+    for i in range(3):
+        for j in range(3):
+            F[3 + i, 9 + j] = C[i, j]
+            F[6 + i, 12 + j] = C[i, j]
+            if sa >= 0:
+                F[3 + i, sa + j] = C[i, j] * f_b[j]
+                F[6 + i, sg + j] = C[i, j] * w_b[j]
+    if gmi >= 0:
+        for i in range(3):
+            F[gmi + i, gmi + i] = -1.0 / gm_tau
+    if clk >= 0:
+        F[clk, clk + 1] = 1.0
+
+
+@numba.njit(cache=True)
+def _transition(C_out, r_out, dth_c, dv_c, dt, i0, i1, sub, n, gm_mu, sa, sg, gmi, gm_tau,
+                clk, Phi):
+    """Phi over IMU samples (i0, i1] in sub-steps of ``sub`` samples (second order each)."""
+    F = np.zeros((n, n))
+    Phi[:, :] = 0.0
+    for i in range(n):
+        Phi[i, i] = 1.0
+    eye = np.eye(n)
+    s0 = i0
+    while s0 < i1:
+        s1 = min(s0 + sub, i1)
+        h = 0.0
+        fb = np.zeros(3)
+        wb = np.zeros(3)
+        for k in range(s0 + 1, s1 + 1):
+            h += dt[k]
+            fb += dv_c[k]
+            wb += dth_c[k]
+        fb /= h
+        wb /= h
+        mid = (s0 + s1 + 1) // 2
+        _fill_F(F, C_out[mid], fb, wb, r_out[mid], gm_mu, sa, sg, gmi, gm_tau, clk)
+        Fh = F * h
+        Pk = eye + Fh + 0.5 * (Fh @ Fh)
+        Phi[:, :] = Pk @ Phi
+        s0 = s1
+
+
+class ErrorModel:
+    """Transition and process noise over filter intervals for one run."""
+
+    def __init__(self, lay: StateLayout, noise: NoiseModel, gravity: str, sub_samples: int):
+        if sub_samples < 1:
+            raise ValueError("covariance sub-step must be at least one IMU sample")
+        self.lay = lay
+        self.noise = noise
+        self.mu = gravity_constants(gravity)[0]
+        self.sub = int(sub_samples)
+        self._Phi = np.empty((lay.n, lay.n))
+        self._qc = continuous_q(lay, noise)
+
+    def transition(self, C_out, r_out, dth_c, dv_c, dt, i0: int, i1: int) -> np.ndarray:
+        lay = self.lay
+        _transition(C_out, r_out, dth_c, dv_c, dt, i0, i1, self.sub, lay.n, self.mu, lay.sa,
+                    lay.sg, lay.gnss_gm, self.noise.gm_tau_s, lay.clock, self._Phi)
+        return self._Phi.copy()
+
+    def process_noise(self, Phi: np.ndarray, T: float) -> np.ndarray:
+        qc = self._qc
+        qd = 0.5 * (Phi @ qc @ Phi.T + qc) * T
+        return 0.5 * (qd + qd.T)

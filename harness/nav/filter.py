@@ -1,0 +1,377 @@
+"""Closed-loop (feedback) error-state EKF, loosely or tightly coupled, on filterpy.
+
+One filter epoch per GNSS epoch, at the fix's *delivery* time t_d = t_v + latency:
+    1. the strapdown runs on to the time of validity t_v and on to t_d with the current
+       sensor corrections; Phi(t_v, t_prev), Phi(t_d, t_v) are accumulated alongside
+       (harness.nav.error_model), and filterpy's KalmanFilter.predict takes
+       Phi = Phi_dv Phi_vp and Q_d;
+    2. the measurement is formed with the INS state stored at t_v (the fix's time of
+       validity) and referred to t_d with H_d = H_v Phi_dv^-1 (delayed-state handling of
+       the latency, first order);
+    3. a chi-square gate rejects outliers (position / velocity blocks with 3 degrees of
+       freedom, each pseudorange or range rate with 1);
+    4. filterpy's KalmanFilter.update (Joseph form) with the accepted rows;
+    5. feedback: position, velocity, attitude and the IMU error estimates are applied to
+       the strapdown and those states reset to zero; the GNSS error / clock states stay.
+Every epoch's prior and posterior are stored for the RTS smoother (harness.nav.smoother).
+Initialisation: ``truth`` (plus drawn or given errors, for controlled experiments),
+``gnss`` (airborne, first fix) or ``ground`` (stationary alignment: coarse levelling and
+gyrocompassing, then fine alignment in the filter with zero-velocity updates; classes that
+cannot gyrocompass take their heading from the GNSS track once moving).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from harness import conventions as c
+from harness import frames
+from harness.nav import measurements as meas
+from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noise, layout
+from harness.nav.strapdown import SegmentIntegrator
+from harness.sensors.imu import gm_adev_peak_ratio
+
+
+@dataclass(frozen=True)
+class InitialUncertainty:
+    """1-sigma of the initial state (NED position and velocity, tilt and heading)."""
+
+    pos_m: float = 3.0
+    vel_m_s: float = 0.1
+    tilt_rad: float = math.radians(0.05)
+    heading_rad: float = math.radians(0.5)
+
+
+@dataclass(frozen=True)
+class FilterOptions:
+    scale_factors: bool = False      # 21 IMU states instead of 15
+    cov_rate_hz: float = 10.0        # covariance sub-step rate
+    gate_prob: float = 0.999         # chi-square gate (1 - false-alarm probability)
+    max_rejected_run: int = 10       # epochs in a row with every measurement rejected
+    init_sigma: InitialUncertainty = InitialUncertainty()
+    draw_init_errors: bool = True    # init "truth": draw the errors from init_sigma
+    zupt_sigma_m_s: float = 0.02
+    align_s: float = 0.0             # init "ground": stationary time from the start
+    coarse_align_s: float = 60.0     # ... of which coarse alignment (the rest: ZUPT + GNSS)
+    use_doppler: bool = True
+    heading_reset_sigma_rad: float = math.radians(5.0)
+    heading_reset_speed_m_s: float = 5.0
+    unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
+    unmodelled_gyro_rad_s: float = 0.0
+    dynamic_noise_gain: float = 10.0  # misalignment (and scale-factor) noise, see _dynamic_q
+
+
+@dataclass
+class FilterPass:
+    """What the forward pass stores per epoch (for the smoother and the outputs)."""
+
+    layout: StateLayout
+    t_epoch: np.ndarray
+    k_epoch: np.ndarray
+    x_prior: np.ndarray
+    P_prior: np.ndarray
+    x_post: np.ndarray
+    P_post: np.ndarray
+    Phi: np.ndarray
+    bias: np.ndarray           # (J, 12): b_a, b_g, s_a, s_g estimates after feedback
+    ins: SegmentIntegrator
+    innovations: list = field(default_factory=list)
+    info: dict = field(default_factory=dict)
+
+
+def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gnss_cfg) -> np.ndarray:
+    P = np.zeros((lay.n, lay.n))
+    P[0:3, 0:3] = np.eye(3) * unc.pos_m**2
+    P[3:6, 3:6] = np.eye(3) * unc.vel_m_s**2
+    P[6:9, 6:9] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2, unc.heading_rad**2]) @ C_en.T
+    peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
+    P[9:12, 9:12] = np.eye(3) * (spec.accel_bias_m_s2**2 + (spec.accel_bias_instability_m_s2 / peak)**2)
+    P[12:15, 12:15] = np.eye(3) * (spec.gyro_bias_rad_s**2 + (spec.gyro_bias_instability_rad_s / peak)**2)
+    if lay.scale_factors:
+        P[15:18, 15:18] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
+        P[18:21, 18:21] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
+    if lay.gnss_gm >= 0:
+        s = (gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_v_m)
+        P[lay.gnss_gm:lay.gnss_gm + 3, lay.gnss_gm:lay.gnss_gm + 3] = np.diag(np.square(s))
+    return P
+
+
+def _noise(spec, gnss_cfg, opts: FilterOptions) -> NoiseModel:
+    from harness.sensors import clock
+
+    vrw, arw, q_ba, q_bg = imu_noise(spec, opts.unmodelled_accel_m_s2, opts.unmodelled_gyro_rad_s)
+    s_f, s_g = clock.oscillator(gnss_cfg.oscillator).psd_m2()
+    s_gm = (gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_v_m)
+    return NoiseModel(vrw, arw, q_ba, q_bg, s_gm, gnss_cfg.corr_time_s, s_f, s_g)
+
+
+def _tight_epochs(raw: pd.DataFrame) -> dict:
+    """gnss_raw grouped by epoch: {t_v: dict of arrays}."""
+    if raw is None or raw.empty:
+        return {}
+    t = raw["t_s"].to_numpy()
+    cols = {"pos": raw[["sat_x_m", "sat_y_m", "sat_z_m"]].to_numpy(),
+            "vel": raw[["sat_vx_m_s", "sat_vy_m_s", "sat_vz_m_s"]].to_numpy(),
+            "pr": raw["pseudorange_m"].to_numpy(), "rr": raw["range_rate_m_s"].to_numpy(),
+            "sat_clock": raw["sat_clock_m"].to_numpy(),
+            "sat_clock_drift": raw["sat_clock_drift_m_s"].to_numpy(),
+            "iono": raw["iono_m"].to_numpy(), "tropo": raw["tropo_m"].to_numpy(),
+            "sigma_pr": raw["sigma_pr_m"].to_numpy(), "sigma_rr": raw["sigma_rr_m_s"].to_numpy(),
+            "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy()}
+    edges = np.flatnonzero(np.diff(t)) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges, [len(t)]])
+    return {float(t[a]): {k: v[a:b] for k, v in cols.items()} for a, b in zip(starts, ends)}
+
+
+class _Epochs:
+    """The filter's epoch schedule on the IMU clock: (k_valid, k_deliver, fix row)."""
+
+    def __init__(self, t_imu: np.ndarray, fixes: pd.DataFrame, k_start: int):
+        rate = 1.0 / np.median(np.diff(t_imu))
+        t0 = t_imu[0]
+        tv = fixes.index.to_numpy(dtype=float)
+        td = fixes["t_deliver_s"].to_numpy(dtype=float)
+        kv = np.rint((tv - t0) * rate).astype(np.int64)
+        kd = np.ceil((td - t0) * rate - 1e-6).astype(np.int64)
+        ok = (kv > k_start) & (kd < len(t_imu))
+        if np.any(np.abs(t_imu[np.clip(kv[ok], 0, len(t_imu) - 1)] - tv[ok]) > 1e-6):
+            raise ValueError("GNSS epochs do not fall on IMU epochs (the GNSS rate must divide "
+                             "the IMU rate)")
+        self.kv, self.kd, self.rows = kv[ok], kd[ok], np.flatnonzero(ok)
+
+
+def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: FilterOptions,
+            gravity: str = "jsbsim") -> FilterPass:
+    """The forward filter pass from ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty,
+    heading_known)."""
+    spec, cfg = sensors.imu_spec, sensors.gnss_config
+    lay = layout(scheme, opts.scale_factors)
+    k0, C0, v0, r0, unc, heading_known = start
+    lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
+    P0 = _p0(lay, frames.C_en(lat0, lon0), unc, spec, cfg)
+    t = imu.index.to_numpy(dtype=float)
+    ins = SegmentIntegrator(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS), C0, v0, r0,
+                            gravity)
+    ins.k = k0
+    ins.C_out[k0], ins.v_out[k0], ins.r_out[k0] = ins.C, ins.v, ins.r
+    imu_rate = 1.0 / np.median(np.diff(t))
+    em = ErrorModel(lay, _noise(spec, cfg, opts), gravity,
+                    max(1, int(round(imu_rate / opts.cov_rate_hz))))
+    lever = np.asarray(aircraft.gnss_antenna_b_m, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
+    fixes = sensors.gnss
+    ep = _Epochs(t, fixes, k0)
+    fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
+    fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(fx), axis=1)
+    tv_all = fixes.index.to_numpy(dtype=float)
+    raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
+    sig_white = (cfg.sigma_pos_h_m, cfg.sigma_pos_h_m, cfg.sigma_pos_v_m,
+                 cfg.sigma_vel_h_m_s, cfg.sigma_vel_h_m_s, cfg.sigma_vel_v_m_s)
+    kf = KalmanFilter(dim_x=lay.n, dim_z=1)
+    kf.x = np.zeros((lay.n, 1))
+    kf.P = P0.copy()
+    J = len(ep.kv) + 1
+    n = lay.n
+    fp = FilterPass(lay, np.empty(J), np.empty(J, np.int64), np.zeros((J, n)),
+                    np.empty((J, n, n)), np.zeros((J, n)), np.empty((J, n, n)),
+                    np.empty((J, n, n)), np.zeros((J, 12)), ins)
+    fp.t_epoch[0], fp.k_epoch[0] = t[k0], k0
+    fp.P_prior[0] = fp.P_post[0] = P0
+    fp.Phi[0] = np.eye(n)
+    gate1, gate3 = chi2.ppf(opts.gate_prob, 1), chi2.ppf(opts.gate_prob, 3)
+    fb = lay.feedback_mask
+    counts = {"epochs": J - 1, "fixes_used": 0, "rejected": 0, "accepted": 0,
+              "rejected_by_kind": {}, "heading_resets": [], "non_pd_events": 0,
+              "rejected_runs": [], "clock_initialised_s": None}
+    run = 0
+    align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
+    k_prev = k0
+    f_prev = None
+    for j, (kv, kd, row) in enumerate(zip(ep.kv, ep.kd, ep.rows), start=1):
+        ins.run_to(kv)
+        Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv)
+        ins.run_to(kd)
+        Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
+        Phi = Phi_b @ Phi_a
+        Q = em.process_noise(Phi, t[kd] - t[k_prev])
+        f_prev = _dynamic_q(Q, ins, k_prev, kd, spec, opts, f_prev)
+        kf.predict(F=Phi, Q=Q)
+        fp.x_prior[j], fp.P_prior[j], fp.Phi[j] = kf.x[:, 0], kf.P, Phi
+        C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        w = ins.dth_c[kv] / ins.dt[kv] if kv > 0 else ins.dth_raw[1] / ins.dt[1]
+        tv = tv_all[row]
+        mzs = []
+        if tv < align_end:
+            mzs.append(meas.zupt(lay, C, v, r, opts.zupt_sigma_m_s))
+        if (not heading_known) and fix_ok[row]:
+            heading_known = _heading_reset(kf, ins, kv, kd, fx[row], lever, opts,
+                                           tv >= align_end, counts, tv)
+            C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        if scheme == "loose" and fix_ok[row]:
+            mzs.append(meas.loose(lay, C, v, r, w, lever, fx[row], sig_white))
+        elif scheme == "tight" and tv in raw:
+            sats = raw[tv]
+            if counts["clock_initialised_s"] is None:
+                b0, d0 = meas.clock_guess(C, v, r, w, lever, sats)
+                kf.x[lay.clock, 0], kf.x[lay.clock + 1, 0] = b0, d0
+                kf.P[lay.clock, :] = kf.P[:, lay.clock] = 0.0
+                kf.P[lay.clock + 1, :] = kf.P[:, lay.clock + 1] = 0.0
+                kf.P[lay.clock, lay.clock], kf.P[lay.clock + 1, lay.clock + 1] = 30.0**2, 2.0**2
+                counts["clock_initialised_s"] = tv
+            mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler))
+        any_meas = bool(mzs)
+        accepted_any = False
+        if mzs:
+            Pinv_b = np.linalg.inv(Phi_b)
+            for mz in mzs:
+                ok = _update(kf, mz, Pinv_b, gate1, gate3, tv, t[kd], fp.innovations, counts)
+                accepted_any |= ok
+                if ok and mz.kind[0] in ("pos", "pr"):
+                    counts["fixes_used"] += 1
+        run = 0 if (accepted_any or not any_meas) else run + 1
+        if run == opts.max_rejected_run:
+            counts["rejected_runs"].append(float(tv))
+            _inflate(kf, lay, opts)
+            run = 0
+        _check_pd(kf, counts)
+        fp.x_post[j], fp.P_post[j] = kf.x[:, 0], kf.P
+        _feedback(kf, ins, lay, fb)
+        fp.bias[j] = np.concatenate([ins.ba, ins.bg, ins.sa, ins.sg])
+        fp.t_epoch[j], fp.k_epoch[j] = t[kd], kd
+        k_prev = kd
+    ins.run_to(len(t) - 1)
+    fp.bias[0] = 0.0
+    counts["rejected_frac"] = counts["rejected"] / max(1, counts["rejected"] + counts["accepted"])
+    fp.info = counts
+    return fp
+
+
+def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
+    """Process noise for the IMU errors the filter does not estimate: misalignment (and
+    scale factor in the 15-state filter). Their effect grows with the rotation and with the
+    change of specific force, not with time:
+        attitude:  psi error M_g dtheta over the interval, dtheta the body rotation;
+        accel:     residual bias change M_a df, df the change of the mean specific force;
+    added as per-interval process noise with variance sigma^2 |.|^2 per axis (scale factor
+    sigma_s on its own axis, misalignment sigma_m from the two others), times a gain that
+    stands for the correlation of consecutive intervals (a turn entry is one rotation, not
+    independent steps)."""
+    sl = slice(k_prev + 1, kd + 1)
+    T = ins.t[kd] - ins.t[k_prev]
+    dth = ins.dth_c[sl].sum(axis=0)
+    f = ins.dv_c[sl].sum(axis=0) / T
+    g = opts.dynamic_noise_gain
+    if g <= 0:
+        return f
+    s_g = 0.0 if opts.scale_factors else spec.gyro_scale_factor
+    s_a = 0.0 if opts.scale_factors else spec.accel_scale_factor
+    m_g, m_a = spec.gyro_misalignment_rad, spec.accel_misalignment_rad
+    a2 = dth * dth
+    q_att = s_g**2 * a2 + m_g**2 * (a2.sum() - a2)
+    C = ins.C_out[kd]
+    Q[6:9, 6:9] += g * (C * q_att) @ C.T
+    if f_prev is not None:
+        df2 = (f - f_prev) ** 2
+        Q[9:12, 9:12] += g * np.diag(s_a**2 * df2 + m_a**2 * (df2.sum() - df2))
+    return f
+
+
+def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log, counts) -> bool:
+    H = mz.H @ Phi_b_inv
+    x = kf.x[:, 0]
+    y = mz.dz - H @ x                       # predicted minus measured, after the prior
+    S = H @ kf.P @ H.T + np.diag(mz.R)
+    sd = np.sqrt(np.diag(S))
+    if mz.kind[0] in ("pos", "vel", "zupt"):
+        keep = np.zeros(len(y), dtype=bool)
+        for a in range(0, len(y), 3):
+            g = slice(a, a + 3)
+            keep[g] = float(y[g] @ np.linalg.solve(S[g, g], y[g])) <= gate3
+    else:
+        keep = (y / sd) ** 2 <= gate1
+    for i in range(len(y)):
+        log.append((tv, td, mz.kind[i], mz.channel[i], -y[i], sd[i], -y[i] / sd[i], bool(keep[i])))
+    nrej = int((~keep).sum())
+    counts["rejected"] += nrej
+    counts["accepted"] += int(keep.sum())
+    if nrej:
+        rk = counts["rejected_by_kind"]
+        for i in np.flatnonzero(~keep):
+            rk[mz.kind[i]] = rk.get(mz.kind[i], 0) + 1
+    if not keep.any():
+        return False
+    kf.dim_z = int(keep.sum())
+    kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
+    return True
+
+
+def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
+    x = kf.x[:, 0]
+    C = frames.rotvec_to_dcm(-x[6:9]) @ ins.C
+    ins.set_state(C, ins.v - x[3:6], ins.r - x[0:3])
+    ins.ba += x[9:12]
+    ins.bg += x[12:15]
+    if lay.scale_factors:
+        ins.sa += x[15:18]
+        ins.sg += x[18:21]
+    kf.x[fb, 0] = 0.0
+
+
+def _check_pd(kf, counts) -> None:
+    """A covariance that stops being positive definite is counted and repaired."""
+    kf.P = 0.5 * (kf.P + kf.P.T)
+    try:
+        np.linalg.cholesky(kf.P)
+    except np.linalg.LinAlgError:
+        counts["non_pd_events"] += 1
+        w, V = np.linalg.eigh(kf.P)
+        kf.P = (V * np.maximum(w, 1e-12)) @ V.T
+
+
+def _inflate(kf, lay: StateLayout, opts: FilterOptions) -> None:
+    """After a run of rejected epochs: widen the navigation uncertainty so the next
+    measurements are accepted again (the event is reported, the run goes on)."""
+    for i, s in ((0, 30.0), (3, 3.0)):
+        kf.P[i:i + 3, :] = 0.0
+        kf.P[:, i:i + 3] = 0.0
+        kf.P[i:i + 3, i:i + 3] = np.eye(3) * s**2
+
+
+def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv) -> bool:
+    """Classes that cannot gyrocompass: once the GNSS ground speed exceeds the threshold,
+    reset heading to the track (no crab on the runway), and position and velocity to the
+    fix (the wrong heading has spoilt them), with matching covariances."""
+    vn, ve = fix[3], fix[4]
+    speed = math.hypot(vn, ve)
+    if not moving_allowed or speed < opts.heading_reset_speed_m_s:
+        return False
+    lat, lon, _ = frames.ecef_to_lla(ins.r)
+    C_en = frames.C_en(lat, lon)
+    roll, pitch, yaw = frames.dcm_to_euler(C_en.T @ ins.C_out[kv])
+    yaw_new = math.atan2(ve, vn)
+    R = C_en @ frames.euler_to_dcm(0.0, 0.0, yaw_new - yaw) @ C_en.T
+    ins.C_out[kv] = R @ ins.C_out[kv]
+    C = R @ ins.C
+    dt_lat = ins.t[kd] - ins.t[kv]
+    v_fix = frames.C_en(fix[0], fix[1]) @ np.asarray(fix[3:6], float)
+    v = v_fix + (ins.v_out[kd] - ins.v_out[kv])
+    r = frames.lla_to_ecef(fix[0], fix[1], fix[2]) - C @ lever + v_fix * dt_lat
+    ins.set_state(C, v, r)
+    ins.v_out[kv], ins.r_out[kv] = v_fix, r - v_fix * dt_lat
+    M = np.eye(kf.P.shape[0])
+    M[6:9, 6:9] = C_en.T  # psi_e -> psi_n
+    Pn = M @ kf.P @ M.T
+    for i in (0, 1, 2, 3, 4, 5, 8):
+        Pn[i, :] = Pn[:, i] = 0.0
+    Pn[0:3, 0:3] = np.eye(3) * 5.0**2
+    Pn[3:6, 3:6] = np.eye(3) * 0.2**2
+    Pn[8, 8] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
+    kf.P = M.T @ Pn @ M
+    counts["heading_resets"].append({"t_s": float(tv), "from_deg": math.degrees(yaw),
+                                     "to_deg": math.degrees(yaw_new)})
+    return True

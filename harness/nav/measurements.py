@@ -1,0 +1,128 @@
+"""Measurement models of the closed-loop filters: ``dz = z_hat - z = H x + noise``.
+
+Every model takes the navigation state at the measurement's time of validity (IMU point:
+C = C_eb_hat, v = v_e_hat, r = r_e_hat, corrected body rate w_ib_b) and returns a
+:class:`Measurement` (dz, H, R, labels). Error-state signs follow harness.nav.error_model.
+
+Antenna at lever l (body axes, from the IMU point; Groves 2nd ed. 14.3.1):
+    r_a = r + C l,             dr_a = dr - [(C l) x] psi
+    v_a = v + C (w_eb x l),    dv_a = dv - [(C (w_eb x l)) x] psi - C [l x] x_bg,
+    w_eb = w_ib - C^T w_ie
+Loosely coupled (NED innovations, dz_n = C_ne dz_e): position and velocity of the fix;
+the fix's correlated error e_gm (NED) enters as z = r_a + e_gm + white, so H_gm = -I.
+Tightly coupled, per satellite s (u = unit line of sight antenna -> satellite):
+    rho_hat = |R3(w_ie tau) r_s - r_a|           (Sagnac: the satellite position of
+                                                 transmit time in the receive-time frame)
+    pr_hat  = rho_hat - c dt_s + I + T            z = pr + ... + b  ->  H = [-u^T ... -1]
+    rr_hat  = u^T (R3 v_s - v_a) - c ddt_s        z = rr + ... + d  ->  H = [-u^T ... -1]
+with the broadcast satellite clock, the Klobuchar ionosphere and the Saastamoinen
+troposphere the receiver models (the emulator's ``sat_clock_m``, ``iono_m``, ``tropo_m``:
+the same broadcast models, so their residual is not emulated). The receiver clock bias b
+and drift d are filter states (not fed back). Noise: the receiver's reported code / rate
+sigma plus the DO-229 airborne multipath sigma at that elevation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness import earth, frames
+from harness.nav.error_model import StateLayout
+from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S, rotate_earth
+from harness.sensors.propagation import airborne_multipath_sigma_m
+
+_W_IE_E = np.array([0.0, 0.0, earth.OMEGA_IE_RAD_S])
+
+
+@dataclass
+class Measurement:
+    dz: np.ndarray       # (m,) predicted minus measured
+    H: np.ndarray        # (m, n)
+    R: np.ndarray        # (m,) variances (independent measurements)
+    kind: list[str]      # per row: pos, vel, pr, rr, zupt
+    channel: list[str]   # per row: n/e/d or the PRN
+
+
+def antenna(C, v, r, w_ib_b, lever_b):
+    """Antenna position and velocity (ECEF) and the two lever-arm vectors C l, C (w_eb x l)."""
+    w_eb = w_ib_b - C.T @ _W_IE_E
+    cl = C @ lever_b
+    cwl = C @ np.cross(w_eb, lever_b)
+    return r + cl, v + cwl, cl, cwl
+
+
+def loose(lay: StateLayout, C, v, r, w_ib_b, lever_b, fix, sigma_white) -> Measurement:
+    """GNSS position (geodetic) and NED velocity fix at the antenna.
+    ``fix`` = (lat, lon, alt, vn, ve, vd); ``sigma_white`` = 6 white 1-sigmas (NED)."""
+    lat, lon, alt, vn, ve, vd = fix
+    r_a, v_a, cl, cwl = antenna(C, v, r, w_ib_b, lever_b)
+    C_ne = frames.C_ne(lat, lon)
+    z_r = frames.lla_to_ecef(lat, lon, alt)
+    z_v = C_ne.T @ np.array([vn, ve, vd])
+    H = np.zeros((6, lay.n))
+    H[0:3, 0:3] = C_ne
+    H[0:3, 6:9] = -C_ne @ frames.skew(cl)
+    H[3:6, 3:6] = C_ne
+    H[3:6, 6:9] = -C_ne @ frames.skew(cwl)
+    H[3:6, 12:15] = -C_ne @ C @ frames.skew(lever_b)
+    if lay.gnss_gm >= 0:
+        H[0:3, lay.gnss_gm:lay.gnss_gm + 3] = -np.eye(3)
+    dz = np.concatenate([C_ne @ (r_a - z_r), C_ne @ (v_a - z_v)])
+    return Measurement(dz, H, np.asarray(sigma_white, float) ** 2, ["pos"] * 3 + ["vel"] * 3,
+                       ["n", "e", "d"] * 2)
+
+
+def zupt(lay: StateLayout, C, v, r, sigma_m_s: float) -> Measurement:
+    """Zero velocity while stationary on the ground (NED components)."""
+    lat, lon, _ = frames.ecef_to_lla(r)
+    C_ne = frames.C_ne(lat, lon)
+    H = np.zeros((3, lay.n))
+    H[:, 3:6] = C_ne
+    return Measurement(C_ne @ v, H, np.full(3, sigma_m_s**2), ["zupt"] * 3, ["n", "e", "d"])
+
+
+def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
+          use_doppler: bool = True) -> Measurement:
+    """Pseudoranges (and range rates) of the satellites tracked at one epoch. ``sats``
+    holds arrays (S,) / (S, 3) from gnss_raw: pos, vel, pr, rr, sat_clock, sat_clock_drift,
+    iono, tropo, sigma_pr, sigma_rr, elevation, prn."""
+    r_a, v_a, cl, cwl = antenna(C, v, r, w_ib_b, lever_b)
+    pos, vel = sats["pos"], sats["vel"]
+    rng0 = np.linalg.norm(pos - r_a, axis=1)
+    rot = GPS_OMEGA_E_RAD_S * rng0 / C_M_S
+    pos_r = rotate_earth(pos, rot)
+    vel_r = rotate_earth(vel, rot)
+    d = pos_r - r_a
+    rho = np.linalg.norm(d, axis=1)
+    u = d / rho[:, None]
+    pr_hat = rho - sats["sat_clock"] + sats["iono"] + sats["tropo"]
+    rr_hat = np.einsum("sk,sk->s", u, vel_r - v_a) - sats["sat_clock_drift"]
+    s = len(rho)
+    m = 2 * s if use_doppler else s
+    H = np.zeros((m, lay.n))
+    H[:s, 0:3] = -u
+    H[:s, 6:9] = u @ frames.skew(cl)
+    H[:s, lay.clock] = -1.0
+    dz = [pr_hat - sats["pr"]]
+    R = [sats["sigma_pr"] ** 2 + airborne_multipath_sigma_m(sats["elevation"]) ** 2]
+    kind, chan = ["pr"] * s, [f"G{int(p):02d}" for p in sats["prn"]]
+    if use_doppler:
+        H[s:, 3:6] = -u
+        H[s:, 6:9] = u @ frames.skew(cwl)
+        H[s:, 12:15] = u @ C @ frames.skew(lever_b)
+        H[s:, lay.clock + 1] = -1.0
+        dz.append(rr_hat - sats["rr"])
+        R.append(sats["sigma_rr"] ** 2)
+        kind += ["rr"] * s
+        chan = chan * 2
+    return Measurement(np.concatenate(dz), H, np.concatenate(R), kind, chan)
+
+
+def clock_guess(C, v, r, w_ib_b, lever_b, sats: dict) -> tuple[float, float]:
+    """Receiver clock bias and drift from one epoch's residuals (median), to start the
+    clock states near their value (they enter the measurements linearly)."""
+    lay = StateLayout(17, False, -1, 15)
+    mz = tight(lay, C, v, r, w_ib_b, lever_b, sats)
+    s = len(sats["pr"])
+    return float(np.median(-mz.dz[:s])), float(np.median(-mz.dz[s:]))
