@@ -235,6 +235,8 @@ class History:
         by_id = {c["id"]: c for c in camps}
         out = []
         for r in rows:
+            if not r["n"]:
+                continue  # only nulls (e.g. never reached 100 m)
             c = by_id[r["campaign_id"]]
             out.append({"campaign_id": r["campaign_id"], "started_utc": c["started_utc"],
                         "git_commit": c["git_commit"], "name": c["name"],

@@ -89,12 +89,12 @@ class DaskExecutor:
         """Drop the truth from the cluster once all its runs are done."""
         self._flights.pop(flight_id, None)
 
-    @staticmethod
-    def wait(futures, timeout: float):
+    def wait(self, futures, timeout: float):
         from distributed import wait
 
         try:
-            return wait(futures, timeout=timeout, return_when="FIRST_COMPLETED")
+            with self.client.as_current():
+                return wait(futures, timeout=timeout, return_when="FIRST_COMPLETED")
         except TimeoutError:
             return set(), set(futures)
 

@@ -27,6 +27,7 @@ class CampaignOutcome:
     wall_s: float
     executor: str
     records: list[dict] = field(default_factory=list)  # every run's result record
+    total_wall_s: float = 0.0  # over every attempt (resumes) at this campaign
 
 
 def _failed_record(spec: RunSpec, reason: str, stage: str) -> dict:
@@ -56,14 +57,37 @@ class _Campaign:
                 self.packages, executor.description, self.started, len(matrix.runs))
         self.n_ok = self.n_failed = self.n_skipped = 0
         self.records: dict[str, dict] = {}
+        self.attempts = self._previous_attempts()
         self.bar = tqdm(total=len(matrix.runs), unit="run", disable=not progress,
                         desc=f"campaign {matrix.name}", dynamic_ncols=True)
 
+    def _previous_attempts(self) -> list[dict]:
+        import json
+
+        p = self.out / "campaign.json"
+        try:
+            old = json.loads(p.read_text()) if p.is_file() else {}
+        except (OSError, json.JSONDecodeError):
+            old = {}
+        if old.get("matrix", {}).get("fingerprint") != self.m.fingerprint:
+            return []
+        return list(old.get("attempts", []))
+
+    def attempt(self, status: str) -> dict:
+        return {"started_utc": self.started, "wall_s": time.perf_counter() - self.t0,
+                "status": status, "executor": self.ex.description, "git_commit": self.git,
+                "counts": self.counts()}
+
+    def total_wall_s(self) -> float:
+        return sum(a["wall_s"] for a in self.attempts) + time.perf_counter() - self.t0
+
     def write_status(self, status: str) -> None:
-        write_json({"status": status, "campaign_id": self.cid, "started_utc": self.started,
-                    "updated_utc": utc_now(), "wall_s": time.perf_counter() - self.t0,
+        write_json({"status": status, "campaign_id": self.cid,
+                    "started_utc": (self.attempts or [self.attempt(status)])[0]["started_utc"],
+                    "updated_utc": utc_now(), "wall_s": self.total_wall_s(),
                     "executor": self.ex.description, "git_commit": self.git,
                     "packages": self.packages, "counts": self.counts(),
+                    "attempts": self.attempts + [self.attempt(status)],
                     "matrix": self.m.to_dict(), "runs": sorted(r.run_id for r in self.m.runs)},
                    self.out / "campaign.json")
 
@@ -105,12 +129,13 @@ class _Campaign:
         self.bar.close()
         wall = time.perf_counter() - self.t0
         if self.h is not None:
-            self.h.finish_campaign(self.cid, status, utc_now(), wall, self.n_ok,
+            self.h.finish_campaign(self.cid, status, utc_now(), self.total_wall_s(), self.n_ok,
                                    self.n_failed, self.n_skipped)
         self.write_status(status)
         recs = [self.records[k] for k in sorted(self.records)]
         return CampaignOutcome(self.out, self.cid, status, len(self.m.runs), self.n_ok,
-                               self.n_failed, self.n_skipped, wall, self.ex.description, recs)
+                               self.n_failed, self.n_skipped, wall, self.ex.description, recs,
+                               self.total_wall_s())
 
 
 def run_campaign(matrix: Matrix, out_dir: str | Path, history=None, scheduler: str | None = None,

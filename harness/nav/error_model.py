@@ -75,11 +75,12 @@ class StateLayout:
         return m
 
 
-def layout(scheme: str, scale_factors: bool) -> StateLayout:
+def layout(scheme: str, scale_factors: bool, gnss_gm: bool = True) -> StateLayout:
     n = 21 if scale_factors else 15
     gm = clk = -1
     if scheme == "loose":
-        gm, n = n, n + 3
+        if gnss_gm:
+            gm, n = n, n + 3
     elif scheme == "tight":
         clk, n = n, n + 2
     else:

@@ -151,7 +151,9 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     """The forward filter pass from ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty,
     heading_known)."""
     spec, cfg = sensors.imu_spec, sensors.gnss_config
-    lay = layout(scheme, opts.scale_factors)
+    modelled_fixes = cfg.fix_source == "model"
+    lay = layout(scheme, opts.scale_factors,
+                 modelled_fixes and (cfg.corr_sigma_pos_h_m > 0 or cfg.corr_sigma_pos_v_m > 0))
     k0, C0, v0, r0, unc, heading_known = start
     lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
     P0 = _p0(lay, frames.C_en(lat0, lon0), unc, spec, cfg)
@@ -170,8 +172,13 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(fx), axis=1)
     tv_all = fixes.index.to_numpy(dtype=float)
     raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
-    sig_white = (cfg.sigma_pos_h_m, cfg.sigma_pos_h_m, cfg.sigma_pos_v_m,
-                 cfg.sigma_vel_h_m_s, cfg.sigma_vel_h_m_s, cfg.sigma_vel_v_m_s)
+    if modelled_fixes:  # white part only: the correlated part is a filter state
+        sig_fix = np.broadcast_to(np.array([cfg.sigma_pos_h_m, cfg.sigma_pos_h_m, cfg.sigma_pos_v_m,
+                                            cfg.sigma_vel_h_m_s, cfg.sigma_vel_h_m_s,
+                                            cfg.sigma_vel_v_m_s]), fx.shape)
+    else:  # least-squares fixes: the receiver's reported accuracy
+        sig_fix = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+                         "sigma_vd_m_s"]].to_numpy(dtype=float)
     kf = KalmanFilter(dim_x=lay.n, dim_z=1)
     kf.x = np.zeros((lay.n, 1))
     kf.P = P0.copy()
@@ -213,7 +220,7 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
                                            tv >= align_end, counts, tv)
             C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
         if scheme == "loose" and fix_ok[row]:
-            mzs.append(meas.loose(lay, C, v, r, w, lever, fx[row], sig_white))
+            mzs.append(meas.loose(lay, C, v, r, w, lever, fx[row], sig_fix[row]))
         elif scheme == "tight" and tv in raw:
             sats = raw[tv]
             if counts["clock_initialised_s"] is None:
@@ -223,7 +230,7 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
                 kf.P[lay.clock + 1, :] = kf.P[:, lay.clock + 1] = 0.0
                 kf.P[lay.clock, lay.clock], kf.P[lay.clock + 1, lay.clock + 1] = 30.0**2, 2.0**2
                 counts["clock_initialised_s"] = tv
-            mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler))
+            mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler, cfg.multipath))
         any_meas = bool(mzs)
         accepted_any = False
         if mzs:

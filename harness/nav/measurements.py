@@ -83,7 +83,7 @@ def zupt(lay: StateLayout, C, v, r, sigma_m_s: float) -> Measurement:
 
 
 def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
-          use_doppler: bool = True) -> Measurement:
+          use_doppler: bool = True, multipath: bool = True) -> Measurement:
     """Pseudoranges (and range rates) of the satellites tracked at one epoch. ``sats``
     holds arrays (S,) / (S, 3) from gnss_raw: pos, vel, pr, rr, sat_clock, sat_clock_drift,
     iono, tropo, sigma_pr, sigma_rr, elevation, prn."""
@@ -105,7 +105,8 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
     H[:s, 6:9] = u @ frames.skew(cl)
     H[:s, lay.clock] = -1.0
     dz = [pr_hat - sats["pr"]]
-    R = [sats["sigma_pr"] ** 2 + airborne_multipath_sigma_m(sats["elevation"]) ** 2]
+    R = [np.maximum(sats["sigma_pr"], 1e-3) ** 2
+         + (airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2 if multipath else 0.0)]
     kind, chan = ["pr"] * s, [f"G{int(p):02d}" for p in sats["prn"]]
     if use_doppler:
         H[s:, 3:6] = -u
@@ -113,7 +114,7 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
         H[s:, 12:15] = u @ C @ frames.skew(lever_b)
         H[s:, lay.clock + 1] = -1.0
         dz.append(rr_hat - sats["rr"])
-        R.append(sats["sigma_rr"] ** 2)
+        R.append(np.maximum(sats["sigma_rr"], 1e-4) ** 2)
         kind += ["rr"] * s
         chan = chan * 2
     return Measurement(np.concatenate(dz), H, np.concatenate(R), kind, chan)

@@ -122,6 +122,11 @@ def tracked_mask(cfg: GnssConfig, geo, ant: AntennaState, cn0: np.ndarray) -> np
     ok = (geo.elevation_rad >= cfg.elevation_mask_rad) & (el_body >= cfg.antenna_mask_rad)
     ok &= cn0 >= cfg.cn0_track_db_hz
     ok &= ~in_windows(ant.t_s, cfg.outages)[:, None]
+    for start, dur, n_sats in cfg.partial:  # keep the n highest tracked satellites
+        rows = np.flatnonzero((ant.t_s >= start) & (ant.t_s < start + dur))
+        el = np.where(ok[rows], geo.elevation_rad[rows], -np.inf)
+        rank = np.argsort(-el, axis=1).argsort(axis=1)
+        ok[rows] &= rank < int(n_sats)
     return ok
 
 
@@ -137,26 +142,38 @@ def _fix_errors(cfg: GnssConfig, n: int, dt: float, rng) -> tuple[np.ndarray, np
     return xi[0] * white + gm, vel
 
 
-def _fixes(cfg, ant, geo, used, clk, rng, dt) -> pd.DataFrame:
+def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
     n = len(ant.t_s)
-    dpos, dvel = _fix_errors(cfg, n, dt, rng)
-    r_n, r_e = earth.radii(ant.lat)
-    lat = ant.lat + dpos[:, 0] / (r_n + ant.alt)
-    lon = ant.lon + dpos[:, 1] / ((r_e + ant.alt) * np.cos(ant.lat))
-    alt = ant.alt - dpos[:, 2]
-    v_n = frames.ecef_to_ned_vel(ant.lat, ant.lon, ant.v_e) + dvel
+    dpos, dvel = _fix_errors(cfg, n, dt, rng)  # drawn in both modes: streams stay aligned
     num = used.sum(axis=1)
     has_fix = num >= 4
+    if cfg.fix_source == "lsq":
+        from harness.sensors.pvt import least_squares_fixes
+
+        sol = least_squares_fixes(raw_full, used, ant.r_e, ant.v_e, cfg.multipath)
+        has_fix &= sol.ok
+        lat, lon, alt = sol.lat, sol.lon, sol.alt
+        v_n = sol.v_n
+        sig = {"sigma_n_m": sol.sigma_ned[:, 0], "sigma_e_m": sol.sigma_ned[:, 1],
+               "sigma_d_m": sol.sigma_ned[:, 2], "sigma_vn_m_s": sol.sigma_v_ned[:, 0],
+               "sigma_ve_m_s": sol.sigma_v_ned[:, 1], "sigma_vd_m_s": sol.sigma_v_ned[:, 2]}
+    else:
+        r_n, r_e = earth.radii(ant.lat)
+        lat = ant.lat + dpos[:, 0] / (r_n + ant.alt)
+        lon = ant.lon + dpos[:, 1] / ((r_e + ant.alt) * np.cos(ant.lat))
+        alt = ant.alt - dpos[:, 2]
+        v_n = frames.ecef_to_ned_vel(ant.lat, ant.lon, ant.v_e) + dvel
+        s_h = np.hypot(cfg.sigma_pos_h_m, cfg.corr_sigma_pos_h_m)
+        s_v = np.hypot(cfg.sigma_pos_v_m, cfg.corr_sigma_pos_v_m)
+        sig = {"sigma_n_m": s_h, "sigma_e_m": s_h, "sigma_d_m": s_v,
+               "sigma_vn_m_s": cfg.sigma_vel_h_m_s, "sigma_ve_m_s": cfg.sigma_vel_h_m_s,
+               "sigma_vd_m_s": cfg.sigma_vel_v_m_s}
     d = constellation.dop(geo.los_n, used)
     week, tow = gps_time(cfg, ant.t_s)
-    s_h = np.hypot(cfg.sigma_pos_h_m, cfg.corr_sigma_pos_h_m)
-    s_v = np.hypot(cfg.sigma_pos_v_m, cfg.corr_sigma_pos_v_m)
     cols = {"t_deliver_s": ant.t_s + cfg.latency_s, "gps_week": week, "gps_tow_s": tow,
             "lat_rad": lat, "lon_rad": lon, "alt_m": alt,
             "vn_m_s": v_n[:, 0], "ve_m_s": v_n[:, 1], "vd_m_s": v_n[:, 2],
-            "sigma_n_m": s_h, "sigma_e_m": s_h, "sigma_d_m": s_v,
-            "sigma_vn_m_s": cfg.sigma_vel_h_m_s, "sigma_ve_m_s": cfg.sigma_vel_h_m_s,
-            "sigma_vd_m_s": cfg.sigma_vel_v_m_s,
+            **sig,
             "fix_type": np.where(has_fix, FIX_3D, FIX_NONE), "num_sats": num,
             "hdop": d["hdop"], "vdop": d["vdop"], "pdop": d["pdop"],
             "clock_bias_m": clk[0], "clock_drift_m_s": clk[1]}
@@ -211,8 +228,8 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
         "range_rate_geom_m_s": geo.range_rate_m_s, "clock_bias_m": b, "clock_drift_m_s": d,
         "ant_x_m": ant.r_e[:, 0:1], "ant_y_m": ant.r_e[:, 1:2], "ant_z_m": ant.r_e[:, 2:3],
     }
-    return pd.DataFrame({k: np.broadcast_to(v, shape)[used] for k, v in cols.items()})[
-        list(GNSS_RAW_COLS)]
+    full = {k: np.broadcast_to(v, shape) for k, v in cols.items()}
+    return pd.DataFrame({k: v[used] for k, v in full.items()})[list(GNSS_RAW_COLS)], full
 
 
 def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
@@ -234,6 +251,6 @@ def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
     clk = clock.simulate_clock(clock.oscillator(cfg.oscillator), dt, len(rows), streams["clock"])
     cn0 = _cn0(cfg, geo, ant.t_s, streams["cn0"])
     used = tracked_mask(cfg, geo, ant, cn0)
-    fixes = _fixes(cfg, ant, geo, used, clk, streams["fix"], dt)
-    raw = _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt)
+    raw, raw_full = _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt)
+    fixes = _fixes(cfg, ant, geo, used, clk, streams["fix"], dt, raw_full)
     return fixes, raw

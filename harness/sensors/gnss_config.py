@@ -51,6 +51,13 @@ class GnssConfig:
     cn0_track_db_hz: float = 28.0
     outages: tuple[tuple[float, float], ...] = ()
     jamming: tuple[tuple[float, float, float], ...] = ()
+    #: partial visibility windows (start_s, duration_s, n_sats): only the n_sats highest
+    #: satellites are tracked (urban canyon / terrain masking / interference on most PRNs)
+    partial: tuple[tuple[float, float, float], ...] = ()
+    #: how fixes are made: "lsq" = the receiver's weighted least-squares solution from its
+    #: own pseudoranges and range rates (errors follow geometry, multipath and noise);
+    #: "model" = truth plus white + Gauss-Markov noise with the sigma_pos / corr_* values
+    fix_source: str = "lsq"
     start_gps_week: int = 2300
     start_tow_s: float = 345600.0
     almanac_path: str = ""
@@ -72,12 +79,17 @@ class GnssConfig:
         clock.oscillator(self.oscillator)
         object.__setattr__(self, "outages", tuple(_window(w, 2, "outages") for w in self.outages))
         object.__setattr__(self, "jamming", tuple(_window(w, 3, "jamming") for w in self.jamming))
+        object.__setattr__(self, "partial", tuple(_window(w, 3, "partial") for w in self.partial))
+        if self.fix_source not in ("lsq", "model"):
+            raise ValueError(f"GnssConfig.fix_source = {self.fix_source!r}: expected 'lsq' "
+                             "(least squares from the raw observables) or 'model'")
 
 
 def _window(w, n: int, name: str) -> tuple[float, ...]:
     vals = tuple(float(x) for x in w)
     if len(vals) != n or vals[1] <= 0.0 or vals[0] < 0.0 or (n == 3 and vals[2] < 0.0):
-        what = "(start_s, duration_s)" if n == 2 else "(start_s, duration_s, cn0_drop_db)"
+        what = ("(start_s, duration_s)" if n == 2 else "(start_s, duration_s, n_sats)"
+                if name == "partial" else "(start_s, duration_s, cn0_drop_db)")
         raise ValueError(f"GnssConfig.{name}: {w!r} must be {what} with start >= 0, "
                          f"duration > 0")
     return vals
@@ -105,6 +117,15 @@ def parse_outage(text: str) -> tuple[float, float]:
 def parse_jamming(text: str) -> tuple[float, float, float]:
     """'300:60:25' -> (300.0, 60.0, 25.0): C/N0 lowered by 25 dB from 300 s for 60 s."""
     return _parse_numbers(text, 3, "GNSS jamming window")
+
+
+def parse_partial(text: str) -> tuple[float, float, float]:
+    """'300:60:3' -> (300.0, 60.0, 3.0): only the 3 highest satellites from 300 s for 60 s."""
+    vals = _parse_numbers(text, 3, "GNSS partial-visibility window")
+    if vals[2] != int(vals[2]) or vals[2] < 0:
+        raise ValueError(f"GNSS partial-visibility window {text!r}: the satellite count must "
+                         "be a whole number >= 0, e.g. 300:60:3")
+    return vals
 
 
 def in_windows(t: np.ndarray, windows) -> np.ndarray:
@@ -160,4 +181,5 @@ def gnss_config_to_table(cfg: GnssConfig) -> dict:
     d = asdict(cfg)
     d["outages"] = [list(w) for w in cfg.outages]
     d["jamming"] = [list(w) for w in cfg.jamming]
+    d["partial"] = [list(w) for w in cfg.partial]
     return d

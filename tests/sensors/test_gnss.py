@@ -35,7 +35,8 @@ LAT, LON = np.radians(45.0), np.radians(10.0)
 ARM = np.array([1.5, -0.4, -2.0])  # antenna 1.5 m ahead, 2 m above the CG
 
 NOISELESS = GnssConfig(sigma_pos_h_m=0.0, sigma_pos_v_m=0.0, sigma_vel_h_m_s=0.0,
-                       sigma_vel_v_m_s=0.0, corr_sigma_pos_h_m=0.0, corr_sigma_pos_v_m=0.0)
+                       sigma_vel_v_m_s=0.0, corr_sigma_pos_h_m=0.0, corr_sigma_pos_v_m=0.0,
+                       fix_source="model")
 
 
 def assert_std_normal(z: np.ndarray, what: str):
@@ -126,7 +127,8 @@ def test_raw_range_is_independent_geometry(still):
 
 def test_fix_noise_matches_configured_sigmas(still):
     cfg = GnssConfig(rate_hz=5.0, sigma_pos_h_m=1.2, sigma_pos_v_m=2.5, sigma_vel_h_m_s=0.04,
-                     sigma_vel_v_m_s=0.09, corr_sigma_pos_h_m=0.0, corr_sigma_pos_v_m=0.0)
+                     sigma_vel_v_m_s=0.09, corr_sigma_pos_h_m=0.0, corr_sigma_pos_v_m=0.0,
+                     fix_source="model")
     fixes, _ = emulate_gnss(still, cfg, ARM, np.random.default_rng(8))
     ref, _ = emulate_gnss(still, dataclasses.replace(NOISELESS, rate_hz=5.0), ARM,
                           np.random.default_rng(8))

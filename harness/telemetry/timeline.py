@@ -1,0 +1,262 @@
+"""What a stream plays: the run's DataFrames as time-indexed tables, read epoch by epoch.
+
+A :class:`Timeline` holds the navigation solution, the truth, the emulated IMU and GNSS
+fixes and, for filter schemes, the 1-sigma and innovation records, all on the run clock
+``t_s``. :meth:`Timeline.epoch` gives the latest row of each at or before a time (what a
+vehicle would know then); the GNSS fixes are known from their delivery time
+``t_deliver_s`` on. Built from a :class:`harness.pipeline.RunOutputs` or from a finished run
+folder (:func:`load_run_folder`) without recomputing anything.
+"""
+from __future__ import annotations
+
+import json
+import tomllib
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from harness.telemetry.messages import FilterSnapshot
+
+#: an accepted position-type update (GNSS position or pseudorange) this recent counts as
+#: "aided" (absolute-position flags set); beyond it the estimate is coasting.
+AIDING_TIMEOUT_S = 5.0
+EPS_S = 1e-9
+
+NAV_NEEDS = ("lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s", "roll_rad",
+             "pitch_rad", "yaw_rad", "q_nb_w", "q_nb_x", "q_nb_y", "q_nb_z", "w_ib_b_x_rad_s",
+             "w_ib_b_y_rad_s", "w_ib_b_z_rad_s", "gps_week", "gps_tow_s")
+TRUTH_NEEDS = ("lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s", "roll_rad",
+               "pitch_rad", "yaw_rad", "q_nb_w", "q_nb_x", "q_nb_y", "q_nb_z",
+               "w_ib_b_x_rad_s", "w_ib_b_y_rad_s", "w_ib_b_z_rad_s", "f_ib_b_x_m_s2",
+               "f_ib_b_y_m_s2", "f_ib_b_z_m_s2", "cas_m_s", "p_static_pa", "alt_pressure_m",
+               "throttle_cmd_norm")
+IMU_NEEDS = ("w_ib_b_x_rad_s", "w_ib_b_y_rad_s", "w_ib_b_z_rad_s", "f_ib_b_x_m_s2",
+             "f_ib_b_y_m_s2", "f_ib_b_z_m_s2", "gyro_saturated", "accel_saturated")
+GNSS_NEEDS = ("t_deliver_s", "lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s",
+              "sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+              "fix_type", "num_sats", "hdop", "vdop")
+SIGMA_NEEDS = ("sigma_n_m", "sigma_e_m", "sigma_d_m")
+INNOVATION_NEEDS = ("t_update_s", "kind", "channel", "ratio", "accepted")
+
+
+class Row(Mapping):
+    """One row of a :class:`Table` as a read-only mapping of plain Python values; ``t_s``
+    is the row's time."""
+
+    __slots__ = ("_cols", "_i")
+
+    def __init__(self, cols: dict, i: int):
+        self._cols, self._i = cols, i
+
+    def __getitem__(self, key):
+        v = self._cols[key][self._i]
+        return v.item() if isinstance(v, np.generic) else v
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._cols)
+
+    def __len__(self) -> int:
+        return len(self._cols)
+
+
+class Table:
+    """A DataFrame indexed by ``t_s`` as column arrays, for fast 'latest row at t' access."""
+
+    def __init__(self, df: pd.DataFrame, name: str, needs: tuple[str, ...] = ()):
+        missing = [c for c in needs if c not in df.columns]
+        if missing:
+            raise ValueError(f"{name}: missing columns {missing} needed by the telemetry "
+                             f"stream (have {list(df.columns)[:8]}...)")
+        t = np.asarray(df.index, dtype=float)
+        if t.size == 0:
+            raise ValueError(f"{name}: no rows to stream")
+        if t.size > 1 and not np.all(np.diff(t) > 0):
+            raise ValueError(f"{name}: index t_s must be strictly increasing")
+        self.name, self.t = name, t
+        self.cols = {c: df[c].to_numpy() for c in df.columns}
+        self.cols["t_s"] = t
+
+    def __len__(self) -> int:
+        return self.t.size
+
+    def index_at(self, t_s: float) -> int:
+        """Index of the last row at or before ``t_s`` (-1 if none)."""
+        return int(np.searchsorted(self.t, t_s + EPS_S, side="right")) - 1
+
+    def row(self, i: int) -> Row:
+        return Row(self.cols, i)
+
+    def at(self, t_s: float) -> Row | None:
+        i = self.index_at(t_s)
+        return None if i < 0 else Row(self.cols, i)
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """The run's settings, exposed to the ground station as read-only parameters."""
+
+    profile: str
+    aircraft: str
+    imu: str
+    scheme: str
+    seed: int
+    imu_rate_hz: float
+    gnss_rate_hz: float
+    truth_rate_hz: float
+
+
+@dataclass(frozen=True)
+class Epoch:
+    """What the vehicle knows at ``t_s``: the latest row of each record."""
+
+    t_s: float
+    nav: Row
+    truth: Row
+    imu: Row | None
+    fix: Row | None  # latest delivered GNSS fix
+    filter: FilterSnapshot
+    home: Row
+
+
+class _Innovations:
+    """Per measurement update (t_update_s): largest |ratio| per group, any rejection; and
+    the times of accepted position-type updates (for the 'aided' flag)."""
+
+    def __init__(self, df: pd.DataFrame):
+        missing = [c for c in INNOVATION_NEEDS if c not in df.columns]
+        if missing:
+            raise ValueError(f"innovations: missing columns {missing}")
+        kind, chan = df["kind"].astype(str), df["channel"].astype(str)
+        r = df["ratio"].abs().astype(float)
+        groups = {"vel": kind.isin(["vel", "rr", "zupt"]),
+                  "pos_h": ((kind == "pos") & chan.isin(["n", "e"])) | (kind == "pr"),
+                  "pos_v": ((kind == "pos") & (chan == "d")) | (kind == "pr")}
+        key = df["t_update_s"].astype(float)
+        frame = pd.DataFrame({g: r.where(mask, 0.0) for g, mask in groups.items()})
+        frame["rejected"] = ~df["accepted"].astype(bool)
+        agg = frame.groupby(key.to_numpy()).max().sort_index()
+        self.t = agg.index.to_numpy(dtype=float)
+        self.vel, self.pos_h, self.pos_v = (agg[g].to_numpy(float) for g in ("vel", "pos_h",
+                                                                             "pos_v"))
+        self.rejected = agg["rejected"].to_numpy(bool)
+        aiding = (kind.isin(["pos", "pr"]) & df["accepted"].astype(bool)).to_numpy()
+        self.t_aided = np.sort(key.to_numpy()[aiding])
+
+    def snapshot(self, t_s: float, sigma: Row | None) -> FilterSnapshot:
+        i = int(np.searchsorted(self.t, t_s + EPS_S, side="right")) - 1
+        j = int(np.searchsorted(self.t_aided, t_s + EPS_S, side="right")) - 1
+        aided = j >= 0 and t_s - self.t_aided[j] <= AIDING_TIMEOUT_S
+        if i < 0:
+            return FilterSnapshot(sigma=sigma, aided=aided)
+        return FilterSnapshot(sigma=sigma, vel_ratio=float(self.vel[i]),
+                              pos_h_ratio=float(self.pos_h[i]), pos_v_ratio=float(self.pos_v[i]),
+                              rejected=bool(self.rejected[i]), aided=aided)
+
+
+class Timeline:
+    def __init__(self, nav: pd.DataFrame, truth: pd.DataFrame, imu: pd.DataFrame,
+                 gnss: pd.DataFrame, info: RunInfo, sigma: pd.DataFrame | None = None,
+                 innovations: pd.DataFrame | None = None):
+        self.info = info
+        self.nav = Table(nav, "nav", NAV_NEEDS)
+        self.truth = Table(truth, "truth", TRUTH_NEEDS)
+        self.imu = Table(imu, "imu", IMU_NEEDS)
+        missing = [c for c in GNSS_NEEDS if c not in gnss.columns]
+        if missing:
+            raise ValueError(f"gnss: missing columns {missing} needed by the telemetry stream")
+        fixes = gnss.sort_values("t_deliver_s", kind="stable")
+        self.fixes = {c: fixes[c].to_numpy() for c in fixes.columns}
+        self.fixes["t_s"] = np.asarray(fixes.index, dtype=float)
+        self.t_deliver = fixes["t_deliver_s"].to_numpy(dtype=float)
+        self.sigma = Table(sigma, "sigma", SIGMA_NEEDS) if sigma is not None and len(sigma) \
+            else None
+        self._innov = (_Innovations(innovations) if innovations is not None
+                       and len(innovations) else None)
+        self.home = self.nav.row(0)
+
+    @property
+    def t_start(self) -> float:
+        return float(self.nav.t[0])
+
+    @property
+    def t_end(self) -> float:
+        return float(self.nav.t[-1])
+
+    @property
+    def nav_period_s(self) -> float:
+        return float(np.median(np.diff(self.nav.t))) if len(self.nav) > 1 else 0.01
+
+    def fix(self, k: int) -> Row:
+        """The k-th fix in delivery order."""
+        return Row(self.fixes, k)
+
+    def latest_fix(self, t_s: float) -> Row | None:
+        k = int(np.searchsorted(self.t_deliver, t_s + EPS_S, side="right")) - 1
+        return None if k < 0 else Row(self.fixes, k)
+
+    def filter_at(self, t_s: float) -> FilterSnapshot:
+        sig = self.sigma.at(t_s) if self.sigma is not None else None
+        if self._innov is None:
+            return FilterSnapshot(sigma=sig, aided=sig is not None)
+        return self._innov.snapshot(t_s, sig)
+
+    def epoch(self, t_s: float) -> Epoch:
+        nav = self.nav.at(t_s) or self.nav.row(0)
+        truth = self.truth.at(t_s) or self.truth.row(0)
+        return Epoch(t_s, nav, truth, self.imu.at(t_s), self.latest_fix(t_s),
+                     self.filter_at(t_s), self.home)
+
+
+# ------------------------------------------------------------------------------ builders
+def timeline_from_run(truth: pd.DataFrame, run, info: RunInfo) -> Timeline:
+    """From :func:`harness.pipeline.run_navigation`'s RunOutputs."""
+    res = run.result
+    return Timeline(res.nav, truth, run.sensors.imu, run.sensors.gnss, info,
+                    sigma=res.sigma, innovations=res.innovations)
+
+
+RUN_FILES = ("truth.parquet", "imu.parquet", "gnss.parquet", "nav.parquet", "config.toml")
+
+
+def load_run_folder(path: str | Path) -> Timeline:
+    """A finished run folder (``harness fly PROFILE --scheme ... --out DIR``) as a Timeline.
+    Needs truth/imu/gnss/nav.parquet and config.toml; sigma/innovations.parquet and
+    metrics.json are used when present."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise ValueError(f"--from {folder}: not a folder (expected a run folder written by "
+                         f"`harness fly PROFILE --scheme free --imu CLASS --out DIR`)")
+    missing = [f for f in RUN_FILES if not (folder / f).is_file()]
+    if missing:
+        raise ValueError(f"--from {folder}: missing {', '.join(missing)} (a run folder from "
+                         f"`harness fly PROFILE --scheme ... --out DIR` has them all)")
+    try:
+        with open(folder / "config.toml", "rb") as fh:
+            cfg = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{folder / 'config.toml'}: not valid TOML: {exc}") from exc
+    metrics = {}
+    if (folder / "metrics.json").is_file():
+        metrics = json.loads((folder / "metrics.json").read_text())
+    sensors = cfg.get("sensors", {})
+    info = RunInfo(
+        profile=str(cfg.get("profile", {}).get("name", metrics.get("profile", "?"))),
+        aircraft=str(cfg.get("aircraft", {}).get("name", metrics.get("aircraft", "?"))),
+        imu=str(metrics.get("imu", sensors.get("imu_spec", {}).get("name", "?"))),
+        scheme=str(metrics.get("scheme", cfg.get("scheme", "free"))),
+        seed=int(metrics.get("seed", cfg.get("seed", 0))),
+        imu_rate_hz=float(sensors.get("imu_rate_hz", 0.0)),
+        gnss_rate_hz=float(sensors.get("gnss", {}).get("rate_hz", 0.0)),
+        truth_rate_hz=float(cfg.get("truth_rate_hz", 0.0)))
+
+    def opt(name):
+        p = folder / name
+        return pd.read_parquet(p) if p.is_file() else None
+    return Timeline(pd.read_parquet(folder / "nav.parquet"),
+                    pd.read_parquet(folder / "truth.parquet"),
+                    pd.read_parquet(folder / "imu.parquet"),
+                    pd.read_parquet(folder / "gnss.parquet"), info,
+                    sigma=opt("sigma.parquet"), innovations=opt("innovations.parquet"))

@@ -1,0 +1,88 @@
+"""The .tlog writer: each record is an 8-byte big-endian count of microseconds since the Unix
+epoch followed by one raw MAVLink frame (the format of MAVProxy, Mission Planner and
+pymavlink's ``mavlogdump.py``).
+
+A tlog is appended live, so it is written in place rather than through
+:mod:`harness.io`'s write-and-rename: each record goes out in a single write to a buffered
+file, the buffer is flushed and fsync'ed at least every second of wall time and on close.
+A crash can therefore lose at most the last second and leave a truncated final record, which
+pymavlink's readers skip (tested).
+"""
+from __future__ import annotations
+
+import os
+import struct
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+_STAMP = struct.Struct(">Q")
+
+
+class TlogWriter:
+    def __init__(self, path: str | Path, flush_interval_s: float = 1.0,
+                 clock: Callable[[], float] = time.monotonic):
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ValueError(f"--tlog {self.path}: is a folder; give a file name")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "wb", buffering=64 * 1024)
+        except OSError as exc:
+            raise ValueError(f"--tlog {self.path}: cannot open for writing ({exc})") from exc
+        self.flush_interval_s, self.clock = flush_interval_s, clock
+        self._last_flush = clock()
+        self._last_usec = 0
+        self.count = 0
+        self.bytes = 0
+
+    def write(self, unix_usec: int, frame: bytes) -> None:
+        """Append one frame; timestamps never go backwards."""
+        usec = max(int(unix_usec), self._last_usec)
+        self._last_usec = usec
+        rec = _STAMP.pack(usec) + frame
+        self._fh.write(rec)
+        self.count += 1
+        self.bytes += len(rec)
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        if self.clock() - self._last_flush >= self.flush_interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._fh.closed:
+            return
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self._last_flush = self.clock()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.flush()
+            self._fh.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_tlog(path: str | Path) -> list:
+    """Every message of a tlog via pymavlink (``mavutil.mavlink_connection``), in order;
+    each message's ``_timestamp`` is its record time in seconds since the Unix epoch."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    try:
+        while True:
+            m = conn.recv_msg()
+            if m is None:
+                break
+            if m.get_type() != "BAD_DATA":
+                out.append(m)
+    finally:
+        conn.close()
+    return out
