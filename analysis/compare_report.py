@@ -11,6 +11,34 @@ from analysis.plots import plt
 
 _COLS = (("h_err_at_100s_m", "h err @100 s [m]"), ("h_err_at_300s_m", "h err @300 s [m]"),
          ("h_err_at_600s_m", "h err @600 s [m]"), ("time_to_100m_s", "time to 100 m [s]"))
+_FILTER_COLS = (("rms_h_m", "filter RMS h [m]"), ("smoothed_rms_h_m", "smoothed RMS h [m]"),
+                ("rms_v_m", "filter RMS v [m]"), ("rms_yaw_deg", "RMS yaw [deg]"),
+                ("nees_norm", "NEES / 9"), ("frac_in_95", "NEES in 95 %"),
+                ("gnss_rejected", "GNSS rejected"))
+
+
+def _cols(scheme: str):
+    return _COLS if scheme == "free" else _FILTER_COLS
+
+
+def outage_rows(summary: dict, meta: dict) -> list[tuple[str, str, list[str]]]:
+    """(scheme, class, [max drift per outage]) for the outage table."""
+    out = []
+    for scheme, rows in summary.items():
+        for imu, row in _ordered(rows, meta):
+            if row.get("outages"):
+                out.append((scheme, imu, [_fmt(o["max_h_drift_m"]) for o in row["outages"]]))
+    return out
+
+
+def _outage_heads(summary: dict) -> list[str]:
+    for rows in summary.values():
+        for row in rows.values():
+            if row.get("outages"):
+                return [f"{o['duration_s']:.0f} s from {o['start_s']:.0f} s"
+                        + (f" ({o['n_sats']} satellites)" if o.get("kind") == "partial"
+                           else " (no GNSS)") for o in row["outages"]]
+    return []
 
 
 def _ordered(rows: dict, meta: dict):
@@ -21,7 +49,7 @@ def _ordered(rows: dict, meta: dict):
 
 def _fmt(stat: dict) -> str:
     if stat["mean"] is None:
-        return "never"
+        return "never" if stat.get("n", 0) == 0 else "-"
     return f"{stat['mean']:.3g} ± {stat['std']:.2g}"
 
 
@@ -47,17 +75,28 @@ def growth_figure(results: list[dict], title: str):
 
 def markdown(summary: dict, meta: dict, failed: list[dict]) -> str:
     lines = [f"# IMU class comparison: {meta['profile']} on {meta['aircraft']}", "",
-             f"{meta['runs']} seed(s) per class; mean ± standard deviation over seeds.", ""]
+             f"{meta['runs']} seed(s) per class; mean ± standard deviation over seeds. "
+             "Free-inertial runs start from the true state; filter runs from the truth plus "
+             "initial errors drawn from the filter's initial sigmas.", ""]
     for scheme, rows in summary.items():
+        cols = _cols(scheme)
         lines += [f"## scheme: {scheme}", "",
-                  "| class | " + " | ".join(h for _, h in _COLS) + " |",
-                  "|---|" + "---|" * len(_COLS)]
+                  "| class | " + " | ".join(h for _, h in cols) + " |",
+                  "|---|" + "---|" * len(cols)]
         for imu, row in _ordered(rows, meta):
-            lines.append(f"| {imu} | " + " | ".join(_fmt(row[k]) for k, _ in _COLS) + " |")
+            lines.append(f"| {imu} | " + " | ".join(_fmt(row[k]) for k, _ in cols) + " |")
+        lines.append("")
+    heads = _outage_heads(summary)
+    if heads:
+        lines += ["## GNSS outages and partial visibility: maximum horizontal drift inside each window [m]", "",
+                  "| scheme | class | " + " | ".join(heads) + " |",
+                  "|---|---|" + "---|" * len(heads)]
+        for scheme, imu, vals in outage_rows(summary, meta):
+            lines.append(f"| {scheme} | {imu} | " + " | ".join(vals) + " |")
         lines.append("")
     if failed:
-        lines += ["## failed runs", ""] + [f"- {f['imu']} seed {f['seed']}: {f['reason']}"
-                                           for f in failed]
+        lines += ["## failed runs", ""] + [
+            f"- {f['imu']} / {f['scheme']} seed {f['seed']}: {f['reason']}" for f in failed]
     return "\n".join(lines) + "\n"
 
 
@@ -74,16 +113,27 @@ def html_page(summary: dict, meta: dict, failed: list[dict], fig) -> str:
              f"<h1>IMU class comparison: {e(meta['profile'])} on {e(meta['aircraft'])}</h1>",
              f"<p>{int(meta['runs'])} seed(s) per class; mean ± standard deviation.</p>"]
     for scheme, rows in summary.items():
+        cols = _cols(scheme)
         parts.append(f"<h2>scheme: {e(scheme)}</h2><table><tr><th>class</th>"
-                     + "".join(f"<th>{e(h)}</th>" for _, h in _COLS) + "</tr>")
+                     + "".join(f"<th>{e(h)}</th>" for _, h in cols) + "</tr>")
         for imu, row in _ordered(rows, meta):
             parts.append(f"<tr><td>{e(imu)}</td>"
-                         + "".join(f"<td>{e(_fmt(row[k]))}</td>" for k, _ in _COLS) + "</tr>")
+                         + "".join(f"<td>{e(_fmt(row[k]))}</td>" for k, _ in cols) + "</tr>")
+        parts.append("</table>")
+    heads = _outage_heads(summary)
+    if heads:
+        parts.append("<h2>GNSS outages and partial visibility: maximum horizontal drift inside each window [m]</h2>"
+                     "<table><tr><th>scheme</th><th>class</th>"
+                     + "".join(f"<th>{e(h)}</th>" for h in heads) + "</tr>")
+        for scheme, imu, vals in outage_rows(summary, meta):
+            parts.append(f"<tr><td>{e(scheme)}</td><td>{e(imu)}</td>"
+                         + "".join(f"<td>{e(v)}</td>" for v in vals) + "</tr>")
         parts.append("</table>")
     parts.append(f"<h2>Error growth</h2><img alt='error growth' src='data:image/png;base64,{img}'>")
     if failed:
         parts.append("<h2>Failed runs</h2><ul>" + "".join(
-            f"<li>{e(f['imu'])} seed {int(f['seed'])}: {e(f['reason'])}</li>" for f in failed)
+            f"<li>{e(f['imu'])} / {e(f['scheme'])} seed {int(f['seed'])}: {e(f['reason'])}</li>"
+            for f in failed)
             + "</ul>")
     parts.append("</body></html>")
     return "\n".join(parts)

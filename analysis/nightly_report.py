@@ -89,10 +89,14 @@ def _title(metric: str) -> str:
 
 def _tables(groups: dict) -> list[tuple[str, list[dict]]]:
     """One table per (profile, aircraft, outage scenario), rows (scheme, class) in order."""
+    from harness.sensors.presets import CLASS_NAMES
+
+    rank = {n: i for i, n in enumerate(CLASS_NAMES)}
     out: dict[str, list[dict]] = {}
     for g in groups.values():
         out.setdefault(f"{g['profile']} on {g['aircraft']}, outages: {g['outage']}", []).append(g)
-    return list(out.items())
+    return [(k, sorted(v, key=lambda g: (g["scheme"], rank.get(g["imu"], 99), g["imu"])))
+            for k, v in out.items()]
 
 
 # ------------------------------------------------------------------------- figures
@@ -443,15 +447,19 @@ def _trends_html(trends: dict) -> list[str]:
     for m, rows in trends.items():
         if not rows:
             continue
-        out.append(f"<h2>Trend: {e(_title(m))} <code>{e(m)}</code></h2><table><tr><th>group"
-                   "</th><th>nights</th><th>trend</th><th>previous</th><th>latest</th></tr>")
+        out.append(f"<details><summary><b>Trend: {e(_title(m))}</b> <code>{e(m)}</code> "
+                   f"({len({r['campaign_id'] for r in rows})} night(s))</summary>"
+                   "<table><tr><th>group</th><th>nights</th><th>trend</th><th>previous</th>"
+                   "<th>latest</th></tr>")
         for g, vals in _trend_rows(rows):
             have = [v for v in vals if v is not None]
             prev = _num(have[-2]) if len(have) > 1 else ""
             out.append(f"<tr><td>{e(g)}</td><td>{len(have)}</td><td class='l'>"
                        f"{e(sparkline(vals))}</td><td>{prev}</td>"
                        f"<td>{_num(have[-1]) if have else ''}</td></tr>")
-        out.append("</table>")
+        out.append("</table></details>")
+    if out:
+        out.insert(0, "<h2>Trends over the last nights</h2>")
     return out
 
 

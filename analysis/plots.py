@@ -87,3 +87,33 @@ def track_figure(truth: pd.DataFrame, nav: pd.DataFrame, title: str):
     ax.legend()
     ax.set_title(title)
     return fig
+
+
+def filter_figure(err: pd.DataFrame, sigma: pd.DataFrame, err_s: pd.DataFrame | None, title: str):
+    """Filter errors per axis with the filter's own +-3 sigma envelope (consistency at a
+    glance), and the smoothed errors: position NED, velocity NED, attitude (NED small angles)."""
+    names = (("north", "east", "down"), ("v north", "v east", "v down"),
+             ("tilt about north", "tilt about east", "heading (about down)"))
+    rows = ((("north_m", "sigma_n_m"), ("east_m", "sigma_e_m"), ("down_m", "sigma_d_m")),
+            (("vn_m_s", "sigma_vn_m_s"), ("ve_m_s", "sigma_ve_m_s"), ("vd_m_s", "sigma_vd_m_s")),
+            (("psi_n_rad", "sigma_psi_n_rad"), ("psi_e_rad", "sigma_psi_e_rad"),
+             ("psi_d_rad", "sigma_psi_d_rad")))
+    units = ("m", "m/s", "deg")
+    fig, axs = plt.subplots(3, 3, figsize=(14, 9), sharex=True, constrained_layout=True)
+    ts = sigma.index.to_numpy()
+    for i, row in enumerate(rows):
+        for j, (ec, sc) in enumerate(row):
+            ax = axs[i, j]
+            k = 180.0 / np.pi if i == 2 else 1.0
+            ax.plot(err.index, err[ec] * k, lw=0.8, label="filter")
+            if err_s is not None:
+                ax.plot(err_s.index, err_s[ec] * k, lw=0.8, label="smoothed")
+            ax.fill_between(ts, -3 * sigma[sc] * k, 3 * sigma[sc] * k, color="0.5", alpha=0.25,
+                            label="±3σ (filter)")
+            ax.set_title(f"{names[i][j]} error [{units[i]}]", fontsize=9)
+            ax.grid(alpha=0.3)
+    axs[0, 0].legend(fontsize=8, loc="upper right")
+    for ax in axs[2]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle(title)
+    return fig

@@ -85,23 +85,29 @@ def h_error_at(err: pd.DataFrame, times_s) -> dict[str, float | None]:
 
 
 
-def outage_drift(err: pd.DataFrame, outages) -> list[dict]:
-    """Per GNSS outage (start_s, duration_s): the largest horizontal error inside it and the
-    growth from its start (drift)."""
+def outage_drift(err: pd.DataFrame, outages, kind: str = "outage") -> list[dict]:
+    """Per GNSS outage (start_s, duration_s[, n_sats]): the largest horizontal error inside
+    it and the largest change from its start (drift)."""
     out = []
     t = err.index.to_numpy()
     h = err.h_m.to_numpy()
-    for start, dur in outages:
+    for start, dur, *rest in outages:
         inside = (t >= start) & (t <= start + dur)
+        rec = {"kind": kind, "start_s": float(start), "duration_s": float(dur)}
+        if rest:
+            rec["n_sats"] = int(rest[0])
         if not inside.any():
-            out.append({"start_s": float(start), "duration_s": float(dur), "max_h_m": None,
-                        "max_h_drift_m": None, "end_h_m": None})
+            out.append({**rec, "max_h_m": None, "max_h_drift_m": None, "end_h_m": None})
             continue
         hh = h[inside]
-        out.append({"start_s": float(start), "duration_s": float(dur),
-                    "max_h_m": float(hh.max()), "max_h_drift_m": float(np.max(np.abs(hh - hh[0]))),
-                    "end_h_m": float(hh[-1])})
+        out.append({**rec, "max_h_m": float(hh.max()),
+                    "max_h_drift_m": float(np.max(np.abs(hh - hh[0]))), "end_h_m": float(hh[-1])})
     return out
+
+
+def _windows(err, cfg) -> list[dict]:
+    return (outage_drift(err, getattr(cfg, "outages", ()))
+            + outage_drift(err, getattr(cfg, "partial", ()), "partial"))
 
 
 def run_metrics(result, err: pd.DataFrame, err_smoothed: pd.DataFrame | None, truth, sensors,
@@ -110,12 +116,11 @@ def run_metrics(result, err: pd.DataFrame, err_smoothed: pd.DataFrame | None, tr
     the smoothed solution's metrics, consistency against the filter's covariance and the
     GNSS bookkeeping (rejections, divergence), plus the outage drift table."""
     m = metrics(err, **info)
-    outages = list(getattr(sensors.gnss_config, "outages", ()))
-    m["outages"] = outage_drift(err, outages)
+    m["outages"] = _windows(err, sensors.gnss_config)
     if err_smoothed is not None:
         sm = metrics(err_smoothed)
         m["smoothed"] = {k: sm[k] for k in ("position", "velocity", "attitude")}
-        m["smoothed"]["outages"] = outage_drift(err_smoothed, outages)
+        m["smoothed"]["outages"] = _windows(err_smoothed, sensors.gnss_config)
     if result.covariance is not None:
         from analysis.consistency import consistency
 

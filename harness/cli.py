@@ -34,14 +34,14 @@ def cmd_fly(args) -> int:
     from harness.io import write_figure, write_json, write_parquet, write_toml
 
     if not (args.truth_only or args.sensors_only or args.scheme):
-        print("harness fly: choose --truth-only, --sensors-only or --scheme free",
+        print("harness fly: choose --truth-only, --sensors-only or --scheme free|loose|tight",
               file=sys.stderr)
         return 2
-    if args.scheme and args.scheme != "free":
-        print(f"harness fly: scheme {args.scheme!r} is not available yet (free only; loose and "
-              "tight arrive with the fusion issue)", file=sys.stderr)
-        return 2
     if args.scheme:
+        from harness.nav.schemes import check_scheme
+
+        check_scheme(args.scheme)
+        _filter_options(args)  # fail on bad filter options before flying
         args.sensors_only = True
     profile = load_profile(args.profile)
     aircraft = load_aircraft(args.aircraft or profile.aircraft)
@@ -95,13 +95,19 @@ def _gnss_config(profile, args):
     """The profile's [gnss] table with the command line's outages/jamming/rate on top."""
     from dataclasses import replace
 
-    from harness.sensors.gnss_config import gnss_config_from_table, parse_jamming, parse_outage
+    from harness.sensors.gnss_config import (
+        gnss_config_from_table,
+        parse_jamming,
+        parse_outage,
+        parse_partial,
+    )
 
     cfg = gnss_config_from_table(profile.gnss, f"{profile.path} [gnss]")
     outages = cfg.outages + tuple(parse_outage(x) for x in args.gnss_outage)
     jamming = cfg.jamming + tuple(parse_jamming(x) for x in args.gnss_jamming)
-    kw = {"outages": outages, "jamming": jamming}
-    if args.gnss_rate_hz:
+    partial = cfg.partial + tuple(parse_partial(x) for x in getattr(args, "gnss_partial", []))
+    kw = {"outages": outages, "jamming": jamming, "partial": partial}
+    if getattr(args, "gnss_rate_hz", None):
         kw["rate_hz"] = args.gnss_rate_hz
     return replace(cfg, **kw)
 
@@ -146,26 +152,47 @@ def _init_errors(args):
                          att_rad=three(args.init_att_error_deg, math.pi / 180, "init-att-error-deg"))
 
 
-def _run_scheme(truth, sensors, aircraft, args, out, seed, profile) -> None:
-    from analysis.plots import error_figure, track_figure
-    from analysis.scoring import metrics, nav_errors
-    from harness.io import write_figure, write_json, write_parquet
-    from harness.nav.free import run_free
+def _filter_options(args):
+    """FilterOptions from the command line (filter schemes only)."""
+    from harness.nav.filter import FilterOptions
 
-    nav = run_free(truth, sensors.imu, aircraft.imu_lever_arm_b_m, _init_errors(args),
-                   gravity=args.gravity, init=args.init, fixes=sensors.gnss,
-                   antenna_b_m=aircraft.gnss_antenna_b_m)
-    err = nav_errors(nav, truth)
-    m = metrics(err, imu=args.imu, scheme="free", seed=seed, profile=profile.name,
-                aircraft=aircraft.name, init=args.init)
-    write_parquet(nav, out / "nav.parquet")
-    write_parquet(err, out / "errors.parquet")
-    write_json(m, out / "metrics.json")
-    title = f"{profile.name} / {aircraft.name} / {args.imu} / free"
-    write_figure(error_figure(err, title), out / "errors.png")
-    write_figure(track_figure(truth, nav, title), out / "track.png")
-    print(f"free inertial: final horizontal error {m['position']['final_h_m']:.1f} m, "
-          f"RMS {m['position']['rms_h_m']:.1f} m, at 100 s {m['drift']['h_err_at_100s_m']}")
+    if args.scheme == "free":
+        return None
+    if args.filter_states not in (15, 21):
+        raise ValueError(f"--filter-states {args.filter_states}: expected 15 (biases) or 21 "
+                         "(biases and scale factors)")
+    if not 0.1 <= args.cov_rate_hz <= 1000.0:
+        raise ValueError(f"--cov-rate-hz {args.cov_rate_hz}: expected 0.1 to 1000 Hz")
+    if args.init == "ground" and args.align_s is None:
+        raise ValueError("--init ground needs --align-s (the time stationary on the runway "
+                         "from the start, e.g. 300 for ground_align_takeoff)")
+    return FilterOptions(scale_factors=args.filter_states == 21, cov_rate_hz=args.cov_rate_hz,
+                         align_s=args.align_s or 0.0, use_doppler=not args.no_doppler)
+
+
+def _run_scheme(truth, sensors, aircraft, args, out, seed, profile) -> None:
+    from harness.pipeline import run_navigation, write_nav_outputs
+
+    errors = _init_errors(args)
+    from harness.nav.free import InitialErrors
+
+    run = run_navigation(truth, aircraft, sensors.imu_spec, args.scheme, seed,
+                         sensors.gnss_config, sensors=sensors, init=args.init,
+                         errors=None if (errors == InitialErrors() and args.scheme != "free")
+                         else errors, gravity=args.gravity, options=_filter_options(args))
+    run.metrics.update(profile=profile.name, aircraft=aircraft.name, init=args.init,
+                       imu=args.imu)
+    title = f"{profile.name} / {aircraft.name} / {args.imu} / {args.scheme}"
+    write_nav_outputs(out, run, truth, title)
+    m = run.metrics
+    print(f"{args.scheme}: horizontal RMS {m['position']['rms_h_m']:.2f} m, final "
+          f"{m['position']['final_h_m']:.2f} m" + (
+              f"; smoothed RMS {m['smoothed']['position']['rms_h_m']:.2f} m; NEES/9 "
+              f"{m['consistency']['nees_norm']:.2f}; GNSS rejected {m['gnss']['rejected']}"
+              if "smoothed" in m else f"; at 100 s {m['drift']['h_err_at_100s_m']}"))
+    for o in m.get("outages", []):
+        print(f"  outage {o['start_s']:.0f}+{o['duration_s']:.0f} s: max horizontal drift "
+              f"{o['max_h_drift_m']} m")
 
 
 def cmd_compare(args) -> int:
@@ -181,10 +208,11 @@ def cmd_compare(args) -> int:
     imus = list(CLASSES) if args.imu == "all" else [x.strip() for x in args.imu.split(",")]
     for imu in imus:
         load_imu_spec(imu)
-    schemes = [x.strip() for x in args.scheme.split(",")]
-    bad = [x for x in schemes if x != "free"]
-    if bad:
-        raise ValueError(f"--scheme {bad[0]!r} not available yet; use free")
+    from harness.nav.schemes import check_scheme
+    from harness.sensors.gnss_config import gnss_config_to_table
+
+    schemes = [check_scheme(x.strip()) for x in args.scheme.split(",")]
+    gnss_table = gnss_config_to_table(_gnss_config(profile, args))
     if args.runs < 1:
         raise ValueError("--runs must be >= 1")
     out = Path(args.out or f"runs/compare-{profile.name}-{aircraft.name}")
@@ -198,8 +226,9 @@ def cmd_compare(args) -> int:
     write_parquet(res.truth, out / "truth.parquet")
     specs = [RunSpec(imu, seed0 + k, sch) for sch in schemes for imu in imus
              for k in range(args.runs)]
-    results = run_matrix(str(out / "truth.parquet"), aircraft.name, profile.gnss, specs,
-                         workers=args.workers, progress=not args.quiet)
+    results = run_matrix(str(out / "truth.parquet"), aircraft.name, gnss_table, specs,
+                         workers=args.workers, progress=not args.quiet,
+                         imu_rate_hz=args.imu_rate_hz)
     summary = summarize(results)
     failed = [r for r in results if r["status"] != "ok"]
     meta = {"profile": profile.name, "aircraft": aircraft.name, "runs": args.runs,
@@ -209,7 +238,7 @@ def cmd_compare(args) -> int:
                 "runs": [{k: v for k, v in r.items() if k != "curve"} for r in results]},
                out / "compare.json")
     write_text(markdown(summary, meta, failed), out / "compare.md")
-    fig = growth_figure(results, f"{profile.name} on {aircraft.name}: free-inertial drift")
+    fig = growth_figure(results, f"{profile.name} on {aircraft.name}: horizontal error")
     write_figure(fig, out / "error_growth.png")
     page = html_page(summary, meta, failed, fig)
     write_text(page, out / "compare.html")
@@ -265,10 +294,21 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--gnss-jamming", action="append", default=[],
                      metavar="START:DURATION:DROP_DB",
                      help="jammed window with C/N0 reduced by DROP_DB on all satellites")
-    fly.add_argument("--scheme", help="navigation scheme: free (loose, tight later)")
-    fly.add_argument("--init", default="truth", choices=("truth", "gnss"),
-                     help="truth (with the --init-*-error options) or gnss (airborne start "
-                          "from the first fix, heading from the track)")
+    fly.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",
+                     help="only the N highest satellites tracked in the window; repeatable")
+    fly.add_argument("--scheme", help="navigation scheme: free, loose or tight")
+    fly.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
+                     help="truth (plus --init-*-error, or errors drawn from the filter's "
+                          "initial sigmas), gnss (airborne start from the first fix, heading "
+                          "from the track) or ground (stationary alignment, needs --align-s)")
+    fly.add_argument("--align-s", type=float,
+                     help="init ground: seconds stationary on the runway from the start")
+    fly.add_argument("--filter-states", type=int, default=15,
+                     help="15 (position, velocity, attitude, biases) or 21 (+ scale factors)")
+    fly.add_argument("--cov-rate-hz", type=float, default=10.0,
+                     help="covariance propagation sub-step rate (default 10 Hz)")
+    fly.add_argument("--no-doppler", action="store_true",
+                     help="tight: pseudoranges only (no range-rate measurements)")
     fly.add_argument("--init-pos-error-m", default="0,0,0", help="N,E,D initial position error")
     fly.add_argument("--init-vel-error-m-s", default="0,0,0", help="N,E,D initial velocity error")
     fly.add_argument("--init-att-error-deg", default="0,0,0",
@@ -283,7 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("profile")
     cmp_.add_argument("--aircraft")
     cmp_.add_argument("--imu", default="all", help="comma list of classes/presets, or all")
-    cmp_.add_argument("--scheme", default="free", help="comma list of schemes (free)")
+    cmp_.add_argument("--scheme", default="free",
+                      help="comma list of schemes: free, loose, tight (e.g. free,loose)")
+    cmp_.add_argument("--gnss-outage", action="append", default=[], metavar="START:DURATION",
+                      help="GNSS outage window for every run; repeatable (outage table)")
+    cmp_.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",
+                      help="only the N highest satellites in the window; repeatable")
+    cmp_.add_argument("--gnss-jamming", action="append", default=[],
+                      metavar="START:DURATION:DROP_DB", help="jammed window; repeatable")
+    cmp_.add_argument("--imu-rate-hz", type=float, default=100.0, help="IMU rate (default 100)")
     cmp_.add_argument("--runs", type=int, default=3, help="seeds per class")
     cmp_.add_argument("--seed", type=int, help="first seed (default: the profile's)")
     cmp_.add_argument("--workers", type=int, help="parallel processes (default: all cores)")

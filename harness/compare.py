@@ -21,28 +21,33 @@ class RunSpec:
     scheme: str
 
 
-def _init_worker(truth_path: str, aircraft_name: str, gnss_table: dict) -> None:
+def _init_worker(truth_path: str, aircraft_name: str, gnss_table: dict,
+                 imu_rate_hz: float = 100.0) -> None:
     from harness.config import load_aircraft
     from harness.sensors.gnss_config import gnss_config_from_table
 
     _WORKER["truth"] = pd.read_parquet(truth_path)
     _WORKER["aircraft"] = load_aircraft(aircraft_name)
     _WORKER["gnss"] = gnss_config_from_table(gnss_table)
+    _WORKER["imu_rate_hz"] = imu_rate_hz
 
 
 def run_one(spec: RunSpec) -> dict:
-    """Sensors + navigation + scoring for one (class, seed) on the shared truth."""
-    from analysis.scoring import h_error_at, metrics, nav_errors
-    from harness.nav.free import run_free
-    from harness.pipeline import emulate_sensors
+    """Sensors + navigation + scoring for one (class, seed, scheme) on the shared truth.
+    Free: from the true initial state; filters: from the truth plus initial errors drawn
+    from the filter's initial sigmas (seeded), so the covariance starts honest."""
+    from analysis.scoring import h_error_at
+    from harness.pipeline import run_navigation
 
     truth, ac = _WORKER["truth"], _WORKER["aircraft"]
-    if spec.scheme != "free":
-        raise ValueError(f"scheme {spec.scheme!r} is not available yet (free only)")
-    s = emulate_sensors(truth, ac, spec.imu, _WORKER["gnss"], spec.seed)
-    nav = run_free(truth, s.imu, ac.imu_lever_arm_b_m)
-    err = nav_errors(nav, truth)
-    m = metrics(err, imu=spec.imu, scheme=spec.scheme, seed=spec.seed)
+    from harness.nav.free import InitialErrors
+
+    run = run_navigation(truth, ac, spec.imu, spec.scheme, spec.seed, _WORKER["gnss"],
+                         imu_rate_hz=_WORKER.get("imu_rate_hz", 100.0),
+                         errors=InitialErrors() if spec.scheme == "free" else None)
+    m = run.metrics
+    m["imu"] = spec.imu
+    err = run.errors
     m["h_err_at"] = h_error_at(err, CHECKPOINTS_S)
     step = max(1, int(round(1.0 / np.median(np.diff(err.index)))))  # ~1 Hz curve
     m["curve"] = {"t_s": err.index.to_numpy()[::step].tolist(),
@@ -51,14 +56,16 @@ def run_one(spec: RunSpec) -> dict:
 
 
 def run_matrix(truth_path: str, aircraft_name: str, gnss_table: dict, specs: list[RunSpec],
-               workers: int | None = None, progress: bool = True) -> list[dict]:
+               workers: int | None = None, progress: bool = True,
+               imu_rate_hz: float = 100.0) -> list[dict]:
     """Run every spec; a failed run is recorded with its reason and the others go on."""
     from tqdm import tqdm
 
     workers = workers or os.cpu_count() or 1
     results: list[dict] = []
     with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                             initargs=(truth_path, aircraft_name, gnss_table)) as pool:
+                             initargs=(truth_path, aircraft_name, gnss_table,
+                                       imu_rate_hz)) as pool:
         futs = {pool.submit(run_one, s): s for s in specs}
         bar = tqdm(total=len(futs), unit="run", disable=not progress, desc="compare")
         for fut in as_completed(futs):
@@ -98,5 +105,21 @@ def summarize(results: list[dict]) -> dict:
             row["time_to_100m_s"] = _stat(ttm)
             row["never_reached_100m"] = sum(v is None for v in ttm)
             row["rms_h_m"] = _stat([x["position"]["rms_h_m"] for x in rs])
+            row["rms_v_m"] = _stat([x["position"]["rms_v_m"] for x in rs])
+            row["rms_yaw_deg"] = _stat([x["attitude"]["rms_yaw_deg"] for x in rs])
+            if "smoothed" in rs[0]:
+                row["smoothed_rms_h_m"] = _stat([x["smoothed"]["position"]["rms_h_m"] for x in rs])
+                row["nees_norm"] = _stat([x["consistency"]["nees_norm"] for x in rs])
+                row["frac_in_95"] = _stat([x["consistency"]["frac_in_95"] for x in rs])
+                row["gnss_rejected"] = _stat([x["gnss"]["rejected"] for x in rs])
+                row["diverged"] = sum(bool(x["divergence"]["diverged"]) for x in rs)
+            row["outages"] = [
+                {"kind": o.get("kind", "outage"), "n_sats": o.get("n_sats"),
+                 "start_s": o["start_s"], "duration_s": o["duration_s"],
+                 "max_h_drift_m": _stat([x["outages"][i]["max_h_drift_m"] for x in rs]),
+                 **({"smoothed_max_h_drift_m": _stat(
+                     [x["smoothed"]["outages"][i]["max_h_drift_m"] for x in rs])}
+                    if "smoothed" in rs[0] else {})}
+                for i, o in enumerate(rs[0].get("outages", []))]
             table.setdefault(scheme, {})[imu] = row
     return table

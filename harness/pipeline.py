@@ -72,3 +72,31 @@ def run_navigation(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Imu
     err_s = nav_errors(res.nav_smoothed, truth) if res.nav_smoothed is not None else None
     m = run_metrics(res, err, err_s, truth, s, imu=s.imu_spec.name, scheme=scheme, seed=seed)
     return RunOutputs(s, res, err, err_s, m)
+
+
+def write_nav_outputs(out, run: RunOutputs, truth: pd.DataFrame, title: str) -> None:
+    """The navigation part of a run folder (every file atomic): nav.parquet, errors.parquet,
+    metrics.json, errors.png, track.png; for filter schemes also nav_smoothed.parquet,
+    errors_smoothed.parquet, sigma.parquet, sigma_smoothed.parquet, innovations.parquet,
+    states.parquet and filter.png (errors with their 3-sigma envelopes)."""
+    from pathlib import Path
+
+    from analysis.plots import error_figure, filter_figure, track_figure
+    from harness.io import write_figure, write_json, write_parquet
+
+    out = Path(out)
+    res = run.result
+    write_parquet(res.nav, out / "nav.parquet")
+    write_parquet(run.errors, out / "errors.parquet")
+    if res.nav_smoothed is not None:
+        write_parquet(res.nav_smoothed, out / "nav_smoothed.parquet")
+        write_parquet(run.errors_smoothed, out / "errors_smoothed.parquet")
+        write_parquet(res.sigma, out / "sigma.parquet")
+        write_parquet(res.sigma_smoothed, out / "sigma_smoothed.parquet")
+        write_parquet(res.innovations, out / "innovations.parquet")
+        write_parquet(res.states, out / "states.parquet")
+        write_figure(filter_figure(run.errors, res.sigma, run.errors_smoothed, title),
+                     out / "filter.png")
+    write_json(run.metrics, out / "metrics.json")
+    write_figure(error_figure(run.errors, title), out / "errors.png")
+    write_figure(track_figure(truth, res.nav, title), out / "track.png")

@@ -1,6 +1,253 @@
-"""`harness stream`: registered into the main parser by harness.cli."""
+"""`harness stream`: registered into the main parser by harness.cli.
+
+    harness stream PROFILE [--aircraft A] [--imu CLASS] [--scheme free|loose|tight]
+                   [--to udpout:127.0.0.1:14550 ...] [--speed 1|10|max] [--tlog FILE]
+                   [--duration-s N] [--signing-key-file FILE] [--rate NAME=HZ ...]
+    harness stream --from RUN_DIR [same stream options]
+
+The run is computed first (fly, sensors, navigation: well over 100x real time) while the
+vehicle already sends HEARTBEAT and answers the ground station, then its timeline is played
+epoch by epoch. See docs/telemetry.md.
+"""
 from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+DEFAULT_TO = "udpout:127.0.0.1:14550"
 
 
 def register(sub) -> None:
     """Add the `stream` sub-command to the harness argument parser."""
+    p = sub.add_parser("stream", help="stream a flight as MAVLink 2 to a ground station "
+                                      "(live UDP) and record a .tlog")
+    p.add_argument("profile", nargs="?",
+                   help="profile name (trajectories/NAME.toml) or TOML path; or use --from")
+    p.add_argument("--from", dest="from_dir", metavar="RUN_DIR",
+                   help="replay a finished run folder (harness fly ... --scheme) instead")
+    p.add_argument("--aircraft", help="aircraft name (default: the profile's own)")
+    p.add_argument("--imu", default="tactical", help="IMU class, preset or TOML path")
+    p.add_argument("--scheme", default="free", help="navigation scheme: free, loose, tight")
+    p.add_argument("--seed", type=int, help="run seed (default: the profile's)")
+    p.add_argument("--imu-rate-hz", type=float, default=100.0,
+                   help="IMU rate (an integer divisor of the truth rate; default 100)")
+    p.add_argument("--gnss-rate-hz", type=float, help="GNSS fix rate, 1 to 20 Hz")
+    p.add_argument("--to", action="append", metavar="udpout:HOST:PORT",
+                   help=f"ground station link (repeatable; default {DEFAULT_TO}); "
+                        "udpin:HOST:PORT listens instead")
+    p.add_argument("--bind", help="local address of udpout sockets (default 127.0.0.1)")
+    p.add_argument("--speed", default="1",
+                   help="run time per wall time: 1 (real time), 10, ... or max")
+    p.add_argument("--duration-s", type=float, help="stream only the first N s of the run")
+    p.add_argument("--tlog", help="record every frame sent to this .tlog file")
+    p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or a "
+                                              "passphrase); unsigned input is then ignored")
+    p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
+                   help="stream rate in Hz of run time, e.g. ATTITUDE=50, SIM_STATE=0 (off)")
+    p.add_argument("--summary", help="also write the summary as JSON to this file")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_stream)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    links: tuple
+    speed: float | None
+    duration_s: float | None
+    rates: dict
+    key: bytes | None
+
+
+def _plan(args) -> _Plan:
+    """Check every stream option before opening anything (bad input -> ValueError)."""
+    from harness.telemetry.link import load_signing_key, parse_link
+    from harness.telemetry.schedule import parse_speed
+    from harness.telemetry.streams import parse_rates
+
+    if bool(args.profile) == bool(args.from_dir):
+        raise ValueError("harness stream: give a PROFILE to fly, or --from RUN_DIR to replay "
+                         "a finished run (not both)")
+    speed = parse_speed(args.speed)
+    if args.duration_s is not None and not (math.isfinite(args.duration_s)
+                                            and args.duration_s > 0):
+        raise ValueError(f"--duration-s {args.duration_s!r}: expected a number of seconds > 0")
+    links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
+    key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
+    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key)
+
+
+def _profile_inputs(args):
+    """Load and check the profile, aircraft, IMU, scheme and GNSS settings (no flying)."""
+    from dataclasses import replace
+
+    from harness.config import load_aircraft, load_profile
+    from harness.nav.schemes import check_scheme
+    from harness.sensors.gnss_config import gnss_config_from_table
+    from harness.sensors.presets import load_imu_spec
+    from harness.telemetry.timeline import RunInfo
+
+    profile = load_profile(args.profile)
+    aircraft = load_aircraft(args.aircraft or profile.aircraft)
+    spec = load_imu_spec(args.imu)
+    check_scheme(args.scheme)
+    if not (math.isfinite(args.imu_rate_hz) and args.imu_rate_hz > 0):
+        raise ValueError(f"--imu-rate-hz {args.imu_rate_hz!r}: expected a rate > 0")
+    gnss = gnss_config_from_table(profile.gnss, f"{profile.path} [gnss]")
+    if args.gnss_rate_hz:
+        gnss = replace(gnss, rate_hz=args.gnss_rate_hz)
+    seed = int(args.seed if args.seed is not None else profile.settings["seed"])
+    info = RunInfo(profile.name, aircraft.name, spec.name, args.scheme, seed,
+                   float(args.imu_rate_hz), float(gnss.rate_hz),
+                   float(profile.settings["truth_rate"]))
+    return profile, aircraft, gnss, info
+
+
+class _FlightFailed(Exception):
+    def __init__(self, code: int, message: str):
+        super().__init__(message)
+        self.code = code
+
+
+def _compute(args, inputs):
+    """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline."""
+    from harness.flight.fly import FlightFailure, fly
+    from harness.flight.jsbsim_model import TrimError
+    from harness.pipeline import run_navigation
+    from harness.telemetry.timeline import timeline_from_run
+
+    profile, aircraft, gnss, info = inputs
+    try:
+        flight = fly(profile, aircraft, truth_rate_hz=info.truth_rate_hz, seed=info.seed,
+                     progress=not args.quiet)
+    except TrimError as exc:
+        raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
+    except FlightFailure as exc:
+        raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
+    run = run_navigation(flight.truth, aircraft, args.imu, info.scheme, info.seed, gnss,
+                         imu_rate_hz=info.imu_rate_hz)
+    return timeline_from_run(flight.truth, run, info)
+
+
+def cmd_stream(args) -> int:
+    plan = _plan(args)
+    inputs = _profile_inputs(args) if args.profile else None
+    if args.from_dir:
+        from harness.telemetry.timeline import check_run_folder
+
+        check_run_folder(args.from_dir)
+
+    from harness.telemetry.gcs import Responder
+    from harness.telemetry.link import Link
+    from harness.telemetry.params import ParamTable
+    from harness.telemetry.streams import StreamSet
+    from harness.telemetry.tlog import TlogWriter
+    from harness.telemetry.vehicle import Beacon, Vehicle
+
+    links = []
+    try:
+        for spec in plan.links:
+            links.append(Link(spec, args.bind))
+        tlog = TlogWriter(args.tlog) if args.tlog else None
+    except ValueError:
+        for lk in links:
+            lk.close()
+        raise
+    vehicle = Vehicle(links, tlog, plan.key)
+    streams = StreamSet(plan.rates, comm_errors=vehicle.comm_errors)
+    params = ParamTable(inputs[3] if inputs else None, streams, plan.speed, plan.duration_s)
+    vehicle.responder = Responder(params, streams)
+    for lk in links:
+        if lk.spec.kind == "udpin":
+            print(f"listening on udpin:{lk.local_address[0]}:{lk.local_address[1]}",
+                  flush=True)
+    report, code, bar = None, 0, None
+    try:
+        with Beacon(vehicle):
+            if inputs is not None:
+                timeline = _compute(args, inputs)
+            else:
+                from harness.telemetry.timeline import load_run_folder
+
+                timeline = load_run_folder(args.from_dir)
+        params.set_info(timeline.info)
+        bar = _progress(timeline, plan, args.quiet)
+        report = _play(timeline, vehicle, streams, plan, bar)
+    except _FlightFailed as exc:
+        print(str(exc), file=sys.stderr)
+        code = exc.code
+    except KeyboardInterrupt:
+        print("harness stream: interrupted", file=sys.stderr)
+        code = 130
+    finally:
+        if bar is not None:
+            bar.close()
+        vehicle.close()
+    _summary(args, vehicle, report, plan)
+    return code
+
+
+def _play(timeline, vehicle, streams, plan, bar):
+    from harness.telemetry.driver import play
+    from harness.telemetry.schedule import Pacer
+
+    return play(timeline, vehicle, streams, Pacer(plan.speed), plan.duration_s, bar)
+
+
+def _progress(timeline, plan, quiet):
+    if quiet:
+        return None
+    from tqdm import tqdm
+
+    total = timeline.t_end - timeline.t_start
+    if plan.duration_s is not None:
+        total = min(total, plan.duration_s)
+    return tqdm(total=round(total, 3), unit="s", desc="stream", file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
+
+
+def summary_dict(args, vehicle, report, plan) -> dict:
+    links = [{"to": str(lk.spec), "local": f"{lk.local_address[0]}:{lk.local_address[1]}",
+              "datagrams": lk.stats.datagrams_out, "send_errors": dict(lk.stats.send_errors),
+              "recv_errors": dict(lk.stats.recv_errors), "no_peer": lk.stats.no_peer}
+             for lk in vehicle.links]
+    out = {"sent_total": vehicle.total_sent(), "sent": dict(sorted(vehicle.sent.items())),
+           "send_errors": vehicle.send_errors(), "links": links,
+           "received": dict(sorted(vehicle.received.items())),
+           "rejected": dict(sorted(vehicle.rejected.items())),
+           "replies_dropped": vehicle.replies_dropped, "signing": vehicle.signing,
+           "speed": plan.speed if plan.speed is not None else "max",
+           "tlog": str(vehicle.tlog.path) if vehicle.tlog else None,
+           "tlog_records": vehicle.tlog.count if vehicle.tlog else 0}
+    if report is not None:
+        out.update(run_start_s=report.t_start_s, run_end_s=report.t_end_s,
+                   run_s=report.t_end_s - report.t_start_s, wall_s=report.wall_s,
+                   max_late_s=report.max_late_s, mean_late_s=report.mean_late_s,
+                   events=report.events)
+    return out
+
+
+def _summary(args, vehicle, report, plan) -> None:
+    s = summary_dict(args, vehicle, report, plan)
+    if report is not None:
+        speed = "max" if plan.speed is None else f"{plan.speed:g}x"
+        print(f"streamed {s['run_s']:.2f} s of run time in {s['wall_s']:.2f} s wall "
+              f"(speed {speed}, latest {s['max_late_s'] * 1e3:.1f} ms behind schedule)")
+    print(f"sent {s['sent_total']} frames: "
+          + ", ".join(f"{k} {v}" for k, v in s["sent"].items()))
+    for lk in s["links"]:
+        errs = ", ".join(f"{k} {v}" for k, v in lk["send_errors"].items()) or "none"
+        print(f"  {lk['to']} (from {lk['local']}): {lk['datagrams']} datagrams, "
+              f"send errors: {errs}")
+    if s["received"] or s["rejected"]:
+        print("from ground stations: " + (", ".join(f"{k} {v}" for k, v in
+                                                    s["received"].items()) or "nothing valid")
+              + ("; dropped: " + ", ".join(f"{k} {v}" for k, v in s["rejected"].items())
+                 if s["rejected"] else ""))
+    if s["tlog"]:
+        print(f"tlog: {s['tlog']} ({s['tlog_records']} records)")
+    if args.summary:
+        from harness.io import write_json
+
+        write_json(s, Path(args.summary))

@@ -98,10 +98,7 @@ class Link:
             raise
         sock.setblocking(False)
         self.sock = sock
-
-    @property
-    def local_address(self) -> tuple[str, int]:
-        return self.sock.getsockname()
+        self.local_address: tuple[str, int] = sock.getsockname()
 
     def fileno(self) -> int:
         return self.sock.fileno()

@@ -106,8 +106,10 @@ SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCE
 
 def sys_status(imu: Row | None, fix: Row | None, errors_comm: int) -> mav.MAVLink_message:
     """Sensors present: gyro, accel, (truth) air data, GPS, AHRS; gyro/accel unhealthy while
-    saturated, GPS unhealthy without a 3-D fix. No battery model (unknown values)."""
-    health = SENSORS
+    saturated, GPS unhealthy without a 3-D fix. No battery model (unknown values). No fence
+    either, but its health bit is set ("not breached"), as ArduPilot does, so that ground
+    stations do not announce a breach."""
+    health = SENSORS | mav.MAV_SYS_STATUS_GEOFENCE
     if imu is None or imu["gyro_saturated"]:
         health &= ~mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
     if imu is None or imu["accel_saturated"]:

@@ -221,10 +221,8 @@ def timeline_from_run(truth: pd.DataFrame, run, info: RunInfo) -> Timeline:
 RUN_FILES = ("truth.parquet", "imu.parquet", "gnss.parquet", "nav.parquet", "config.toml")
 
 
-def load_run_folder(path: str | Path) -> Timeline:
-    """A finished run folder (``harness fly PROFILE --scheme ... --out DIR``) as a Timeline.
-    Needs truth/imu/gnss/nav.parquet and config.toml; sigma/innovations.parquet and
-    metrics.json are used when present."""
+def check_run_folder(path: str | Path) -> Path:
+    """The folder, if it holds what a replay needs; else a ValueError saying what is not."""
     folder = Path(path)
     if not folder.is_dir():
         raise ValueError(f"--from {folder}: not a folder (expected a run folder written by "
@@ -233,6 +231,14 @@ def load_run_folder(path: str | Path) -> Timeline:
     if missing:
         raise ValueError(f"--from {folder}: missing {', '.join(missing)} (a run folder from "
                          f"`harness fly PROFILE --scheme ... --out DIR` has them all)")
+    return folder
+
+
+def load_run_folder(path: str | Path) -> Timeline:
+    """A finished run folder (``harness fly PROFILE --scheme ... --out DIR``) as a Timeline.
+    Needs truth/imu/gnss/nav.parquet and config.toml; sigma/innovations.parquet and
+    metrics.json are used when present."""
+    folder = check_run_folder(path)
     try:
         with open(folder / "config.toml", "rb") as fh:
             cfg = tomllib.load(fh)

@@ -1,0 +1,257 @@
+"""`harness bench [--quick]`: time every stage of the pipeline, one JSON line per stage.
+
+Stages (full / --quick):
+    fly         cruise_1h at 200 Hz (JSBSim + autopilot + truth)   / a 60 s level flight
+    sensors     IMU (tactical, 100 Hz) + GNSS (1 Hz) emulation over that truth
+    free        free-inertial navigation, 100 Hz IMU
+    loose_rts   loosely coupled EKF + RTS smoother, 100 Hz IMU, 1 Hz GNSS
+    tight       tightly coupled EKF + RTS smoother
+    end_to_end  fly + sense + loose + smooth + score
+    campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
+                local process pool (flying included)
+
+Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
+its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
+flight: imports, JIT, file cache), ``x_real_time`` = sim_s / wall_s, ``peak_rss_mb``.
+Every stage runs in a fresh subprocess (``python -m harness.bench --stage NAME``), so
+``peak_rss_mb`` is that process's own peak resident set (``ru_maxrss``: interpreter,
+imports, the stage's inputs and its work); for ``campaign`` ``peak_rss_workers_mb`` is the
+largest worker process. The truth flown by ``fly`` is cached in a temporary folder for the
+later stages. A stage that cannot run prints a line with an ``error`` field instead; the
+others go on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign")
+QUICK_PROFILE = """name = "bench_quick"
+description = "harness bench --quick: one minute of level flight"
+aircraft = "c172x"
+[start]
+mode = "airborne"
+lat_deg = 45.0
+lon_deg = 6.0
+heading_deg = 90
+[[maneuver]]
+type = "level"
+duration_s = 60
+"""
+IMU_CLASS = "tactical"
+
+
+def run_bench(quick: bool = False, stages=None, repeat: int | None = None) -> int:
+    """Run each stage in its own subprocess and print its JSON line (exit code 0, or 1 when
+    a stage crashed without reporting)."""
+    stages = list(stages or STAGES)
+    bad = [s for s in stages if s not in STAGES]
+    if bad:
+        raise ValueError(f"--stage {bad[0]!r} unknown; choose from {', '.join(STAGES)}")
+    if repeat is not None and repeat < 1:
+        raise ValueError("--repeat must be >= 1")
+    rc = 0
+    with tempfile.TemporaryDirectory(prefix="harness-bench-") as cache:
+        for stage in stages:
+            cmd = [sys.executable, "-m", "harness.bench", "--stage", stage, "--cache", cache]
+            cmd += ["--quick"] if quick else []
+            cmd += ["--repeat", str(repeat)] if repeat else []
+            try:
+                r = subprocess.run(cmd, capture_output=True, text=True,
+                                   timeout=300 if quick else 3600)
+                line = _json_line(r.stdout)
+                if line is None:
+                    tail = (r.stderr.strip().splitlines() or ["no output"])[-1]
+                    line = {"stage": stage, "error": f"exit {r.returncode}: {tail}"}
+                    rc = 1
+            except subprocess.TimeoutExpired as exc:
+                line, rc = {"stage": stage, "error": f"timed out after {exc.timeout} s"}, 1
+            print(json.dumps(line), flush=True)
+    return rc
+
+
+def _json_line(stdout: str) -> dict | None:
+    for text in reversed(stdout.strip().splitlines()):
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError:
+            continue
+        if isinstance(obj, dict) and "stage" in obj:
+            return obj
+    return None
+
+
+# --------------------------------------------------------------------------- child
+class _Ctx:
+    def __init__(self, cache: Path, quick: bool):
+        from harness.config import load_aircraft, load_profile
+
+        self.cache, self.quick = cache, quick
+        short = cache / "bench_quick.toml"
+        if not short.is_file():
+            short.write_text(QUICK_PROFILE)
+        self.short = load_profile(str(short))
+        self.profile = self.short if quick else load_profile("cruise_1h")
+        self.aircraft = load_aircraft("c172x")
+        self.truth_file = cache / f"truth-{self.profile.name}.parquet"
+
+    def fly(self, profile=None):
+        from harness.flight.fly import fly
+
+        return fly(profile or self.profile, self.aircraft, truth_rate_hz=200.0).truth
+
+    def truth(self):
+        import pandas as pd
+
+        from harness.io import write_parquet
+
+        if self.truth_file.is_file():
+            return pd.read_parquet(self.truth_file)
+        truth = self.fly()
+        write_parquet(truth, self.truth_file)
+        return truth
+
+    def gnss(self):
+        from harness.sensors.gnss_config import GnssConfig
+
+        return GnssConfig(rate_hz=1.0)
+
+    def sensors(self, truth):
+        from harness.pipeline import emulate_sensors
+
+        return emulate_sensors(truth, self.aircraft, IMU_CLASS, self.gnss(), 1, imu_rate_hz=100.0)
+
+
+def _timed(fn, repeat: int) -> float:
+    walls = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+    return statistics.median(walls)
+
+
+def _stage_fly(ctx: _Ctx, repeat: int) -> dict:
+    from harness.io import write_parquet
+
+    ctx.fly(ctx.short)  # warm-up
+    out = {}
+
+    def once():
+        out["truth"] = ctx.fly()
+    wall = _timed(once, repeat)
+    write_parquet(out["truth"], ctx.truth_file)
+    return {"sim_s": float(out["truth"].index[-1]), "wall_s": wall,
+            "profile": ctx.profile.name, "truth_rate_hz": 200.0}
+
+
+def _stage_sensors(ctx: _Ctx, repeat: int) -> dict:
+    truth = ctx.truth()
+    ctx.sensors(truth.iloc[:2001])  # warm-up
+    wall = _timed(lambda: ctx.sensors(truth), repeat)
+    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "imu": IMU_CLASS,
+            "imu_rate_hz": 100.0, "gnss_rate_hz": 1.0}
+
+
+def _nav_stage(scheme: str):
+    def stage(ctx: _Ctx, repeat: int) -> dict:
+        from harness.nav.navigate import navigate
+
+        truth = ctx.truth()
+        short = truth.iloc[:6001]
+        navigate(scheme, short, ctx.sensors(short), ctx.aircraft)  # warm-up (JIT)
+        s = ctx.sensors(truth)
+        wall = _timed(lambda: navigate(scheme, truth, s, ctx.aircraft), repeat)
+        return {"sim_s": float(truth.index[-1]), "wall_s": wall, "imu": IMU_CLASS,
+                "imu_rate_hz": 100.0, "gnss_rate_hz": 1.0}
+    return stage
+
+
+def _stage_end_to_end(ctx: _Ctx, repeat: int) -> dict:
+    from harness.pipeline import run_navigation
+
+    def once(profile):
+        truth = ctx.fly(profile)
+        run_navigation(truth, ctx.aircraft, IMU_CLASS, "loose", 1, ctx.gnss(),
+                       imu_rate_hz=100.0)
+        return truth
+    once(ctx.short)  # warm-up
+    out = {}
+
+    def timed():
+        out["truth"] = once(ctx.profile)
+    wall = _timed(timed, repeat)
+    return {"sim_s": float(out["truth"].index[-1]), "wall_s": wall,
+            "scheme": "loose", "profile": ctx.profile.name}
+
+
+def _campaign_matrix(ctx: _Ctx, profile_path: str, seeds: list[int]):
+    from harness.campaign.matrix import matrix_from_table
+
+    table = {"name": "bench", "profiles": [profile_path],
+             "imu": ["nautical", "aircraft", "intermediate", "tactical", "automotive"],
+             "schemes": ["loose"], "seeds": seeds, "imu_rate_hz": 100}
+    return matrix_from_table(table, "harness bench matrix", ctx.cache)
+
+
+def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
+    import os
+
+    from harness.campaign.runner import run_campaign
+
+    m = _campaign_matrix(ctx, ctx.profile.path, [1, 2])
+    warm = _campaign_matrix(ctx, ctx.short.path, [1])
+    with tempfile.TemporaryDirectory(dir=ctx.cache) as d:
+        run_campaign(warm, Path(d) / "warm", progress=False)
+    walls, sims = [], []
+    for k in range(repeat):
+        with tempfile.TemporaryDirectory(dir=ctx.cache) as d:
+            t0 = time.perf_counter()
+            o = run_campaign(m, Path(d) / f"c{k}", progress=False)
+            walls.append(time.perf_counter() - t0)
+        failed = [r for r in o.records if r["status"] != "ok"]
+        if failed:
+            raise RuntimeError(f"{len(failed)} campaign runs failed: {failed[0]['reason']}")
+        sims.append(sum(r["metrics"]["duration_s"] for r in o.records))
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return {"sim_s": sims[-1], "wall_s": statistics.median(walls), "runs": len(m.runs),
+            "flights": len(m.flights), "scheme": "loose", "workers": os.cpu_count(),
+            "peak_rss_workers_mb": round(kids, 1)}
+
+
+_STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
+                "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
+                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description="one harness bench stage (internal)")
+    ap.add_argument("--stage", required=True, choices=STAGES)
+    ap.add_argument("--cache", required=True)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--repeat", type=int)
+    args = ap.parse_args(argv)
+    repeat = args.repeat or (1 if args.quick else 3)
+    line = {"stage": args.stage}
+    try:
+        ctx = _Ctx(Path(args.cache), args.quick)
+        res = _STAGE_FUNCS[args.stage](ctx, repeat)
+        line.update({"sim_s": round(res.pop("sim_s"), 3), "wall_s": round(res.pop("wall_s"), 4)})
+        line["x_real_time"] = round(line["sim_s"] / max(line["wall_s"], 1e-9), 1)
+        line["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        line.update(repeat=repeat, quick=args.quick, **res)
+    except Exception as exc:  # the stage cannot run (yet): report it, the others go on
+        line["error"] = f"{type(exc).__name__}: {exc}"
+    print(json.dumps(line), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,82 @@
+"""Walk a timeline epoch by epoch, sending every stream when it is due, paced to the wall
+clock on absolute times, serving the ground station while waiting."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness.telemetry import messages as m
+from harness.telemetry.schedule import EPS_S, Pacer
+from harness.telemetry.streams import StreamSet
+from harness.telemetry.timeline import Timeline
+from harness.telemetry.vehicle import Vehicle
+
+MAX_WAIT_SLICE_S = 0.25  # longest single wait, so requests are served while pacing
+
+
+@dataclass(frozen=True)
+class PlayReport:
+    t_start_s: float
+    t_end_s: float
+    wall_s: float  # wall time from the first to the last timeline event
+    max_late_s: float
+    mean_late_s: float
+    events: int
+
+
+def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
+         duration_s: float | None = None, progress=None) -> PlayReport:
+    """Stream ``timeline`` from its start for ``duration_s`` of run time (all of it by
+    default). ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
+    t0 = timeline.t_start
+    t_end = timeline.t_end if duration_s is None else min(timeline.t_end, t0 + duration_s)
+    streams.attach(timeline)
+    sched = streams.schedule
+    k_fix = int(_first_at_or_after(timeline.t_deliver, t0))
+    n_fix = timeline.t_deliver.size
+    if vehicle.responder is not None:
+        vehicle.responder.t_now = t0
+    vehicle.start_timeline(t0)
+    streams.set_epoch(timeline.epoch(t0))
+    vehicle.send(m.statustext(
+        f"harness {timeline.info.profile} {timeline.info.aircraft} {timeline.info.imu} "
+        f"{timeline.info.scheme} seed {timeline.info.seed}"))
+
+    def wait(remaining_s: float) -> None:
+        vehicle.poll(min(remaining_s, MAX_WAIT_SLICE_S))
+
+    pacer.wait = wait
+    pacer.start(t0)
+    t_prev, events, wall_first, wall_last = t0, 0, None, None
+    while True:
+        t_fix = timeline.t_deliver[k_fix] if k_fix < n_fix else math.inf
+        t = min(sched.next_due(), t_fix)
+        if t > t_end + EPS_S:
+            break
+        pacer.wait_until(t)
+        wall_last = pacer.clock()
+        wall_first = wall_last if wall_first is None else wall_first
+        vehicle.set_time(t)
+        epoch = timeline.epoch(t)
+        streams.set_epoch(epoch)
+        for name in sched.pop_due(t):
+            vehicle.send(streams.build(name, epoch))
+        while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
+            if streams.gps_on_fix and not streams.gps_disabled:
+                vehicle.send(m.gps_raw_int(timeline.fix(k_fix)))
+            k_fix += 1
+        vehicle.poll(0.0)
+        events += 1
+        if progress is not None:
+            progress.update(t - t_prev)
+        t_prev = t
+    vehicle.flush_replies()
+    n = max(pacer.n, 1)
+    return PlayReport(t0, t_prev, (wall_last - wall_first) if wall_first is not None else 0.0,
+                      pacer.max_late_s, pacer.sum_late_s / n, events)
+
+
+def _first_at_or_after(values, t: float) -> int:
+    return int(np.searchsorted(values, t - EPS_S, side="left"))
