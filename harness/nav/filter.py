@@ -45,6 +45,9 @@ class InitialUncertainty:
     vel_m_s: float = 0.1
     tilt_rad: float = math.radians(0.05)
     heading_rad: float = math.radians(0.5)
+    #: after a stationary levelling the tilt error is -(horizontal accelerometer bias) / g:
+    #: fully correlated with the bias states (the body-to-NED attitude of the moment)
+    levelled_C_nb: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -58,12 +61,16 @@ class FilterOptions:
     zupt_sigma_m_s: float = 0.02
     align_s: float = 0.0             # init "ground": stationary time from the start
     coarse_align_s: float = 60.0     # ... of which coarse alignment (the rest: ZUPT + GNSS)
+    settle_s: float = 10.0           # ... skipping the first seconds (the aircraft settling
+    #                                  on its gear after the simulation starts)
     use_doppler: bool = True
     heading_reset_sigma_rad: float = math.radians(5.0)
     heading_reset_speed_m_s: float = 5.0
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
-    dynamic_noise_gain: float = 10.0  # misalignment (and scale-factor) noise, see _dynamic_q
+    dynamic_noise_gain: float = 7.0  # misalignment (and scale-factor) noise, see _dynamic_q
+    antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
+    #                                  the aircraft file's antenna), CG-referenced body axes
 
 
 @dataclass
@@ -92,6 +99,15 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gnss_cfg) -> np.n
     peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
     P[9:12, 9:12] = np.eye(3) * (spec.accel_bias_m_s2**2 + (spec.accel_bias_instability_m_s2 / peak)**2)
     P[12:15, 12:15] = np.eye(3) * (spec.gyro_bias_rad_s**2 + (spec.gyro_bias_instability_rad_s / peak)**2)
+    if unc.levelled_C_nb is not None:
+        # psi_N = -b_E / g, psi_E = b_N / g  (dv/dt = 0 at the end of levelling)
+        A = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / 9.80665
+        A = C_en @ A @ np.asarray(unc.levelled_C_nb)
+        Pb = P[9:12, 9:12]
+        P[6:9, 6:9] = A @ Pb @ A.T + C_en @ np.diag([unc.tilt_rad**2 * 1e-2] * 2 + [
+            unc.heading_rad**2]) @ C_en.T
+        P[6:9, 9:12] = A @ Pb
+        P[9:12, 6:9] = (A @ Pb).T
     if lay.scale_factors:
         P[15:18, 15:18] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
         P[18:21, 18:21] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
@@ -165,7 +181,8 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     imu_rate = 1.0 / np.median(np.diff(t))
     em = ErrorModel(lay, _noise(spec, cfg, opts), gravity,
                     max(1, int(round(imu_rate / opts.cov_rate_hz))))
-    lever = np.asarray(aircraft.gnss_antenna_b_m, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
+    antenna = aircraft.gnss_antenna_b_m if opts.antenna_b_m is None else opts.antenna_b_m
+    lever = np.asarray(antenna, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
     fixes = sensors.gnss
     ep = _Epochs(t, fixes, k0)
     fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
@@ -195,7 +212,7 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     counts = {"epochs": J - 1, "fixes_used": 0, "rejected": 0, "accepted": 0,
               "rejected_by_kind": {}, "heading_resets": [], "non_pd_events": 0,
               "rejected_runs": [], "clock_initialised_s": None}
-    run = 0
+    runs: dict[str, int] = {}
     align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
     k_prev = k0
     f_prev = None
@@ -231,20 +248,19 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
                 kf.P[lay.clock, lay.clock], kf.P[lay.clock + 1, lay.clock + 1] = 30.0**2, 2.0**2
                 counts["clock_initialised_s"] = tv
             mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler, cfg.multipath))
-        any_meas = bool(mzs)
-        accepted_any = False
         if mzs:
             Pinv_b = np.linalg.inv(Phi_b)
             for mz in mzs:
-                ok = _update(kf, mz, Pinv_b, gate1, gate3, tv, t[kd], fp.innovations, counts)
-                accepted_any |= ok
-                if ok and mz.kind[0] in ("pos", "pr"):
-                    counts["fixes_used"] += 1
-        run = 0 if (accepted_any or not any_meas) else run + 1
-        if run == opts.max_rejected_run:
-            counts["rejected_runs"].append(float(tv))
-            _inflate(kf, lay, opts)
-            run = 0
+                for kind, ok, worst in _update(kf, mz, Pinv_b, gate1, gate3, tv, t[kd],
+                                               fp.innovations, counts):
+                    if ok and kind in ("pos", "pr"):
+                        counts["fixes_used"] += 1
+                    runs[kind] = 0 if ok else runs.get(kind, 0) + 1
+                    if runs[kind] == opts.max_rejected_run:
+                        counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
+                                                        "innovation": float(worst)})
+                        _inflate(kf, kind, worst)
+                        runs[kind] = 0
         _check_pd(kf, counts)
         fp.x_post[j], fp.P_post[j] = kf.x[:, 0], kf.P
         _feedback(kf, ins, lay, fb)
@@ -288,7 +304,9 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
     return f
 
 
-def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log, counts) -> bool:
+def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log, counts):
+    """Gate and apply one measurement set; returns [(kind, any accepted, largest |innov|)]
+    per measurement kind in the set."""
     H = mz.H @ Phi_b_inv
     x = kf.x[:, 0]
     y = mz.dz - H @ x                       # predicted minus measured, after the prior
@@ -310,11 +328,13 @@ def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log, coun
         rk = counts["rejected_by_kind"]
         for i in np.flatnonzero(~keep):
             rk[mz.kind[i]] = rk.get(mz.kind[i], 0) + 1
-    if not keep.any():
-        return False
-    kf.dim_z = int(keep.sum())
-    kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
-    return True
+    kinds = np.array(mz.kind)
+    out = [(k, bool(keep[kinds == k].any()), float(np.max(np.abs(y[kinds == k]))))
+           for k in dict.fromkeys(mz.kind)]
+    if keep.any():
+        kf.dim_z = int(keep.sum())
+        kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
+    return out
 
 
 def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
@@ -340,13 +360,16 @@ def _check_pd(kf, counts) -> None:
         kf.P = (V * np.maximum(w, 1e-12)) @ V.T
 
 
-def _inflate(kf, lay: StateLayout, opts: FilterOptions) -> None:
-    """After a run of rejected epochs: widen the navigation uncertainty so the next
-    measurements are accepted again (the event is reported, the run goes on)."""
-    for i, s in ((0, 30.0), (3, 3.0)):
-        kf.P[i:i + 3, :] = 0.0
-        kf.P[:, i:i + 3] = 0.0
-        kf.P[i:i + 3, i:i + 3] = np.eye(3) * s**2
+def _inflate(kf, kind: str, worst: float) -> None:
+    """After ``max_rejected_run`` epochs in a row with every measurement of a kind rejected,
+    the INS and GNSS disagree persistently: widen the matching block (position for pos /
+    pr / zupt..., velocity for vel / rr) to the size of the disagreement, so that the next
+    measurements are taken again (a reset to GNSS; the event is reported in metrics)."""
+    i = 3 if kind in ("vel", "rr", "zupt") else 0
+    s2 = max(worst**2, float(np.max(np.diag(kf.P)[i:i + 3])))
+    kf.P[i:i + 3, :] = 0.0
+    kf.P[:, i:i + 3] = 0.0
+    kf.P[i:i + 3, i:i + 3] = np.eye(3) * s2
 
 
 def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv) -> bool:
@@ -371,13 +394,23 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     ins.set_state(C, v, r)
     ins.v_out[kv], ins.r_out[kv] = v_fix, r - v_fix * dt_lat
     M = np.eye(kf.P.shape[0])
-    M[6:9, 6:9] = C_en.T  # psi_e -> psi_n
+    M[6:9, 6:9] = C_en.T @ R  # psi_e -> psi_n, turned with the attitude by the yaw change
     Pn = M @ kf.P @ M.T
     for i in (0, 1, 2, 3, 4, 5, 8):
         Pn[i, :] = Pn[:, i] = 0.0
     Pn[0:3, 0:3] = np.eye(3) * 5.0**2
     Pn[3:6, 3:6] = np.eye(3) * 0.2**2
     Pn[8, 8] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
+    # the tilt learned while standing used the wrong heading (Earth rate removed in the
+    # wrong direction): re-open it to the levelling accuracy, -b_h / g
+    A = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / 9.80665
+    A = A @ (C_en.T @ C)
+    for i in (6, 7):
+        Pn[i, :] = Pn[:, i] = 0.0
+    Pb = Pn[9:12, 9:12]
+    Pn[6:8, 6:8] = (A @ Pb @ A.T)[:2, :2] + np.eye(2) * 1e-8
+    Pn[6:8, 9:12] = (A @ Pb)[:2]
+    Pn[9:12, 6:8] = Pn[6:8, 9:12].T
     kf.P = M.T @ Pn @ M
     counts["heading_resets"].append({"t_s": float(tv), "from_deg": math.degrees(yaw),
                                      "to_deg": math.degrees(yaw_new)})

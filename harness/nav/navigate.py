@@ -88,23 +88,35 @@ def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
                          f"exceed the coarse alignment ({opts.coarse_align_s} s); give the "
                          "profile's time on the ground with --align-s")
     k0 = int(np.searchsorted(t, t[0] + opts.coarse_align_s - 1e-9))
+    k_settle = int(np.searchsorted(t, t[0] + opts.settle_s - 1e-9))
+    if k0 - k_settle < 10:
+        raise ValueError(f"init 'ground': coarse_align_s ({opts.coarse_align_s} s) must exceed "
+                         f"settle_s ({opts.settle_s} s) by a few seconds")
     before = ok[ok.index <= t[k0]]
     if before.empty:
         raise ValueError("init 'ground': no GNSS fix during the coarse alignment")
     fx = before.iloc[-1]
-    al = coarse_align(imu.iloc[:k0 + 1], fx.lat_rad, sensors.imu_spec, external_heading_rad=0.0,
-                      external_heading_sigma_rad=math.radians(30.0))
+    # the filter takes the coarse gyrocompass heading whenever it is within its linear range
+    # (e.g. tactical: ~9 deg); only a class good enough to gyrocompass to 2 deg keeps it
+    # on take-off, the others are reset to the GNSS track once rolling
+    from harness.nav.alignment import MAX_GYROCOMPASS_SIGMA_RAD
+
+    al = coarse_align(imu.iloc[k_settle:k0 + 1], fx.lat_rad, sensors.imu_spec,
+                      external_heading_rad=0.0, external_heading_sigma_rad=math.radians(60.0),
+                      max_sigma_rad=math.radians(20.0))
+    heading_known = al.yaw_sigma_rad <= MAX_GYROCOMPASS_SIGMA_RAD
     C_en = frames.C_en(fx.lat_rad, fx.lon_rad)
     C = C_en @ frames.euler_to_dcm(al.roll_rad, al.pitch_rad, al.yaw_rad)
     lev_ant = np.asarray(aircraft.gnss_antenna_b_m, float) - lever
     r = frames.lla_to_ecef(fx.lat_rad, fx.lon_rad, fx.alt_m) - C @ lev_ant
     u = InitialUncertainty(float(fx.sigma_n_m), 0.05, max(al.tilt_sigma_rad, 1e-4),
-                           al.yaw_sigma_rad)
-    rec = {"mode": "ground", "gyrocompassed": al.gyrocompassed, "note": al.note,
+                           al.yaw_sigma_rad,
+                           levelled_C_nb=tuple(map(tuple, C_en.T @ C)))
+    rec = {"mode": "ground", "gyrocompassed": bool(heading_known), "note": al.note,
            "coarse_roll_deg": math.degrees(al.roll_rad), "coarse_pitch_deg": math.degrees(al.pitch_rad),
            "coarse_yaw_deg": math.degrees(al.yaw_rad),
            "yaw_sigma_deg": math.degrees(al.yaw_sigma_rad), "t_s": t[k0]}
-    return (k0, C, np.zeros(3), r, u, al.gyrocompassed), rec
+    return (k0, C, np.zeros(3), r, u, heading_known), rec
 
 
 # ------------------------------------------------------------------------------ outputs

@@ -1,0 +1,247 @@
+"""Loosely / tightly coupled EKF and RTS smoother on the JSBSim acceptance flight.
+
+Every number here is physics or statistics: consistency of the errors with the filter's
+own covariance over Monte Carlo seeds, bias convergence against the drawn sensor, accuracy
+against the GNSS noise, loose vs tight, bridging with 2-3 satellites, lever arms.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from analysis.consistency import consistency
+from analysis.scoring import nav_errors
+from harness import conventions as c
+from harness import frames
+from harness.config import load_aircraft
+from harness.nav.filter import FilterOptions, _check_pd
+from harness.nav.navigate import navigate
+from harness.pipeline import emulate_sensors
+from harness.sensors.gnss import antenna_state
+from harness.sensors.gnss_config import GnssConfig
+from harness.sensors.presets import load_imu_spec
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "flight"))
+from flight_cache import flown  # noqa: E402
+
+AC = load_aircraft("c172x")
+GNSS = GnssConfig()
+
+
+def truth():
+    return flown("acceptance", "c172x").truth
+
+
+@lru_cache(maxsize=None)
+def run(scheme: str, imu: str, seed: int, partial=(), outages=(), quiet_bias=False,
+        antenna=None, opts=FilterOptions()):
+    """(result, sensors, errors, smoothed errors) of one run, cached per session."""
+    cfg = dataclasses.replace(GNSS, partial=partial, outages=outages)
+    spec = load_imu_spec(imu)
+    ac = AC if antenna is None else dataclasses.replace(AC, gnss_antenna_b_m=antenna)
+    if quiet_bias:  # the emulated sensor without in-run bias wander (the filter still fears it)
+        emu = dataclasses.replace(spec, gyro_bias_instability_rad_s=0.0,
+                                  accel_bias_instability_m_s2=0.0, gyro_rrw_rad_s_rt_s=0.0,
+                                  accel_rrw_m_s2_rt_s=0.0)
+        s = dataclasses.replace(emulate_sensors(truth(), ac, emu, cfg, seed, 100.0),
+                                imu_spec=spec)
+    else:
+        s = emulate_sensors(truth(), ac, spec, cfg, seed, 100.0)
+    res = navigate(scheme, truth(), s, ac, options=opts)
+    return res, s, nav_errors(res.nav, truth()), nav_errors(res.nav_smoothed, truth())
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def _pooled_ratios(runs):
+    """RMS over seeds of each run's RMS(error / sigma), per channel."""
+    per = [consistency(e, r.covariance, "filtered")["rms_ratio"] for r, _, e, _ in runs]
+    return {ch: float(np.sqrt(np.mean([p[ch] ** 2 for p in per]))) for ch in per[0]}
+
+
+def _nis_bounds(innov, prob=0.999):
+    """Chi-square bounds on the mean NIS, with the sample count reduced to the effective
+    number of independent innovations (lag-1 autocorrelation per channel: the multipath
+    and the filter's own memory make successive innovations correlated)."""
+    n_eff = 0.0
+    for _, g in innov.groupby(["kind", "channel"]):
+        z = g["ratio"].to_numpy()
+        if len(z) < 3:
+            n_eff += len(z)
+            continue
+        rho = np.clip(np.corrcoef(z[:-1], z[1:])[0, 1], 0.0, 0.95)
+        n_eff += len(z) * (1 - rho) / (1 + rho)
+    a = 1 - prob
+    return chi2.ppf(a / 2, n_eff) / n_eff, chi2.ppf(1 - a / 2, n_eff) / n_eff
+
+
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
+def test_errors_are_consistent_with_the_covariance(scheme):
+    seeds = (1, 2, 3, 4, 5, 6)
+    runs = [run(scheme, "tactical", seed) for seed in seeds]
+    ratios = _pooled_ratios(runs)
+    assert all(0.7 <= v <= 1.4 for v in ratios.values()), ratios
+    innov = [r.innovations for r, *_ in runs]
+    nis = np.mean(np.concatenate([i["ratio"].to_numpy() ** 2 for i in innov]))
+    lo, hi = _nis_bounds(innov[0])
+    k = np.sqrt(len(seeds))  # the runs pooled
+    lo3, hi3 = 1 - (1 - lo) / k, 1 + (hi - 1) / k
+    assert lo3 < nis < hi3, (nis, lo3, hi3)
+    for r, *_ in runs:
+        assert not r.info["divergence"]["diverged"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
+@pytest.mark.parametrize("imu", ["aircraft", "tactical", "automotive"])
+def test_consistency_over_many_seeds(scheme, imu):
+    runs = [run(scheme, imu, seed) for seed in range(1, 21)]
+    ratios = _pooled_ratios(runs)
+    assert all(0.7 <= v <= 1.4 for v in ratios.values()), ratios
+    nees = np.mean([consistency(e, r.covariance)["nees_norm"] for r, _, e, _ in runs])
+    assert 0.7 < nees < 1.4
+
+
+def test_tactical_biases_converge_to_the_drawn_sensor():
+    """End of the acceptance flight: estimate - drawn within 3 sigma on every axis. The
+    drawn 'effective' bias includes what the filter cannot tell apart from a bias in level
+    flight: the misalignment / scale factor times the mean specific force, and the gyro
+    g-sensitivity times it."""
+    for seed in (1, 2, 3):
+        res, s, *_ = run("loose", "tactical", seed, quiet_bias=True)
+        inst = s.imu_instance
+        f_mean = c.vec(s.imu, c.SPECIFIC_FORCE_COLS)[-6000:].mean(axis=0)
+        eff_a = inst.accel_bias_m_s2 + (inst.accel_matrix - np.eye(3)) @ f_mean
+        eff_g = inst.gyro_bias_rad_s + inst.g_sensitivity @ f_mean
+        st, sg, s0 = res.states.iloc[-1], res.sigma.iloc[-1], res.sigma.iloc[0]
+        for ax_i, ax in enumerate("xyz"):
+            da = st[f"accel_bias_{ax}_m_s2"] - eff_a[ax_i]
+            dg = st[f"gyro_bias_{ax}_rad_s"] - eff_g[ax_i]
+            assert abs(da) < 3 * sg[f"sigma_ba{ax}_m_s2"], (seed, ax, da)
+            assert abs(dg) < 3 * sg[f"sigma_bg{ax}_rad_s"], (seed, ax, dg)
+        # and the filter learned something: accelerometer sigmas well below the turn-on value
+        assert sg["sigma_baz_m_s2"] < 0.15 * s0["sigma_baz_m_s2"]
+        assert sg["sigma_bax_m_s2"] < 0.6 * s0["sigma_bax_m_s2"]
+        assert sg["sigma_bgz_rad_s"] < 0.95 * s0["sigma_bgz_rad_s"]
+
+
+def _fix_h_rms(s):
+    fx = s.gnss[s.gnss.fix_type >= 3]
+    rows = np.rint(fx.index.to_numpy() * 200.0).astype(int)
+    ant = antenna_state(truth(), AC.gnss_antenna_b_m, rows)
+    r = frames.lla_to_ecef(fx.lat_rad.to_numpy(), fx.lon_rad.to_numpy(), fx.alt_m.to_numpy())
+    d = np.einsum("nij,nj->ni", frames.C_ne(ant.lat, ant.lon), r - ant.r_e)
+    return _rms(np.hypot(d[:, 0], d[:, 1]))
+
+
+def test_loose_beats_gnss_and_smoother_beats_filter():
+    """Per seed for position; over the seeds for velocity and attitude (with the class's
+    unmodelled misalignment a single channel of a single run may come out either way)."""
+    errs = []
+    for seed in (1, 2, 3):
+        res, s, e, es = run("loose", "tactical", seed)
+        fix = _fix_h_rms(s)
+        filt, smooth = _rms(e.h_m), _rms(es.h_m)
+        assert filt < 0.6 * fix, (seed, filt, fix)
+        assert smooth < 0.9 * filt, (seed, smooth, filt)
+        assert (res.nav_smoothed.index == res.nav.index).all()
+        errs.append((e, es))
+    for cols in (("vn_m_s", "ve_m_s", "vd_m_s"), ("psi_n_rad", "psi_e_rad"), ("psi_d_rad",)):
+        f = _rms(np.concatenate([e[list(cols)].to_numpy() for e, _ in errs]))
+        sm = _rms(np.concatenate([es[list(cols)].to_numpy() for _, es in errs]))
+        assert sm < 0.8 * f, (cols, sm, f)
+
+
+def test_tight_matches_loose_with_all_satellites():
+    loose = np.mean([_rms(run("loose", "tactical", k)[2].h_m) for k in (1, 2, 3)])
+    tight = np.mean([_rms(run("tight", "tactical", k)[2].h_m) for k in (1, 2, 3)])
+    assert abs(tight - loose) < 0.2 * loose, (tight, loose)
+
+
+def test_tight_keeps_correcting_with_three_satellites():
+    """A minute with only the 3 highest satellites: the receiver has no fix, so loosely
+    coupled coasts on the INS, tightly coupled keeps using the 3 pseudoranges."""
+    win = ((300.0, 60.0, 3.0),)
+    for seed in (1, 2):
+        _, s, el, _ = run("loose", "automotive", seed, partial=win)
+        _, _, et, _ = run("tight", "automotive", seed, partial=win)
+        assert (s.gnss.loc[300.0:359.0].fix_type == 0).all()
+        inside = (el.index >= 300.0) & (el.index < 360.0)
+        drift_l = np.max(el.h_m[inside]) - el.h_m[inside].iloc[0]
+        drift_t = np.max(et.h_m[inside]) - et.h_m[inside].iloc[0]
+        assert drift_t < 0.3 * drift_l and drift_t < 20.0, (seed, drift_t, drift_l)
+        assert drift_l > 40.0  # automotive free-inertial for 60 s: the loose filter drifts
+
+
+def test_unmodelled_antenna_lever_arm_shows_as_a_bias():
+    """Antenna 2 m ahead of the IMU: the filter that does not know it sits 2 m forward
+    (along the heading); the filter that knows it does not."""
+    ant = tuple(np.asarray(AC.imu_lever_arm_b_m) + [2.0, 0.0, 0.0])
+    along = {}
+    for name, opts in (("unmodelled", FilterOptions(antenna_b_m=AC.imu_lever_arm_b_m)),
+                       ("modelled", FilterOptions())):
+        _, _, e, _ = run("loose", "tactical", 1, antenna=ant, opts=opts)
+        yaw = truth().yaw_rad.to_numpy()[::2][:len(e)]
+        along[name] = float(np.mean(e.north_m * np.cos(yaw) + e.east_m * np.sin(yaw)))
+    assert 1.5 < along["unmodelled"] < 2.5, along
+    assert abs(along["modelled"]) < 0.3, along
+
+
+def test_outage_drift_is_reported_and_covered_by_sigma():
+    res, s, e, es = run("loose", "tactical", 1, outages=((300.0, 60.0),))
+    inside = (e.index >= 300.0) & (e.index <= 360.0)
+    sig = res.sigma.loc[300.0:360.0]
+    assert sig.sigma_n_m.iloc[-1] > 3 * sig.sigma_n_m.iloc[0]  # the covariance grew
+    err_end = np.hypot(e.north_m[inside].iloc[-1], e.east_m[inside].iloc[-1])
+    assert err_end < 3 * np.hypot(sig.sigma_n_m.iloc[-1], sig.sigma_e_m.iloc[-1])
+    assert _rms(es.h_m[inside]) < _rms(e.h_m[inside])  # the smoother bridges the gap
+
+
+def test_same_seed_same_solution():
+    a = run("tight", "tactical", 2)[0]
+    s = emulate_sensors(truth(), AC, "tactical", GNSS, 2, 100.0)
+    b = navigate("tight", truth(), s, AC)
+    assert a.nav.equals(b.nav) and a.nav_smoothed.equals(b.nav_smoothed)
+
+
+def test_spoofed_fixes_are_rejected_and_reported():
+    """30 s of fixes pulled 300 m east: the gate rejects them, the run of rejections is
+    reported, the filter recovers afterwards, nothing crashes."""
+    s = emulate_sensors(truth(), AC, "tactical", GNSS, 4, 100.0)
+    g = s.gnss.copy()
+    sl = (g.index >= 200.0) & (g.index < 230.0)
+    g.loc[sl, "lon_rad"] += 300.0 / (6.4e6 * np.cos(g.lat_rad[sl]))
+    res = navigate("loose", truth(), dataclasses.replace(s, gnss=g), AC)
+    e = nav_errors(res.nav, truth())
+    assert res.info["gnss"]["rejected"] >= 30
+    assert res.info["divergence"]["rejected_runs"], res.info["divergence"]
+    assert res.info["divergence"]["diverged"]
+    assert _rms(e.h_m[e.index > 300.0]) < 2.0  # recovered
+
+
+def test_non_positive_definite_covariance_is_counted_and_repaired():
+    class KF:
+        P = np.diag([1.0, -1e-3, 2.0])
+    counts = {"non_pd_events": 0}
+    kf = KF()
+    _check_pd(kf, counts)
+    assert counts["non_pd_events"] == 1
+    assert np.all(np.linalg.eigvalsh(kf.P) > 0)
+
+
+def test_scale_factor_states_estimate_the_drawn_scale_factors():
+    res, s, e, _ = run("loose", "tactical", 1, opts=FilterOptions(scale_factors=True))
+    assert res.info["filter"]["states"] == 21
+    assert {"accel_scale_z", "gyro_scale_z"} <= set(res.states.columns)
+    inst = s.imu_instance
+    est = res.states.iloc[-1][["gyro_scale_x", "gyro_scale_y", "gyro_scale_z"]].to_numpy()
+    sig = res.sigma.iloc[-1][["sigma_sgx", "sigma_sgy", "sigma_sgz"]].to_numpy()
+    assert np.all(np.abs(est - (np.diag(inst.gyro_matrix) - 1)) < 3 * sig + 1e-12)

@@ -1,0 +1,77 @@
+"""Fine alignment in the filter on the runway (ZUPT + GNSS), then take-off.
+
+ground_align_takeoff: 300 s parked, then take-off and climb. The aircraft class
+gyrocompasses (coarse, then the filter refines with zero-velocity updates); tactical and
+automotive cannot and take the heading from the GNSS track once rolling, then converge
+in motion."""
+from __future__ import annotations
+
+import math
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.scoring import nav_errors
+from harness.config import load_aircraft
+from harness.nav.filter import FilterOptions
+from harness.nav.navigate import navigate
+from harness.pipeline import emulate_sensors
+from harness.sensors.gnss_config import GnssConfig
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "flight"))
+from flight_cache import flown  # noqa: E402
+
+AC = load_aircraft("c172x")
+OPTS = FilterOptions(align_s=300.0)
+
+
+def truth():
+    return flown("ground_align_takeoff", "c172x").truth
+
+
+@lru_cache(maxsize=None)
+def aligned(imu: str, seed: int):
+    s = emulate_sensors(truth(), AC, imu, GnssConfig(), seed, 100.0)
+    res = navigate("loose", truth(), s, AC, init="ground", options=OPTS)
+    return res, nav_errors(res.nav, truth())
+
+
+def _at(df, t):
+    return df.iloc[min(np.searchsorted(df.index, t), len(df) - 1)]
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_aircraft_class_gyrocompasses_on_the_runway(seed):
+    res, e = aligned("aircraft", seed)
+    assert res.info["alignment"]["gyrocompassed"]
+    assert not res.info["filter"]["heading_resets"]
+    for t in (100.0, 299.0):  # parked: heading within 3 sigma, sigma ~0.1 deg
+        yaw, sig = _at(e, t).psi_d_rad, _at(res.sigma, t).sigma_psi_d_rad
+        assert abs(yaw) < 3 * sig and sig < math.radians(0.15), (t, yaw, sig)
+        assert math.hypot(_at(e, t).vn_m_s, _at(e, t).ve_m_s) < 0.02  # ZUPT
+    end = e.index[-1]
+    assert abs(_at(e, end).psi_d_rad) < math.radians(0.05)
+    assert not res.info["divergence"]["diverged"]
+
+
+@pytest.mark.parametrize("imu, tol_deg", [("tactical", 0.5), ("automotive", 3.0)])
+def test_other_classes_take_the_heading_from_the_gnss_track(imu, tol_deg):
+    for seed in (1, 2):
+        res, e = aligned(imu, seed)
+        assert not res.info["alignment"]["gyrocompassed"]
+        resets = res.info["filter"]["heading_resets"]
+        assert len(resets) == 1 and 300.0 < resets[0]["t_s"] < 320.0
+        for t in (360.0, float(e.index[-1])):  # after take-off, in the climb
+            yaw, sig = _at(e, t).psi_d_rad, _at(res.sigma, t).sigma_psi_d_rad
+            assert abs(yaw) < min(3 * sig, math.radians(tol_deg)), (seed, t, yaw, sig)
+
+
+def test_ground_init_needs_the_stationary_time():
+    s = emulate_sensors(truth(), AC, "tactical", GnssConfig(), 1, 100.0)
+    with pytest.raises(ValueError, match="align"):
+        navigate("loose", truth(), s, AC, init="ground", options=FilterOptions())
+    with pytest.raises(ValueError, match="filter scheme"):
+        navigate("free", truth(), s, AC, init="ground")
