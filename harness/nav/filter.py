@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import pandas as pd
 from filterpy.kalman import KalmanFilter
@@ -33,7 +34,8 @@ from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
 from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noise, layout
-from harness.nav.strapdown import SegmentIntegrator
+from harness.nav.kernels import inv as _inv
+from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
 from harness.sensors.imu import gm_adev_peak_ratio
 
 
@@ -87,7 +89,7 @@ class FilterPass:
     Phi: np.ndarray
     bias: np.ndarray           # (J, 12): b_a, b_g, s_a, s_g estimates after feedback
     ins: SegmentIntegrator
-    innovations: list = field(default_factory=list)
+    innovations: InnovationLog = field(default_factory=lambda: InnovationLog())
     info: dict = field(default_factory=dict)
 
 
@@ -142,7 +144,9 @@ def _tight_epochs(raw: pd.DataFrame) -> dict:
     edges = np.flatnonzero(np.diff(t)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [len(t)]])
-    return {float(t[a]): {k: v[a:b] for k, v in cols.items()} for a, b in zip(starts, ends)}
+    labels = np.array([f"G{int(p):02d}" for p in range(0, 64)])[cols["prn"].astype(int) % 64]
+    return {float(t[a]): {**{k: v[a:b] for k, v in cols.items()},
+                          "channels": list(labels[a:b])} for a, b in zip(starts, ends)}
 
 
 class _Epochs:
@@ -249,7 +253,7 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
                 counts["clock_initialised_s"] = tv
             mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler, cfg.multipath))
         if mzs:
-            Pinv_b = np.linalg.inv(Phi_b)
+            Pinv_b = _inv(Phi_b)
             for mz in mzs:
                 for kind, ok, worst in _update(kf, mz, Pinv_b, gate1, gate3, tv, t[kd],
                                                fp.innovations, counts):
@@ -274,6 +278,16 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     return fp
 
 
+@numba.njit(cache=True)
+def _sums(a, b, i0, i1):
+    sa, sb = np.zeros(3), np.zeros(3)
+    for k in range(i0, i1):
+        for j in range(3):
+            sa[j] += a[k, j]
+            sb[j] += b[k, j]
+    return sa, sb
+
+
 def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
     """Process noise for the IMU errors the filter does not estimate: misalignment (and
     scale factor in the 15-state filter). Their effect grows with the rotation and with the
@@ -284,10 +298,9 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
     sigma_s on its own axis, misalignment sigma_m from the two others), times a gain that
     stands for the correlation of consecutive intervals (a turn entry is one rotation, not
     independent steps)."""
-    sl = slice(k_prev + 1, kd + 1)
     T = ins.t[kd] - ins.t[k_prev]
-    dth = ins.dth_c[sl].sum(axis=0)
-    f = ins.dv_c[sl].sum(axis=0) / T
+    dth, dvs = _sums(ins.dth_c, ins.dv_c, k_prev + 1, kd + 1)
+    f = dvs / T
     g = opts.dynamic_noise_gain
     if g <= 0:
         return f
@@ -304,42 +317,97 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
     return f
 
 
-def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log, counts):
+@dataclass
+class InnovationLog:
+    """Per scalar measurement, appended per epoch as arrays (one DataFrame at the end)."""
+
+    t_s: list = field(default_factory=list)
+    t_update_s: list = field(default_factory=list)
+    kind: list = field(default_factory=list)
+    channel: list = field(default_factory=list)
+    innovation: list = field(default_factory=list)
+    sigma: list = field(default_factory=list)
+    accepted: list = field(default_factory=list)
+
+    def add(self, tv, td, mz, y, sd, keep):
+        n = len(y)
+        self.t_s.append(np.full(n, tv))
+        self.t_update_s.append(np.full(n, td))
+        self.kind += mz.kind
+        self.channel += mz.channel
+        self.innovation.append(-y)
+        self.sigma.append(sd)
+        self.accepted.append(keep)
+
+    def frame(self) -> pd.DataFrame:
+        from harness.nav.schemes import INNOVATION_COLS
+
+        if not self.kind:
+            return pd.DataFrame({k: [] for k in INNOVATION_COLS})
+        innov, sig = np.concatenate(self.innovation), np.concatenate(self.sigma)
+        return pd.DataFrame({
+            "t_s": np.concatenate(self.t_s), "t_update_s": np.concatenate(self.t_update_s),
+            "kind": pd.Categorical(self.kind), "channel": pd.Categorical(self.channel),
+            "innovation": innov, "sigma": sig, "ratio": innov / sig,
+            "accepted": np.concatenate(self.accepted)})[list(INNOVATION_COLS)]
+
+
+@numba.njit(cache=True)
+def _gate(y, S, block3, gate1, gate3, keep):
+    """Chi-square gate: 3-vectors (NIS = y^T S^-1 y over each 3x3 block) or scalars."""
+    n = y.shape[0]
+    if block3:
+        for a in range(0, n, 3):
+            nis = y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
+            for i in range(3):
+                keep[a + i] = nis <= gate3
+    else:
+        for i in range(n):
+            keep[i] = y[i] * y[i] <= gate1 * S[i, i]
+
+
+def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log: InnovationLog,
+            counts):
     """Gate and apply one measurement set; returns [(kind, any accepted, largest |innov|)]
     per measurement kind in the set."""
     H = mz.H @ Phi_b_inv
-    x = kf.x[:, 0]
-    y = mz.dz - H @ x                       # predicted minus measured, after the prior
-    S = H @ kf.P @ H.T + np.diag(mz.R)
+    y = mz.dz - H @ kf.x[:, 0]            # predicted minus measured, after the prior
+    S = H @ kf.P @ H.T
+    S[np.diag_indices_from(S)] += mz.R
     sd = np.sqrt(np.diag(S))
-    if mz.kind[0] in ("pos", "vel", "zupt"):
-        keep = np.zeros(len(y), dtype=bool)
-        for a in range(0, len(y), 3):
-            g = slice(a, a + 3)
-            keep[g] = float(y[g] @ np.linalg.solve(S[g, g], y[g])) <= gate3
-    else:
-        keep = (y / sd) ** 2 <= gate1
-    for i in range(len(y)):
-        log.append((tv, td, mz.kind[i], mz.channel[i], -y[i], sd[i], -y[i] / sd[i], bool(keep[i])))
-    nrej = int((~keep).sum())
-    counts["rejected"] += nrej
-    counts["accepted"] += int(keep.sum())
-    if nrej:
+    keep = np.empty(len(y), dtype=np.bool_)
+    _gate(y, S, mz.kind[0] in ("pos", "vel", "zupt"), gate1, gate3, keep)
+    log.add(tv, td, mz, y, sd, keep)
+    nacc = int(keep.sum())
+    counts["rejected"] += len(y) - nacc
+    counts["accepted"] += nacc
+    if nacc < len(y):
         rk = counts["rejected_by_kind"]
         for i in np.flatnonzero(~keep):
             rk[mz.kind[i]] = rk.get(mz.kind[i], 0) + 1
-    kinds = np.array(mz.kind)
-    out = [(k, bool(keep[kinds == k].any()), float(np.max(np.abs(y[kinds == k]))))
-           for k in dict.fromkeys(mz.kind)]
-    if keep.any():
-        kf.dim_z = int(keep.sum())
-        kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
+    # the kinds come in contiguous runs (pos, vel / pr, rr / zupt)
+    out, i = [], 0
+    while i < len(y):
+        k = mz.kind[i]
+        j = i
+        while j < len(y) and mz.kind[j] == k:
+            j += 1
+        out.append((k, bool(keep[i:j].any()), float(np.max(np.abs(y[i:j])))))
+        i = j
+    if nacc:
+        kf.dim_z = nacc
+        if nacc == len(y):
+            kf.update(mz.dz[:, None], R=np.diag(mz.R), H=H)
+        else:
+            kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
     return out
 
 
 def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
     x = kf.x[:, 0]
-    C = frames.rotvec_to_dcm(-x[6:9]) @ ins.C
+    R = np.empty((3, 3))
+    _rotvec_dcm(-x[6:9], R)
+    C = R @ ins.C
     ins.set_state(C, ins.v - x[3:6], ins.r - x[0:3])
     ins.ba += x[9:12]
     ins.bg += x[12:15]

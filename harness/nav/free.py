@@ -14,6 +14,7 @@ import pandas as pd
 
 from harness import conventions as c
 from harness import frames
+from harness.nav.kernels import nav_rows
 from harness.nav.lever import truth_at_imu
 from harness.nav.strapdown import InsTrajectory, integrate
 
@@ -66,26 +67,21 @@ def nav_frame(ins: InsTrajectory, imu: pd.DataFrame | None, lever_b_m, gps_week0
     w = _at_epoch(c.vec(imu, c.RATE_COLS) if w_ib_b is None else np.asarray(w_ib_b))
     f = _at_epoch(c.vec(imu, c.SPECIFIC_FORCE_COLS) if f_ib_b is None else np.asarray(f_ib_b))
     wdot = np.gradient(w, t, axis=0) if len(t) > 2 else np.zeros_like(w)
-    r_cg, v_cg = frames.lever_arm_point(ins.C_eb, ins.r_e, ins.v_e, w, -lev)  # IMU -> CG
-    lat, lon, alt = frames.ecef_to_lla(r_cg)
-    C_ne = frames.C_ne(lat, lon)
-    v_n = np.einsum("nij,nj->ni", C_ne, v_cg)
-    C_nb = C_ne @ ins.C_eb
-    roll, pitch, yaw = frames.dcm_to_euler(C_nb)
-    f_cg = f - np.cross(wdot, lev) - np.cross(w, np.cross(w, lev))
+    n = len(t)
+    cols = list(NAV_COLS)
+    arr = np.empty((n, len(cols)), order="F")  # column blocks: no copy into pandas
+    C_nb = np.empty((n, 3, 3))
+    nav_rows(np.ascontiguousarray(ins.C_eb), np.ascontiguousarray(ins.r_e),
+             np.ascontiguousarray(ins.v_e), np.ascontiguousarray(w), np.ascontiguousarray(wdot),
+             np.ascontiguousarray(f), -lev, c.G0_M_S2, arr, C_nb)
+    # arr columns 0..12: position, velocity, Euler angles, quaternion (NAV_COLS order)
+    arr[:, 13:16] = w
+    arr[:, 16:19] = wdot
+    arr[:, 19:22] = f
     tow = gps_tow0_s + t
-    data = {"lat_rad": lat, "lon_rad": lon, "alt_m": alt, "vn_m_s": v_n[:, 0],
-            "ve_m_s": v_n[:, 1], "vd_m_s": v_n[:, 2], "roll_rad": roll, "pitch_rad": pitch,
-            "yaw_rad": yaw}
-    data.update(zip(c.QUAT_COLS, frames.dcm_to_quat(C_nb).T))
-    data.update(zip(c.RATE_COLS, w.T))
-    data.update(zip(c.ANG_ACCEL_COLS, wdot.T))
-    data.update(zip(c.SPECIFIC_FORCE_COLS, f.T))
-    data.update({"nx_g": f_cg[:, 0] / c.G0_M_S2, "ny_g": f_cg[:, 1] / c.G0_M_S2,
-                 "nz_g": -f_cg[:, 2] / c.G0_M_S2,
-                 "gps_week": gps_week0 + np.floor(tow / 604800.0),
-                 "gps_tow_s": np.mod(tow, 604800.0)})
-    return pd.DataFrame(data, index=pd.Index(t, name=c.INDEX))
+    arr[:, 25] = gps_week0 + np.floor(tow / 604800.0)
+    arr[:, 26] = np.mod(tow, 604800.0)
+    return pd.DataFrame(arr, columns=cols, index=pd.Index(t, name=c.INDEX), copy=False)
 
 
 def run_free(truth: pd.DataFrame, imu: pd.DataFrame, lever_b_m,

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness import earth, frames
+from harness.nav import kernels
 from harness.nav.error_model import StateLayout
-from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S, rotate_earth
+from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
 from harness.sensors.propagation import airborne_multipath_sigma_m
 
 _W_IE_E = np.array([0.0, 0.0, earth.OMEGA_IE_RAD_S])
@@ -54,23 +55,17 @@ def antenna(C, v, r, w_ib_b, lever_b):
 
 def loose(lay: StateLayout, C, v, r, w_ib_b, lever_b, fix, sigma_white) -> Measurement:
     """GNSS position (geodetic) and NED velocity fix at the antenna.
-    ``fix`` = (lat, lon, alt, vn, ve, vd); ``sigma_white`` = 6 white 1-sigmas (NED)."""
-    lat, lon, alt, vn, ve, vd = fix
-    r_a, v_a, cl, cwl = antenna(C, v, r, w_ib_b, lever_b)
-    C_ne = frames.C_ne(lat, lon)
-    z_r = frames.lla_to_ecef(lat, lon, alt)
-    z_v = C_ne.T @ np.array([vn, ve, vd])
-    H = np.zeros((6, lay.n))
-    H[0:3, 0:3] = C_ne
-    H[0:3, 6:9] = -C_ne @ frames.skew(cl)
-    H[3:6, 3:6] = C_ne
-    H[3:6, 6:9] = -C_ne @ frames.skew(cwl)
-    H[3:6, 12:15] = -C_ne @ C @ frames.skew(lever_b)
-    if lay.gnss_gm >= 0:
-        H[0:3, lay.gnss_gm:lay.gnss_gm + 3] = -np.eye(3)
-    dz = np.concatenate([C_ne @ (r_a - z_r), C_ne @ (v_a - z_v)])
-    return Measurement(dz, H, np.asarray(sigma_white, float) ** 2, ["pos"] * 3 + ["vel"] * 3,
-                       ["n", "e", "d"] * 2)
+    ``fix`` = (lat, lon, alt, vn, ve, vd); ``sigma_white`` = 6 white 1-sigmas (NED).
+    (numba kernel harness.nav.kernels.loose_rows.)"""
+    H = np.empty((6, lay.n))
+    dz = np.empty(6)
+    kernels.loose_rows(C, v, r, np.asarray(w_ib_b, float), np.asarray(lever_b, float),
+                       np.asarray(fix, float), lay.gnss_gm, H, dz)
+    return Measurement(dz, H, np.asarray(sigma_white, float) ** 2, _LOOSE_KIND, _LOOSE_CHAN)
+
+
+_LOOSE_KIND = ["pos"] * 3 + ["vel"] * 3
+_LOOSE_CHAN = ["n", "e", "d"] * 2
 
 
 def zupt(lay: StateLayout, C, v, r, sigma_m_s: float) -> Measurement:
@@ -86,38 +81,24 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
           use_doppler: bool = True, multipath: bool = True) -> Measurement:
     """Pseudoranges (and range rates) of the satellites tracked at one epoch. ``sats``
     holds arrays (S,) / (S, 3) from gnss_raw: pos, vel, pr, rr, sat_clock, sat_clock_drift,
-    iono, tropo, sigma_pr, sigma_rr, elevation, prn."""
-    r_a, v_a, cl, cwl = antenna(C, v, r, w_ib_b, lever_b)
-    pos, vel = sats["pos"], sats["vel"]
-    rng0 = np.linalg.norm(pos - r_a, axis=1)
-    rot = GPS_OMEGA_E_RAD_S * rng0 / C_M_S
-    pos_r = rotate_earth(pos, rot)
-    vel_r = rotate_earth(vel, rot)
-    d = pos_r - r_a
-    rho = np.linalg.norm(d, axis=1)
-    u = d / rho[:, None]
-    pr_hat = rho - sats["sat_clock"] + sats["iono"] + sats["tropo"]
-    rr_hat = np.einsum("sk,sk->s", u, vel_r - v_a) - sats["sat_clock_drift"]
-    s = len(rho)
+    iono, tropo, sigma_pr, sigma_rr, elevation, prn (numba kernel kernels.tight_rows)."""
+    s = len(sats["pr"])
     m = 2 * s if use_doppler else s
-    H = np.zeros((m, lay.n))
-    H[:s, 0:3] = -u
-    H[:s, 6:9] = u @ frames.skew(cl)
-    H[:s, lay.clock] = -1.0
-    dz = [pr_hat - sats["pr"]]
-    R = [np.maximum(sats["sigma_pr"], 1e-3) ** 2
-         + (airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2 if multipath else 0.0)]
-    kind, chan = ["pr"] * s, [f"G{int(p):02d}" for p in sats["prn"]]
+    H = np.empty((m, lay.n))
+    dz = np.empty(m)
+    corr_pr = sats["iono"] + sats["tropo"] - sats["sat_clock"]
+    corr_rr = -sats["sat_clock_drift"]
+    kernels.tight_rows(C, v, r, np.asarray(w_ib_b, float), np.asarray(lever_b, float),
+                       sats["pos"], sats["vel"], corr_pr, corr_rr, sats["pr"], sats["rr"],
+                       lay.clock, use_doppler, GPS_OMEGA_E_RAD_S, C_M_S, H, dz)
+    R = np.maximum(sats["sigma_pr"], 1e-3) ** 2
+    if multipath:
+        R = R + airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2
+    chan = sats.get("channels") or [f"G{int(p):02d}" for p in sats["prn"]]
     if use_doppler:
-        H[s:, 3:6] = -u
-        H[s:, 6:9] = u @ frames.skew(cwl)
-        H[s:, 12:15] = u @ C @ frames.skew(lever_b)
-        H[s:, lay.clock + 1] = -1.0
-        dz.append(rr_hat - sats["rr"])
-        R.append(np.maximum(sats["sigma_rr"], 1e-4) ** 2)
-        kind += ["rr"] * s
-        chan = chan * 2
-    return Measurement(np.concatenate(dz), H, np.concatenate(R), kind, chan)
+        R = np.concatenate([R, np.maximum(sats["sigma_rr"], 1e-4) ** 2])
+        return Measurement(dz, H, R, ["pr"] * s + ["rr"] * s, chan * 2)
+    return Measurement(dz, H, R, ["pr"] * s, chan)
 
 
 def clock_guess(C, v, r, w_ib_b, lever_b, sats: dict) -> tuple[float, float]:

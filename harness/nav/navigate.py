@@ -15,7 +15,7 @@ from harness import frames
 from harness.nav import smoother
 from harness.nav.filter import FilterOptions, FilterPass, forward
 from harness.nav.free import InitialErrors, nav_frame, run_free, truth_initial_state
-from harness.nav.schemes import INNOVATION_COLS, SIGMA_COLS, NavResult, check_scheme
+from harness.nav.schemes import SIGMA_COLS, NavResult, check_scheme
 from harness.nav.strapdown import InsTrajectory
 
 INIT_MODES = ("truth", "gnss", "ground")
@@ -225,7 +225,7 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
                       w_ib_b=w[sl] - err[:, 12:15], f_ib_b=f[sl] - err[:, 9:12])
     sigma, cov = _sigma_frame(fp, fp.P_post)
     sigma_s, cov_s = _sigma_frame(fp, Ps)
-    innov = pd.DataFrame(fp.innovations, columns=list(INNOVATION_COLS))
+    innov = fp.innovations.frame()
     info = dict(fp.info)
     gnss = {k: info.pop(k) for k in ("fixes_used", "rejected", "accepted", "rejected_frac",
                                      "rejected_by_kind", "clock_initialised_s")}

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from harness import frames
+from harness.nav import kernels
 
 
 def rts(x_prior, P_prior, x_post, P_post, Phi):
@@ -36,20 +36,17 @@ def rts(x_prior, P_prior, x_post, P_post, Phi):
 
 def corrections(t, k_epoch, x_s, x_post, fb_mask) -> np.ndarray:
     """Smoothed error of every IMU sample relative to the strapdown output (N, n)."""
-    n = x_s.shape[1]
     post = x_s - np.where(fb_mask, x_post, 0.0)      # at the epoch samples (post-feedback)
-    out = np.zeros((len(t), n))
-    k0 = k_epoch[0]
-    out[:k0] = post[0]
-    for j in range(len(k_epoch) - 1):
-        a, b = k_epoch[j], k_epoch[j + 1]
-        alpha = ((t[a:b] - t[a]) / (t[b] - t[a]))[:, None]
-        out[a:b] = (1.0 - alpha) * post[j] + alpha * x_s[j + 1]
-    out[k_epoch[-1]:] = post[-1]
+    out = np.empty((len(t), x_s.shape[1]))
+    kernels.interpolate_corrections(np.asarray(t, float), np.asarray(k_epoch, np.int64),
+                                    np.ascontiguousarray(post),
+                                    np.ascontiguousarray(x_s[1:]), out)
     return out
 
 
 def apply(C_eb, v_e, r_e, err) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Remove the errors (dr, dv, psi in columns 0..8) from a strapdown trajectory."""
-    C = frames.rotvec_to_dcm(-err[:, 6:9]) @ C_eb
-    return C, v_e - err[:, 3:6], r_e - err[:, 0:3]
+    C, v, r = np.empty_like(C_eb), np.empty_like(v_e), np.empty_like(r_e)
+    kernels.remove_errors(np.ascontiguousarray(C_eb), np.ascontiguousarray(v_e),
+                          np.ascontiguousarray(r_e), np.ascontiguousarray(err), C, v, r)
+    return C, v, r

@@ -86,50 +86,62 @@ def _rotvec_dcm(phi, out):
 
 @numba.njit(cache=True)
 def _step(C, v, r, dth, dv, dth_p, dv_p, dt, gm, j2, a):
-    """Advance (C_eb, v_e, r_e) in place over one interval. Returns nothing."""
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    # --- specific force (before the attitude update: resolved with C_eb(k-1))
-    u = np.empty(3)
-    _cross(dth, dv, tmp)
-    u[:] = dv + 0.5 * tmp
-    _cross(dth_p, dv, tmp)
-    _cross(dv_p, dth, tmp2)
-    u += (tmp + tmp2) / 12.0
-    dve = C @ u
+    """Advance (C_eb, v_e, r_e) in place over one interval. Returns nothing. Written in
+    scalars (no temporaries): this is the innermost loop of every scheme."""
+    x0, x1, x2 = dth[0], dth[1], dth[2]
+    u0, u1, u2 = dv[0], dv[1], dv[2]
+    p0, p1, p2 = dth_p[0], dth_p[1], dth_p[2]
+    q0, q1, q2 = dv_p[0], dv_p[1], dv_p[2]
+    # --- specific force (resolved with C_eb(k-1)): dv + 1/2 dth x dv + sculling
+    #     1/12 (dth_p x dv + dv_p x dth)
+    f0 = u0 + 0.5 * (x1 * u2 - x2 * u1) + ((p1 * u2 - p2 * u1) + (q1 * x2 - q2 * x1)) / 12.0
+    f1 = u1 + 0.5 * (x2 * u0 - x0 * u2) + ((p2 * u0 - p0 * u2) + (q2 * x0 - q0 * x2)) / 12.0
+    f2 = u2 + 0.5 * (x0 * u1 - x1 * u0) + ((p0 * u1 - p1 * u0) + (q0 * x1 - q1 * x0)) / 12.0
+    e0 = C[0, 0] * f0 + C[0, 1] * f1 + C[0, 2] * f2
+    e1 = C[1, 0] * f0 + C[1, 1] * f1 + C[1, 2] * f2
+    e2 = C[2, 0] * f0 + C[2, 1] * f1 + C[2, 2] * f2
     # Earth rotation during the interval: (I - 1/2 Omega dt) dve
     wdt = W_IE * dt
-    dve0 = dve[0] + 0.5 * wdt * dve[1]
-    dve1 = dve[1] - 0.5 * wdt * dve[0]
-    dve[0], dve[1] = dve0, dve1
-    # --- attitude
+    d0 = e0 + 0.5 * wdt * e1
+    d1 = e1 - 0.5 * wdt * e0
+    d2 = e2
+    # --- attitude: phi = dth + 1/12 dth_p x dth (coning), C <- R_z(-w dt) C Rot(phi)
     phi = np.empty(3)
-    _cross(dth_p, dth, tmp)
-    phi[:] = dth + tmp / 12.0
+    phi[0] = x0 + (p1 * x2 - p2 * x1) / 12.0
+    phi[1] = x1 + (p2 * x0 - p0 * x2) / 12.0
+    phi[2] = x2 + (p0 * x1 - p1 * x0) / 12.0
     R = np.empty((3, 3))
     _rotvec_dcm(phi, R)
-    Cn = C @ R
     ce, se = np.cos(wdt), np.sin(wdt)
-    for j in range(3):  # R_z(-w dt) @ Cn
-        c0, c1 = Cn[0, j], Cn[1, j]
+    for j in range(3):
+        c0 = C[0, 0] * R[0, j] + C[0, 1] * R[1, j] + C[0, 2] * R[2, j]
+        c1 = C[1, 0] * R[0, j] + C[1, 1] * R[1, j] + C[1, 2] * R[2, j]
+        c2 = C[2, 0] * R[0, j] + C[2, 1] * R[1, j] + C[2, 2] * R[2, j]
+        R[0, j], R[1, j], R[2, j] = c0, c1, c2
+    for j in range(3):
+        c0, c1 = R[0, j], R[1, j]
         C[0, j] = ce * c0 + se * c1
         C[1, j] = -se * c0 + ce * c1
-        C[2, j] = Cn[2, j]
+        C[2, j] = R[2, j]
     # --- velocity and position, gravity/Coriolis at mid-interval (two passes)
-    v_new = v + dve
-    g = np.empty(3)
+    vx, vy, vz = v[0], v[1], v[2]
+    nx, ny, nz = vx + d0, vy + d1, vz + d2
+    g = phi  # reuse the buffer
+    rm = np.empty(3)
     for _ in range(2):
-        r_mid = r + 0.25 * (v + v_new) * dt
-        v_mid = 0.5 * (v + v_new)
-        _gravity_e(r_mid, gm, j2, a, g)
-        cor0 = -2.0 * W_IE * v_mid[1] * -1.0  # -2 Omega x v: x-comp = 2 w v_y
-        cor1 = -2.0 * W_IE * v_mid[0]          # y-comp = -2 w v_x
-        v_new = v + dve
-        v_new[0] += (g[0] + cor0) * dt
-        v_new[1] += (g[1] + cor1) * dt
-        v_new[2] += g[2] * dt
-    r += 0.5 * (v + v_new) * dt
-    v[:] = v_new
+        rm[0] = r[0] + 0.25 * (vx + nx) * dt
+        rm[1] = r[1] + 0.25 * (vy + ny) * dt
+        rm[2] = r[2] + 0.25 * (vz + nz) * dt
+        mx, my = 0.5 * (vx + nx), 0.5 * (vy + ny)
+        _gravity_e(rm, gm, j2, a, g)
+        # -2 Omega x v: x-comp = 2 w v_y, y-comp = -2 w v_x
+        nx = vx + d0 + (g[0] + 2.0 * W_IE * my) * dt
+        ny = vy + d1 + (g[1] - 2.0 * W_IE * mx) * dt
+        nz = vz + d2 + g[2] * dt
+    r[0] += 0.5 * (vx + nx) * dt
+    r[1] += 0.5 * (vy + ny) * dt
+    r[2] += 0.5 * (vz + nz) * dt
+    v[0], v[1], v[2] = nx, ny, nz
 
 
 @numba.njit(cache=True)

@@ -1,0 +1,264 @@
+"""numba kernels for the filters' per-epoch work and the NavSolution frames.
+
+Scalar (per sample) versions of harness.frames' array functions, compiled: the filters call
+them thousands of times on 3-vectors, where numpy's per-call overhead would dominate. Each
+is tested against its harness.frames counterpart (tests/nav/test_kernels.py).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from harness import earth
+from harness.frames import A_M, B_M, E2, F
+from harness.nav.strapdown import _rotvec_dcm
+
+W_IE = earth.OMEGA_IE_RAD_S
+
+
+@numba.njit(cache=True)
+def skew(v, out):
+    out[0, 0], out[0, 1], out[0, 2] = 0.0, -v[2], v[1]
+    out[1, 0], out[1, 1], out[1, 2] = v[2], 0.0, -v[0]
+    out[2, 0], out[2, 1], out[2, 2] = -v[1], v[0], 0.0
+
+
+@numba.njit(cache=True)
+def c_ne(lat, lon, out):
+    """frames.C_ne for one point."""
+    sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+    out[0, 0], out[0, 1], out[0, 2] = -sl * co, -sl * so, cl
+    out[1, 0], out[1, 1], out[1, 2] = -so, co, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = -cl * co, -cl * so, -sl
+
+
+@numba.njit(cache=True)
+def ecef_to_lla(x, y, z, n_iter=2):
+    """frames.ecef_to_lla for one point (Bowring; two iterations agree with four to
+    < 1e-13 rad and < 1 um below 50 km altitude, tests/nav/test_kernels.py)."""
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    ep2 = E2 / (1.0 - E2)
+    beta = np.arctan2(z, (1.0 - F) * p)
+    lat = 0.0
+    for _ in range(n_iter):
+        sb, cb = np.sin(beta), np.cos(beta)
+        lat = np.arctan2(z + ep2 * B_M * sb**3, p - E2 * A_M * cb**3)
+        beta = np.arctan2((1.0 - F) * np.sin(lat), np.cos(lat))
+    s, c = np.sin(lat), np.cos(lat)
+    alt = p * c + z * s - A_M * np.sqrt(1.0 - E2 * s * s)
+    return lat, lon, alt
+
+
+@numba.njit(cache=True)
+def lla_to_ecef(lat, lon, h, out):
+    s, c = np.sin(lat), np.cos(lat)
+    r_e = A_M / np.sqrt(1.0 - E2 * s * s)
+    out[0] = (r_e + h) * c * np.cos(lon)
+    out[1] = (r_e + h) * c * np.sin(lon)
+    out[2] = ((1.0 - E2) * r_e + h) * s
+
+
+@numba.njit(cache=True)
+def _antenna(C, w_ib, lever, cl, cwl):
+    """C l and C (w_eb x l), w_eb = w_ib - C^T w_ie."""
+    w_eb = np.empty(3)
+    for i in range(3):
+        w_eb[i] = w_ib[i] - W_IE * C[2, i]
+    wl = np.empty(3)
+    wl[0] = w_eb[1] * lever[2] - w_eb[2] * lever[1]
+    wl[1] = w_eb[2] * lever[0] - w_eb[0] * lever[2]
+    wl[2] = w_eb[0] * lever[1] - w_eb[1] * lever[0]
+    cl[:] = C @ lever
+    cwl[:] = C @ wl
+
+
+@numba.njit(cache=True)
+def loose_rows(C, v, r, w_ib, lever, fix, gm, H, dz):
+    """Loosely coupled dz (6,) and H (6, n) in NED (see harness.nav.measurements)."""
+    cl, cwl = np.empty(3), np.empty(3)
+    _antenna(C, w_ib, lever, cl, cwl)
+    Cn = np.empty((3, 3))
+    c_ne(fix[0], fix[1], Cn)
+    zr = np.empty(3)
+    lla_to_ecef(fix[0], fix[1], fix[2], zr)
+    zv = Cn.T @ fix[3:6]
+    S = np.empty((3, 3))
+    H[:, :] = 0.0
+    skew(cl, S)
+    Hpa = -(Cn @ S)
+    skew(cwl, S)
+    Hva = -(Cn @ S)
+    skew(lever, S)
+    Hvg = -(Cn @ C @ S)
+    for i in range(3):
+        for j in range(3):
+            H[i, j] = Cn[i, j]
+            H[3 + i, 3 + j] = Cn[i, j]
+            H[i, 6 + j] = Hpa[i, j]
+            H[3 + i, 6 + j] = Hva[i, j]
+            H[3 + i, 12 + j] = Hvg[i, j]
+        if gm >= 0:
+            H[i, gm + i] = -1.0
+    dr = r + cl - zr
+    dv = v + cwl - zv
+    dz[0:3] = Cn @ dr
+    dz[3:6] = Cn @ dv
+
+
+@numba.njit(cache=True)
+def tight_rows(C, v, r, w_ib, lever, pos, vel, corr_pr, corr_rr, pr, rr, clk, doppler,
+               omega_gps, c_light, H, dz):
+    """Tightly coupled rows: S pseudoranges then (if doppler) S range rates."""
+    cl, cwl = np.empty(3), np.empty(3)
+    _antenna(C, w_ib, lever, cl, cwl)
+    r_a = r + cl
+    v_a = v + cwl
+    S1, S2, S3 = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    skew(cl, S1)
+    skew(cwl, S2)
+    skew(lever, S3)
+    CS3 = C @ S3
+    ns = pos.shape[0]
+    H[:, :] = 0.0
+    for s in range(ns):
+        dx, dy, dzz = pos[s, 0] - r_a[0], pos[s, 1] - r_a[1], pos[s, 2] - r_a[2]
+        rot = omega_gps * np.sqrt(dx * dx + dy * dy + dzz * dzz) / c_light
+        cr, sr = np.cos(rot), np.sin(rot)
+        px = cr * pos[s, 0] + sr * pos[s, 1]
+        py = -sr * pos[s, 0] + cr * pos[s, 1]
+        vx = cr * vel[s, 0] + sr * vel[s, 1]
+        vy = -sr * vel[s, 0] + cr * vel[s, 1]
+        d = np.array([px - r_a[0], py - r_a[1], pos[s, 2] - r_a[2]])
+        rho = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+        u = d / rho
+        uS1 = u @ S1
+        for j in range(3):
+            H[s, j] = -u[j]
+            H[s, 6 + j] = uS1[j]
+        H[s, clk] = -1.0
+        dz[s] = rho + corr_pr[s] - pr[s]
+        if doppler:
+            uS2 = u @ S2
+            uCS3 = u @ CS3
+            for j in range(3):
+                H[ns + s, 3 + j] = -u[j]
+                H[ns + s, 6 + j] = uS2[j]
+                H[ns + s, 12 + j] = uCS3[j]
+            H[ns + s, clk + 1] = -1.0
+            rr_hat = (u[0] * (vx - v_a[0]) + u[1] * (vy - v_a[1])
+                      + u[2] * (vel[s, 2] - v_a[2]))
+            dz[ns + s] = rr_hat + corr_rr[s] - rr[s]
+
+
+@numba.njit(cache=True)
+def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
+    """Per sample: the CG point (lever_back = IMU -> CG), its geodetic position, NED
+    velocity, C_nb, Euler angles and quaternion, and the load factors at the CG. out
+    columns 0..12: lat, lon, alt, vn, ve, vd, roll, pitch, yaw, qw, qx, qy, qz; 22..24:
+    nx, ny, nz (g) from f_cg = f + wdot x l + w x (w x l), l = lever_back.
+    Written without temporaries (one pass, ~0.3 us per sample)."""
+    lx, ly, lz = lever_back[0], lever_back[1], lever_back[2]
+    q = np.empty(4)
+    for k in range(C_eb.shape[0]):
+        # load factors at the CG
+        w0, w1, w2 = w[k, 0], w[k, 1], w[k, 2]
+        a0, a1, a2 = w1 * lz - w2 * ly, w2 * lx - w0 * lz, w0 * ly - w1 * lx  # w x l
+        b0 = wdot[k, 1] * lz - wdot[k, 2] * ly + (w1 * a2 - w2 * a1)
+        b1 = wdot[k, 2] * lx - wdot[k, 0] * lz + (w2 * a0 - w0 * a2)
+        b2 = wdot[k, 0] * ly - wdot[k, 1] * lx + (w0 * a1 - w1 * a0)
+        out[k, 22] = (f[k, 0] + b0) / g0
+        out[k, 23] = (f[k, 1] + b1) / g0
+        out[k, 24] = -(f[k, 2] + b2) / g0
+        C = C_eb[k]
+        # w_eb x l, then C l and C (w_eb x l)
+        wx = w[k, 0] - W_IE * C[2, 0]
+        wy = w[k, 1] - W_IE * C[2, 1]
+        wz = w[k, 2] - W_IE * C[2, 2]
+        ax, ay, az = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
+        rx = r_e[k, 0] + C[0, 0] * lx + C[0, 1] * ly + C[0, 2] * lz
+        ry = r_e[k, 1] + C[1, 0] * lx + C[1, 1] * ly + C[1, 2] * lz
+        rz = r_e[k, 2] + C[2, 0] * lx + C[2, 1] * ly + C[2, 2] * lz
+        vx = v_e[k, 0] + C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
+        vy = v_e[k, 1] + C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
+        vz = v_e[k, 2] + C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
+        lat, lon, alt = ecef_to_lla(rx, ry, rz)
+        sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+        n0, n1, n2 = -sl * co, -sl * so, cl      # rows of C_ne
+        e0, e1 = -so, co
+        d0, d1, d2 = -cl * co, -cl * so, -sl
+        out[k, 0], out[k, 1], out[k, 2] = lat, lon, alt
+        out[k, 3] = n0 * vx + n1 * vy + n2 * vz
+        out[k, 4] = e0 * vx + e1 * vy
+        out[k, 5] = d0 * vx + d1 * vy + d2 * vz
+        Cb = C_nb_out[k]
+        for j in range(3):
+            Cb[0, j] = n0 * C[0, j] + n1 * C[1, j] + n2 * C[2, j]
+            Cb[1, j] = e0 * C[0, j] + e1 * C[1, j]
+            Cb[2, j] = d0 * C[0, j] + d1 * C[1, j] + d2 * C[2, j]
+        roll = np.arctan2(Cb[2, 1], Cb[2, 2])
+        pitch = np.arctan2(-Cb[2, 0], np.hypot(Cb[2, 1], Cb[2, 2]))
+        yaw = np.arctan2(Cb[1, 0], Cb[0, 0])
+        if roll == -np.pi:  # (-pi, pi] like frames.wrap_pi
+            roll = np.pi
+        if yaw == -np.pi:
+            yaw = np.pi
+        out[k, 6], out[k, 7], out[k, 8] = roll, pitch, yaw
+        # Shepperd: the largest of (1 + tr, 1 + 2 C00 - tr, ...)
+        tr = Cb[0, 0] + Cb[1, 1] + Cb[2, 2]
+        m = max(tr, Cb[0, 0], Cb[1, 1], Cb[2, 2])
+        if m == tr:
+            q[0], q[1], q[2], q[3] = 1 + tr, Cb[2, 1] - Cb[1, 2], Cb[0, 2] - Cb[2, 0], Cb[1, 0] - Cb[0, 1]
+        elif m == Cb[0, 0]:
+            q[0], q[1], q[2], q[3] = (Cb[2, 1] - Cb[1, 2], 1 + 2 * Cb[0, 0] - tr,
+                                      Cb[0, 1] + Cb[1, 0], Cb[0, 2] + Cb[2, 0])
+        elif m == Cb[1, 1]:
+            q[0], q[1], q[2], q[3] = (Cb[0, 2] - Cb[2, 0], Cb[0, 1] + Cb[1, 0],
+                                      1 + 2 * Cb[1, 1] - tr, Cb[1, 2] + Cb[2, 1])
+        else:
+            q[0], q[1], q[2], q[3] = (Cb[1, 0] - Cb[0, 1], Cb[0, 2] + Cb[2, 0],
+                                      Cb[1, 2] + Cb[2, 1], 1 + 2 * Cb[2, 2] - tr)
+        nq = np.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)
+        sgn = -1.0 if q[0] < 0.0 else 1.0
+        for j in range(4):
+            out[k, 9 + j] = sgn * q[j] / nq
+
+
+@numba.njit(cache=True)
+def inv(A):
+    return np.linalg.inv(A)
+
+
+@numba.njit(cache=True)
+def remove_errors(C_eb, v_e, r_e, err, C_out, v_out, r_out):
+    """C = Rot(-psi) C_hat, v = v_hat - dv, r = r_hat - dr per sample (err columns 0..8)."""
+    R = np.empty((3, 3))
+    phi = np.empty(3)
+    for k in range(C_eb.shape[0]):
+        for j in range(3):
+            phi[j] = -err[k, 6 + j]
+            v_out[k, j] = v_e[k, j] - err[k, 3 + j]
+            r_out[k, j] = r_e[k, j] - err[k, j]
+        _rotvec_dcm(phi, R)
+        for i in range(3):
+            for j in range(3):
+                C_out[k, i, j] = (R[i, 0] * C_eb[k, 0, j] + R[i, 1] * C_eb[k, 1, j]
+                                  + R[i, 2] * C_eb[k, 2, j])
+
+
+@numba.njit(cache=True)
+def interpolate_corrections(t, k_epoch, post, pre_next, out):
+    """out[i] = (1 - a) post[j] + a pre_next[j] for k_j <= i < k_{j+1}, a the time fraction;
+    before the first epoch post[0], after the last post[-1]."""
+    J = k_epoch.shape[0]
+    for i in range(0, k_epoch[0]):
+        out[i] = post[0]
+    for j in range(J - 1):
+        a0, b0 = k_epoch[j], k_epoch[j + 1]
+        T = t[b0] - t[a0]
+        for i in range(a0, b0):
+            al = (t[i] - t[a0]) / T
+            for c in range(post.shape[1]):
+                out[i, c] = (1.0 - al) * post[j, c] + al * pre_next[j, c]
+    for i in range(k_epoch[J - 1], t.shape[0]):
+        out[i] = post[J - 1]
