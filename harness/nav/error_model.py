@@ -52,6 +52,13 @@ class StateLayout:
     scale_factors: bool
     gnss_gm: int   # first index of the 3 NED fix-error states, or -1
     clock: int     # index of the clock bias (drift follows), or -1
+    mp: int = -1   # first of the per-PRN pseudorange multipath states (PRN p at mp + p - 1)
+    N_MP = 32
+
+    @property
+    def n_core(self) -> int:
+        """States propagated through F (all but the independent multipath states)."""
+        return self.mp if self.mp >= 0 else self.n
 
     POS = 0
     VEL = 3
@@ -83,6 +90,8 @@ def layout(scheme: str, scale_factors: bool, gnss_gm: bool = True) -> StateLayou
             gm, n = n, n + 3
     elif scheme == "tight":
         clk, n = n, n + 2
+        if gnss_gm:  # here: one multipath Gauss-Markov state per PRN
+            return StateLayout(n + StateLayout.N_MP, scale_factors, -1, clk, n)
     else:
         raise ValueError(f"no filter layout for scheme {scheme!r}")
     return StateLayout(n, scale_factors, gm, clk)
@@ -115,9 +124,10 @@ def imu_noise(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0) -> tuple[flo
 
 
 def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:
-    """Q_c (n x n). Velocity/attitude white noise is isotropic, so frame-free; the GNSS
-    Gauss-Markov PSD 2 sigma^2 / tau is diagonal in NED (its states are NED)."""
-    q = np.zeros((lay.n, lay.n))
+    """Q_c of the core states (n_core x n_core). Velocity/attitude white noise is isotropic,
+    so frame-free; the GNSS Gauss-Markov PSD 2 sigma^2 / tau is diagonal in NED (its states
+    are NED)."""
+    q = np.zeros((lay.n_core, lay.n_core))
     for i in range(3):
         q[3 + i, 3 + i] = nm.vrw**2
         q[6 + i, 6 + i] = nm.arw**2
@@ -213,16 +223,34 @@ class ErrorModel:
         self.noise = noise
         self.mu = gravity_constants(gravity)[0]
         self.sub = int(sub_samples)
-        self._Phi = np.empty((lay.n, lay.n))
+        self._Phi = np.empty((lay.n_core, lay.n_core))
         self._qc = continuous_q(lay, noise)
+        #: per-PRN multipath: stationary sigma (m) and time constant (s), set by the filter
+        self.mp_sigma = np.zeros(lay.N_MP)
+        self.mp_tau_s = 20.0
 
     def transition(self, C_out, r_out, dth_c, dv_c, dt, i0: int, i1: int) -> np.ndarray:
         lay = self.lay
-        _transition(C_out, r_out, dth_c, dv_c, dt, i0, i1, self.sub, lay.n, self.mu, lay.sa,
+        nc = lay.n_core
+        _transition(C_out, r_out, dth_c, dv_c, dt, i0, i1, self.sub, nc, self.mu, lay.sa,
                     lay.sg, lay.gnss_gm, self.noise.gm_tau_s, lay.clock, self._Phi)
-        return self._Phi.copy()
+        if lay.mp < 0:
+            return self._Phi.copy()
+        Phi = np.eye(lay.n)
+        Phi[:nc, :nc] = self._Phi
+        T = float(dt[i0 + 1:i1 + 1].sum())
+        Phi[np.arange(nc, lay.n), np.arange(nc, lay.n)] = np.exp(-T / self.mp_tau_s)
+        return Phi
 
     def process_noise(self, Phi: np.ndarray, T: float) -> np.ndarray:
         qc = self._qc
-        qd = 0.5 * (Phi @ qc @ Phi.T + qc) * T
-        return 0.5 * (qd + qd.T)
+        nc = self.lay.n_core
+        P = Phi[:nc, :nc]
+        qd = 0.5 * (P @ qc @ P.T + qc) * T
+        if self.lay.mp < 0:
+            return 0.5 * (qd + qd.T)
+        Q = np.zeros_like(Phi)
+        Q[:nc, :nc] = 0.5 * (qd + qd.T)
+        i = np.arange(nc, self.lay.n)
+        Q[i, i] = self.mp_sigma**2 * (1.0 - np.exp(-2.0 * T / self.mp_tau_s))  # exact GM
+        return Q

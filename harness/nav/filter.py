@@ -37,6 +37,7 @@ from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noi
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
 from harness.sensors.imu import gm_adev_peak_ratio
+from harness.sensors.propagation import airborne_multipath_sigma_m
 
 
 @dataclass(frozen=True)
@@ -93,7 +94,7 @@ class FilterPass:
     info: dict = field(default_factory=dict)
 
 
-def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gnss_cfg) -> np.ndarray:
+def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gm_sigma) -> np.ndarray:
     P = np.zeros((lay.n, lay.n))
     P[0:3, 0:3] = np.eye(3) * unc.pos_m**2
     P[3:6, 3:6] = np.eye(3) * unc.vel_m_s**2
@@ -114,18 +115,29 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gnss_cfg) -> np.n
         P[15:18, 15:18] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
         P[18:21, 18:21] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
     if lay.gnss_gm >= 0:
-        s = (gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_v_m)
-        P[lay.gnss_gm:lay.gnss_gm + 3, lay.gnss_gm:lay.gnss_gm + 3] = np.diag(np.square(s))
+        P[lay.gnss_gm:lay.gnss_gm + 3, lay.gnss_gm:lay.gnss_gm + 3] = np.diag(np.square(gm_sigma))
     return P
 
 
-def _noise(spec, gnss_cfg, opts: FilterOptions) -> NoiseModel:
+def _fix_error_model(fixes, cfg) -> tuple[tuple[float, float, float], float]:
+    """The correlated part of the fix error the filter models as a Gauss-Markov state: the
+    receiver's reported correlated sigma (median over the fixes) and its time constant
+    (multipath for least-squares fixes, the configured one for modelled fixes)."""
+    ok = fixes["fix_type"].to_numpy() >= 3
+    cols = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
+    if not ok.any() or not all(col in fixes for col in cols):
+        return (0.0, 0.0, 0.0), 1.0
+    s = tuple(float(np.nanmedian(fixes[col].to_numpy()[ok])) for col in cols)
+    tau = cfg.corr_time_s if cfg.fix_source == "model" else cfg.multipath_corr_time_s
+    return s, tau
+
+
+def _noise(spec, gnss_cfg, opts: FilterOptions, gm_sigma, gm_tau) -> NoiseModel:
     from harness.sensors import clock
 
     vrw, arw, q_ba, q_bg = imu_noise(spec, opts.unmodelled_accel_m_s2, opts.unmodelled_gyro_rad_s)
     s_f, s_g = clock.oscillator(gnss_cfg.oscillator).psd_m2()
-    s_gm = (gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_h_m, gnss_cfg.corr_sigma_pos_v_m)
-    return NoiseModel(vrw, arw, q_ba, q_bg, s_gm, gnss_cfg.corr_time_s, s_f, s_g)
+    return NoiseModel(vrw, arw, q_ba, q_bg, tuple(gm_sigma), gm_tau, s_f, s_g)
 
 
 def _tight_epochs(raw: pd.DataFrame) -> dict:
@@ -171,35 +183,40 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     """The forward filter pass from ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty,
     heading_known)."""
     spec, cfg = sensors.imu_spec, sensors.gnss_config
-    modelled_fixes = cfg.fix_source == "model"
+    fixes = sensors.gnss
+    gm_sigma, gm_tau = _fix_error_model(fixes, cfg)
     lay = layout(scheme, opts.scale_factors,
-                 modelled_fixes and (cfg.corr_sigma_pos_h_m > 0 or cfg.corr_sigma_pos_v_m > 0))
+                 cfg.multipath if scheme == "tight" else max(gm_sigma) > 0.0)
     k0, C0, v0, r0, unc, heading_known = start
     lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
-    P0 = _p0(lay, frames.C_en(lat0, lon0), unc, spec, cfg)
+    P0 = _p0(lay, frames.C_en(lat0, lon0), unc, spec, gm_sigma)
     t = imu.index.to_numpy(dtype=float)
     ins = SegmentIntegrator(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS), C0, v0, r0,
                             gravity)
     ins.k = k0
     ins.C_out[k0], ins.v_out[k0], ins.r_out[k0] = ins.C, ins.v, ins.r
     imu_rate = 1.0 / np.median(np.diff(t))
-    em = ErrorModel(lay, _noise(spec, cfg, opts), gravity,
+    em = ErrorModel(lay, _noise(spec, cfg, opts, gm_sigma, gm_tau), gravity,
                     max(1, int(round(imu_rate / opts.cov_rate_hz))))
+    if lay.mp >= 0:
+        em.mp_tau_s = cfg.multipath_corr_time_s
+        sig_low = float(airborne_multipath_sigma_m(np.radians(10.0)))
+        em.mp_sigma[:] = sig_low
+        P0[lay.mp:, lay.mp:] = np.eye(lay.N_MP) * sig_low**2
     antenna = aircraft.gnss_antenna_b_m if opts.antenna_b_m is None else opts.antenna_b_m
     lever = np.asarray(antenna, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
-    fixes = sensors.gnss
     ep = _Epochs(t, fixes, k0)
     fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
     fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(fx), axis=1)
     tv_all = fixes.index.to_numpy(dtype=float)
     raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
-    if modelled_fixes:  # white part only: the correlated part is a filter state
-        sig_fix = np.broadcast_to(np.array([cfg.sigma_pos_h_m, cfg.sigma_pos_h_m, cfg.sigma_pos_v_m,
-                                            cfg.sigma_vel_h_m_s, cfg.sigma_vel_h_m_s,
-                                            cfg.sigma_vel_v_m_s]), fx.shape)
-    else:  # least-squares fixes: the receiver's reported accuracy
-        sig_fix = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
-                         "sigma_vd_m_s"]].to_numpy(dtype=float)
+    # R: the receiver's reported accuracy, less the correlated part the state carries
+    sig_fix = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+                     "sigma_vd_m_s"]].to_numpy(dtype=float).copy()
+    if lay.gnss_gm >= 0:
+        corr = fixes[["sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m"]].to_numpy(dtype=float)
+        sig_fix[:, :3] = np.sqrt(np.maximum(sig_fix[:, :3] ** 2 - corr**2,
+                                            (0.3 * sig_fix[:, :3]) ** 2))
     kf = KalmanFilter(dim_x=lay.n, dim_z=1)
     kf.x = np.zeros((lay.n, 1))
     kf.P = P0.copy()
@@ -221,6 +238,10 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     k_prev = k0
     f_prev = None
     for j, (kv, kd, row) in enumerate(zip(ep.kv, ep.kd, ep.rows), start=1):
+        if lay.mp >= 0 and tv_all[row] in raw:  # multipath sigma at today's elevations
+            sats = raw[tv_all[row]]
+            em.mp_sigma[sats["prn"].astype(np.int64) - 1] = airborne_multipath_sigma_m(
+                np.maximum(sats["elevation"], 0.0))
         ins.run_to(kv)
         Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv)
         ins.run_to(kd)

@@ -10,10 +10,12 @@ Antenna at lever l (body axes, from the IMU point; Groves 2nd ed. 14.3.1):
     w_eb = w_ib - C^T w_ie
 Loosely coupled (NED innovations, dz_n = C_ne dz_e): position and velocity of the fix;
 the fix's correlated error e_gm (NED) enters as z = r_a + e_gm + white, so H_gm = -I.
-Tightly coupled, per satellite s (u = unit line of sight antenna -> satellite):
+Tightly coupled, per satellite s (u = unit line of sight antenna -> satellite; MP_s the
+PRN's multipath, a Gauss-Markov state with the DO-229 airborne sigma at its elevation):
     rho_hat = |R3(w_ie tau) r_s - r_a|           (Sagnac: the satellite position of
                                                  transmit time in the receive-time frame)
-    pr_hat  = rho_hat - c dt_s + I + T            z = pr + ... + b  ->  H = [-u^T ... -1]
+    pr_hat  = rho_hat - c dt_s + I + T            z = pr + ... + b + MP_s
+                                                  ->  H = [-u^T ... -1 (b) ... -1 (MP_s)]
     rr_hat  = u^T (R3 v_s - v_a) - c ddt_s        z = rr + ... + d  ->  H = [-u^T ... -1]
 with the broadcast satellite clock, the Klobuchar ionosphere and the Saastamoinen
 troposphere the receiver models (the emulator's ``sat_clock_m``, ``iono_m``, ``tropo_m``:
@@ -92,7 +94,9 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
                        sats["pos"], sats["vel"], corr_pr, corr_rr, sats["pr"], sats["rr"],
                        lay.clock, use_doppler, GPS_OMEGA_E_RAD_S, C_M_S, H, dz)
     R = np.maximum(sats["sigma_pr"], 1e-3) ** 2
-    if multipath:
+    if lay.mp >= 0:  # multipath is a state per PRN: pr = ... + MP  ->  H = -1
+        H[np.arange(s), lay.mp + sats["prn"].astype(np.int64) - 1] = -1.0
+    elif multipath:
         R = R + airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2
     chan = sats.get("channels") or [f"G{int(p):02d}" for p in sats["prn"]]
     if use_doppler:

@@ -35,10 +35,14 @@ GNSS_SIGMA_COLS = (
     "sigma_n_m", "sigma_e_m", "sigma_d_m",
     "sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s",
 )
+#: the part of the reported position sigma that is time-correlated (multipath for least-
+#: squares fixes, the Gauss-Markov part for modelled fixes): a filter models it as a state
+GNSS_CORR_SIGMA_COLS = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
 GNSS_QUALITY_COLS = ("fix_type", "num_sats", "hdop", "vdop", "pdop")
 GNSS_CLOCK_COLS = ("clock_bias_m", "clock_drift_m_s")
 GNSS_FIX_COLS = (
-    GNSS_TIME_COLS + POSITION_COLS + VELOCITY_COLS + GNSS_SIGMA_COLS + GNSS_QUALITY_COLS
+    GNSS_TIME_COLS + POSITION_COLS + VELOCITY_COLS + GNSS_SIGMA_COLS + GNSS_CORR_SIGMA_COLS
+    + GNSS_QUALITY_COLS
     + GNSS_CLOCK_COLS
 )
 #: fix_type values (u-blox style): no fix, 3-D fix.

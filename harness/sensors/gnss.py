@@ -155,7 +155,9 @@ def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
         lat, lon, alt = sol.lat, sol.lon, sol.alt
         v_n = sol.v_n
         sig = {"sigma_n_m": sol.sigma_ned[:, 0], "sigma_e_m": sol.sigma_ned[:, 1],
-               "sigma_d_m": sol.sigma_ned[:, 2], "sigma_vn_m_s": sol.sigma_v_ned[:, 0],
+               "sigma_d_m": sol.sigma_ned[:, 2], "sigma_corr_n_m": sol.sigma_mp_ned[:, 0],
+               "sigma_corr_e_m": sol.sigma_mp_ned[:, 1], "sigma_corr_d_m": sol.sigma_mp_ned[:, 2],
+               "sigma_vn_m_s": sol.sigma_v_ned[:, 0],
                "sigma_ve_m_s": sol.sigma_v_ned[:, 1], "sigma_vd_m_s": sol.sigma_v_ned[:, 2]}
     else:
         r_n, r_e = earth.radii(ant.lat)
@@ -166,6 +168,8 @@ def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
         s_h = np.hypot(cfg.sigma_pos_h_m, cfg.corr_sigma_pos_h_m)
         s_v = np.hypot(cfg.sigma_pos_v_m, cfg.corr_sigma_pos_v_m)
         sig = {"sigma_n_m": s_h, "sigma_e_m": s_h, "sigma_d_m": s_v,
+               "sigma_corr_n_m": cfg.corr_sigma_pos_h_m, "sigma_corr_e_m": cfg.corr_sigma_pos_h_m,
+               "sigma_corr_d_m": cfg.corr_sigma_pos_v_m,
                "sigma_vn_m_s": cfg.sigma_vel_h_m_s, "sigma_ve_m_s": cfg.sigma_vel_h_m_s,
                "sigma_vd_m_s": cfg.sigma_vel_v_m_s}
     d = constellation.dop(geo.los_n, used)

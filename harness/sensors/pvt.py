@@ -8,7 +8,8 @@ and from the range rates  d_s = rr_s + c ddt_s = u_s^T (R3 v_s - v) + b_dot  (li
 [v, b_dot] once u_s is known). sigma_s^2 = the receiver's code sigma^2 + the DO-229
 airborne multipath sigma^2 at the satellite's elevation (when multipath is modelled). The reported 1-sigma values are
 the square roots of the NED-rotated diagonal of (H^T W H)^-1, i.e. DOP times the range
-sigma: what a receiver reports as its estimated accuracy. Fewer than four satellites give
+sigma: what a receiver reports as its estimated accuracy; the multipath share of it
+(G diag(sigma_mp^2) G^T, G = (H^T W H)^-1 H^T W) is reported too, as it is time-correlated. Fewer than four satellites give
 no fix. All epochs are solved at once (batched 4x4 normal equations).
 """
 from __future__ import annotations
@@ -31,17 +32,21 @@ class PvtSolution:
     v_n: np.ndarray         # (N, 3)
     sigma_ned: np.ndarray   # (N, 3) position 1-sigma
     sigma_v_ned: np.ndarray  # (N, 3)
+    sigma_mp_ned: np.ndarray  # (N, 3) the multipath (time-correlated) part of sigma_ned
     clock_bias_m: np.ndarray
     clock_drift_m_s: np.ndarray
 
 
-def _normal_solve(H, w, y, ok):
-    """Batched weighted least squares: returns (dx, Q) with Q = (H^T W H)^-1."""
+def _normal_solve(H, w, y, ok, with_gain=False):
+    """Batched weighted least squares: returns (dx, Q[, G]) with Q = (H^T W H)^-1 and the
+    gain G = Q H^T W (the solution's sensitivity to each range error)."""
     Hw = H * w[..., None]
     N = np.einsum("nsi,nsj->nij", Hw, H)
     N[~ok] = np.eye(H.shape[-1])
     Q = np.linalg.inv(N)
     dx = np.einsum("nij,nj->ni", Q, np.einsum("nsi,ns->ni", Hw, y))
+    if with_gain:
+        return dx, Q, np.einsum("nij,nsj->nis", Q, Hw)
     return dx, Q
 
 
@@ -57,8 +62,9 @@ def least_squares_fixes(raw: dict, used: np.ndarray, r_guess: np.ndarray,
     p = raw["pseudorange_m"] + raw["sat_clock_m"] - raw["iono_m"] - raw["tropo_m"]
     d = raw["range_rate_m_s"] + raw["sat_clock_drift_m_s"]
     sig2 = np.maximum(raw["sigma_pr_m"], 1e-3) ** 2
-    if multipath:
-        sig2 = sig2 + airborne_multipath_sigma_m(np.maximum(raw["elevation_rad"], 0.0)) ** 2
+    mp2 = (airborne_multipath_sigma_m(np.maximum(raw["elevation_rad"], 0.0)) ** 2
+           if multipath else np.zeros_like(sig2))
+    sig2 = sig2 + mp2
     w = np.where(used, 1.0 / sig2, 0.0)
     w_rr = np.where(used, 1.0 / np.maximum(raw["sigma_rr_m_s"], 1e-4) ** 2, 0.0)
     x = np.asarray(r_guess, float) + 100.0
@@ -70,7 +76,7 @@ def least_squares_fixes(raw: dict, used: np.ndarray, r_guess: np.ndarray,
         u = los / rho[..., None]
         H = np.concatenate([-u, np.ones(rho.shape + (1,))], axis=-1)
         y = np.where(used, p - (rho + b[:, None]), 0.0)
-        dx, Q = _normal_solve(H, w, y, ok)
+        dx, Q, G = _normal_solve(H, w, y, ok, with_gain=True)
         x = x + dx[:, :3]
         b = b + dx[:, 3]
     # velocity and clock drift (linear, with the converged lines of sight)
@@ -84,4 +90,6 @@ def least_squares_fixes(raw: dict, used: np.ndarray, r_guess: np.ndarray,
     def ned_sigma(Qm):
         Qn = C_ne @ Qm[:, :3, :3] @ np.swapaxes(C_ne, 1, 2)
         return np.sqrt(np.clip(np.diagonal(Qn, axis1=1, axis2=2), 0.0, None))
-    return PvtSolution(ok, lat, lon, alt, v_n, ned_sigma(Q), ned_sigma(Qv), b, sol_v[:, 3])
+    Q_mp = np.einsum("nis,ns,njs->nij", G, np.where(used, mp2, 0.0), G)  # multipath part
+    return PvtSolution(ok, lat, lon, alt, v_n, ned_sigma(Q), ned_sigma(Qv), ned_sigma(Q_mp), b,
+                       sol_v[:, 3])

@@ -239,7 +239,7 @@ def test_non_positive_definite_covariance_is_counted_and_repaired():
 
 def test_scale_factor_states_estimate_the_drawn_scale_factors():
     res, s, e, _ = run("loose", "tactical", 1, opts=FilterOptions(scale_factors=True))
-    assert res.info["filter"]["states"] == 21
+    assert res.info["filter"]["states"] == 21 + 3  # + the correlated fix error (NED)
     assert {"accel_scale_z", "gyro_scale_z"} <= set(res.states.columns)
     inst = s.imu_instance
     est = res.states.iloc[-1][["gyro_scale_x", "gyro_scale_y", "gyro_scale_z"]].to_numpy()
