@@ -11,6 +11,7 @@ epoch by epoch. See docs/telemetry.md.
 """
 from __future__ import annotations
 
+import gc
 import math
 import sys
 from dataclasses import dataclass
@@ -130,20 +131,14 @@ def _compute(args, inputs):
     return timeline_from_run(flight.truth, run, info)
 
 
-def cmd_stream(args) -> int:
-    plan = _plan(args)
-    inputs = _profile_inputs(args) if args.profile else None
-    if args.from_dir:
-        from harness.telemetry.timeline import check_run_folder
-
-        check_run_folder(args.from_dir)
-
+def _open_vehicle(args, plan: _Plan, info):
+    """Sockets, tlog, the vehicle and what answers the ground station (no traffic yet)."""
     from harness.telemetry.gcs import Responder
     from harness.telemetry.link import Link
     from harness.telemetry.params import ParamTable
     from harness.telemetry.streams import StreamSet
     from harness.telemetry.tlog import TlogWriter
-    from harness.telemetry.vehicle import Beacon, Vehicle
+    from harness.telemetry.vehicle import Vehicle
 
     links = []
     try:
@@ -156,22 +151,31 @@ def cmd_stream(args) -> int:
         raise
     vehicle = Vehicle(links, tlog, plan.key)
     streams = StreamSet(plan.rates, comm_errors=vehicle.comm_errors)
-    params = ParamTable(inputs[3] if inputs else None, streams, plan.speed, plan.duration_s)
+    params = ParamTable(info, streams, plan.speed, plan.duration_s)
     vehicle.responder = Responder(params, streams)
     for lk in links:
         if lk.spec.kind == "udpin":
             print(f"listening on udpin:{lk.local_address[0]}:{lk.local_address[1]}",
                   flush=True)
+    return vehicle, streams, params
+
+
+def cmd_stream(args) -> int:
+    from harness.telemetry.timeline import check_run_folder, load_run_folder
+    from harness.telemetry.vehicle import Beacon
+
+    plan = _plan(args)
+    inputs = _profile_inputs(args) if args.profile else None
+    if args.from_dir:
+        check_run_folder(args.from_dir)
+    vehicle, streams, params = _open_vehicle(args, plan, inputs[3] if inputs else None)
     report, code, bar = None, 0, None
     try:
         with Beacon(vehicle):
-            if inputs is not None:
-                timeline = _compute(args, inputs)
-            else:
-                from harness.telemetry.timeline import load_run_folder
-
-                timeline = load_run_folder(args.from_dir)
+            timeline = (_compute(args, inputs) if inputs is not None
+                        else load_run_folder(args.from_dir))
         params.set_info(timeline.info)
+        gc.collect()  # the batch computation's garbage, before the paced part starts
         bar = _progress(timeline, plan, args.quiet)
         report = _play(timeline, vehicle, streams, plan, bar)
     except _FlightFailed as exc:
@@ -207,7 +211,7 @@ def _progress(timeline, plan, quiet):
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
 
 
-def summary_dict(args, vehicle, report, plan) -> dict:
+def summary_dict(vehicle, report, plan) -> dict:
     links = [{"to": str(lk.spec), "local": f"{lk.local_address[0]}:{lk.local_address[1]}",
               "datagrams": lk.stats.datagrams_out, "send_errors": dict(lk.stats.send_errors),
               "recv_errors": dict(lk.stats.recv_errors), "no_peer": lk.stats.no_peer}
@@ -229,7 +233,7 @@ def summary_dict(args, vehicle, report, plan) -> dict:
 
 
 def _summary(args, vehicle, report, plan) -> None:
-    s = summary_dict(args, vehicle, report, plan)
+    s = summary_dict(vehicle, report, plan)
     if report is not None:
         speed = "max" if plan.speed is None else f"{plan.speed:g}x"
         print(f"streamed {s['run_s']:.2f} s of run time in {s['wall_s']:.2f} s wall "

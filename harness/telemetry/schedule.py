@@ -31,15 +31,16 @@ def parse_speed(text: str) -> float | None:
 
 
 class RateSchedule:
-    """Per-stream intervals (run-time seconds; None = disabled), each on its own absolute
-    grid ``anchor + k * interval``. A stream that falls behind skips the missed slots rather
-    than bursting to catch up."""
+    """Per-stream intervals (run-time seconds; None = disabled), each on an absolute grid
+    ``t0 + k * interval`` from the start of the timeline, so a stream at 20 Hz always goes
+    out at whole multiples of 50 ms of run time. A stream that falls behind skips the missed
+    slots rather than bursting to catch up."""
 
     def __init__(self, intervals_s: dict[str, float | None], t0: float = 0.0):
-        self._order = list(intervals_s)
+        self._order: list[str] = []
         self._iv: dict[str, float | None] = {}
-        self._anchor: dict[str, float] = {}
         self._k: dict[str, int] = {}
+        self.t0 = t0
         for name, iv in intervals_s.items():
             self.set_interval(name, iv, t0)
 
@@ -50,21 +51,25 @@ class RateSchedule:
         return self._iv[name]
 
     def set_interval(self, name: str, interval_s: float | None, t_now: float) -> None:
-        """Change a stream's interval; the new grid starts at ``t_now`` (first send then)."""
+        """Change a stream's interval; it next goes out at the first slot of its new grid at
+        or after ``t_now``."""
         if interval_s is not None and not (math.isfinite(interval_s) and interval_s > 0):
             raise ValueError(f"{name}: interval must be > 0 s or None, got {interval_s!r}")
         if name not in self._iv:
             self._order.append(name)
-        self._iv[name], self._anchor[name], self._k[name] = interval_s, t_now, 0
+        self._iv[name] = interval_s
+        self._k[name] = 0 if interval_s is None else max(
+            int(math.ceil((t_now - self.t0 - EPS_S) / interval_s)), 0)
 
     def restart(self, t0: float) -> None:
         """Re-anchor every grid at ``t0`` (the start of the timeline)."""
+        self.t0 = t0
         for name in self._order:
-            self._anchor[name], self._k[name] = t0, 0
+            self._k[name] = 0
 
     def next_time(self, name: str) -> float:
         iv = self._iv[name]
-        return math.inf if iv is None else self._anchor[name] + self._k[name] * iv
+        return math.inf if iv is None else self.t0 + self._k[name] * iv
 
     def next_due(self) -> float:
         return min((self.next_time(n) for n in self._order), default=math.inf)
@@ -77,7 +82,7 @@ class RateSchedule:
             if iv is None or self.next_time(name) > t + EPS_S:
                 continue
             due.append(name)
-            self._k[name] = int(math.floor((t + EPS_S - self._anchor[name]) / iv)) + 1
+            self._k[name] = int(math.floor((t + EPS_S - self.t0) / iv)) + 1
         return due
 
 

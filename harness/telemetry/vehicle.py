@@ -119,11 +119,14 @@ class Vehicle:
 
     def _datagram(self, link: Link, data: bytes, addr) -> int:
         p = self._parser()
+        stamps = dict(self.mav.signing.stream_timestamps) if self.signing else None
         try:
             msgs = p.parse_buffer(data) or []
         except Exception:  # noqa: BLE001  pymavlink raises assorted errors on garbage
             self.rejected["garbage"] += 1
             return 0
+        if stamps is not None:
+            self._keep_good_stamps(stamps, msgs)
         if p.buf_len() > 0:
             self.rejected["truncated"] += 1
         n = 0
@@ -144,6 +147,21 @@ class Vehicle:
             n += 1
             self._dispatch(msg, link)
         return n
+
+    def _keep_good_stamps(self, before: dict, msgs: list) -> None:
+        """pymavlink records a stream's signing timestamp before it checks the signature,
+        so a forged frame with a future timestamp would lock the real station out (its
+        next frames look replayed). Undo what rejected frames did; keep accepted ones'."""
+        if not any(x.get_type() == "BAD_DATA" for x in msgs):
+            return
+        after = self.mav.signing.stream_timestamps
+        keep = {k: after[k] for k in after
+                if any(x.get_type() != "BAD_DATA" and x.get_signed()
+                       and (x.get_link_id(), x.get_srcSystem(), x.get_srcComponent()) == k
+                       for x in msgs)}
+        after.clear()
+        after.update(before)
+        after.update(keep)
 
     def _dispatch(self, msg, link: Link) -> None:
         if self.responder is None:
