@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-all bench clean
+.PHONY: demo test test-all bench nightly clean
 
 $(BIN)/python:
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=/path/to/python3.11)"; exit 1; }
@@ -17,11 +17,12 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/harness fly acceptance --truth-only --out runs/demo
-	$(BIN)/harness compare acceptance --imu all --scheme free --runs 3 --out runs/demo/compare
+	$(BIN)/harness compare acceptance --imu all --scheme free,loose --runs 3 --gnss-outage 300:60 --out runs/demo/compare
 	@echo "truth: runs/demo/truth.parquet (plot runs/demo/truth.png)"
-	@echo "IMU class comparison: runs/demo/compare/compare.html"
+	@echo "IMU class comparison (free-inertial and loosely coupled): runs/demo/compare/compare.html"
 
 test: $(STAMP)
+	@bash scripts/ensure_chromium.sh
 	$(BIN)/python -m pytest -q
 
 test-all: $(STAMP)
@@ -30,6 +31,9 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_fly.py
 	$(BIN)/python benchmarks/bench_free.py
+
+nightly: $(STAMP)
+	$(BIN)/harness nightly trajectories/nightly.toml --out reports/$$(date -u +%F)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -17,6 +17,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from analysis.plots import plt
 from harness.campaign.summary import HEADLINE
@@ -131,7 +132,7 @@ def growth_figure(results: list[dict], profile: str, aircraft: str):
     schemes = sorted({k[0] for k in groups})
     outages = sorted({k[2] for k in groups})
     imus = _order(k[1] for k in groups)
-    fig, axs = plt.subplots(1, max(1, len(schemes)), figsize=(6 * max(1, len(schemes)), 4.6),
+    fig, axs = plt.subplots(1, max(1, len(schemes)), figsize=(max(8, 6 * len(schemes)), 4.6),
                             squeeze=False, constrained_layout=True)
     for ax, scheme in zip(axs[0], schemes):
         for i, imu in enumerate(imus):
@@ -193,7 +194,7 @@ def histogram_figure(results: list[dict]):
         return None
     schemes = sorted({k[0] for k in groups})
     imus = _order(k[1] for k in groups)
-    fig, axs = plt.subplots(1, len(schemes), figsize=(6 * len(schemes), 4), squeeze=False,
+    fig, axs = plt.subplots(1, len(schemes), figsize=(max(8, 6 * len(schemes)), 4), squeeze=False,
                             constrained_layout=True)
     for ax, scheme in zip(axs[0], schemes):
         for i, imu in enumerate(imus):
@@ -222,8 +223,8 @@ def track_figure(results: list[dict], profile: str, aircraft: str):
         return None
     schemes = sorted({k[0] for k in groups})
     imus = _order(k[1] for k in groups)
-    fig, axs = plt.subplots(1, len(schemes), figsize=(5.5 * len(schemes), 5.5), squeeze=False,
-                            constrained_layout=True)
+    fig, axs = plt.subplots(1, len(schemes), figsize=(max(7, 5.5 * len(schemes)), 5.5),
+                            squeeze=False, constrained_layout=True)
     for ax, scheme in zip(axs[0], schemes):
         first = None
         for i, imu in enumerate(imus):
@@ -271,6 +272,10 @@ def trend_figure(trends: dict):
         for i, (grp, rs) in enumerate(sorted(by.items())):
             ax.plot([r["campaign_id"] for r in rs], [r["mean"] for r in rs], "o-", ms=3, lw=1,
                     color=f"C{i % 10}", label=grp)
+        vals = [r["mean"] for r in trends[m] if r["mean"] is not None]
+        if vals and min(vals) > 0 and max(vals) / min(vals) > 20:
+            ax.set_yscale("log")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylabel(_title(m), fontsize=8)
         ax.set_xlabel("campaign id")
         ax.grid(alpha=0.3)
@@ -322,7 +327,8 @@ def markdown(report: dict) -> str:
     for title, rows in _tables(report["groups"]):
         cols = _columns(rows)
         lines += [f"## {e(title)}", "",
-                  "| scheme | class | runs ok/failed | " + " | ".join(_title(m) for m in cols) + " |",
+                  "| scheme | class | runs ok/failed | "
+                  + " | ".join(_title(m) for m in cols) + " |",
                   "|---|---|---|" + "---|" * len(cols)]
         for g in rows:
             lines.append(f"| {e(g['scheme'])} | {e(g['imu'])} | {g['n_ok']}/{g['n_failed']} | "

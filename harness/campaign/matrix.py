@@ -152,7 +152,8 @@ def load_matrix(path: str | Path) -> Matrix:
 def matrix_from_table(data: dict, where: str, base_dir: Path) -> Matrix:
     unknown = sorted(set(data) - TOP_KEYS)
     if unknown:
-        raise ValueError(f"{where}: unknown key '{unknown[0]}'; allowed: {', '.join(sorted(TOP_KEYS))}")
+        raise ValueError(f"{where}: unknown key '{unknown[0]}'; allowed: "
+                         f"{', '.join(sorted(TOP_KEYS))}")
     name = _text(data, "name", where, required=True)
     if not _NAME_RE.match(name):
         raise ValueError(f"{where}: key 'name' = {name!r} may contain only letters, digits, "

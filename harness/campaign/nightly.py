@@ -58,7 +58,8 @@ def build_report(matrix: Matrix, outcome: CampaignOutcome, records: list[dict], 
     meta = {**matrix.to_dict(), "date": today(), "campaign_id": outcome.campaign_id,
             "counts": {"runs": outcome.n_runs, "ok": outcome.n_ok, "failed": outcome.n_failed,
                        "skipped": outcome.n_skipped},
-            "wall_s": outcome.wall_s, "total_wall_s": outcome.total_wall_s, "executor": outcome.executor, "status": outcome.status,
+            "wall_s": outcome.wall_s, "total_wall_s": outcome.total_wall_s,
+            "executor": outcome.executor, "status": outcome.status,
             "git_commit": camp["git_commit"] if camp else "unknown",
             "packages": json.loads(camp["packages_json"]) if camp else {}}
     regressed = [r for comp in comparisons.values() for r in comp["rows"] if r["regressed"]]

@@ -1,6 +1,7 @@
 """Where a campaign's numbers came from: the git commit and the package versions."""
 from __future__ import annotations
 
+import hashlib
 import platform
 import subprocess
 import sys
@@ -57,8 +58,19 @@ def _commit_from_files(repo: Path) -> str | None:
     return None
 
 
+def source_digest(repo: Path = REPO_ROOT) -> str:
+    """SHA-256 over the harness and analysis sources: tells two campaigns of the same commit
+    apart when the working tree had uncommitted changes."""
+    h = hashlib.sha256()
+    files = list((repo / "harness").rglob("*.py")) + list((repo / "analysis").rglob("*.py"))
+    for p in sorted(files):
+        h.update(str(p.relative_to(repo)).encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def package_versions() -> dict[str, str]:
-    out = {"python": sys.version.split()[0], "platform": platform.platform()}
+    out = {"python": sys.version.split()[0], "platform": platform.platform(),
+           "harness_source_sha256": source_digest()}
     for name in PACKAGES:
         try:
             out[name] = metadata.version(name)

@@ -46,7 +46,8 @@ class _Campaign:
                  on_result: Callable | None):
         from tqdm import tqdm
 
-        self.m, self.out, self.h, self.ex, self.on_result = matrix, out, history, executor, on_result
+        self.m, self.out, self.h, self.ex = matrix, out, history, executor
+        self.on_result = on_result
         self.t0 = time.perf_counter()
         self.started = utc_now()
         self.git, self.packages = git_commit(), package_versions()
@@ -151,17 +152,21 @@ def run_campaign(matrix: Matrix, out_dir: str | Path, history=None, scheduler: s
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ex = make_executor(scheduler, workers)
-    c = _Campaign(matrix, out, history, ex, progress, on_result)
-    c.write_status("running")
-    todo: dict[str, list[RunSpec]] = {}
-    for spec in matrix.runs:
-        rec = store.read_record(out, spec.run_id)
-        if rec is not None and rec.get("config_hash") == spec.config_hash and (
-                rec["status"] == "ok" or not retry_failed):
-            c.skipped(rec, spec)
-        else:
-            todo.setdefault(spec.flight_id, []).append(spec)
     try:
+        c = _Campaign(matrix, out, history, ex, progress, on_result)
+    except BaseException:
+        ex.close(cancel=True)
+        raise
+    try:
+        c.write_status("running")
+        todo: dict[str, list[RunSpec]] = {}
+        for spec in matrix.runs:
+            rec = store.read_record(out, spec.run_id)
+            if rec is not None and rec.get("config_hash") == spec.config_hash and (
+                    rec["status"] == "ok" or not retry_failed):
+                c.skipped(rec, spec)
+            else:
+                todo.setdefault(spec.flight_id, []).append(spec)
         _execute(matrix, c, ex, todo)
     except BaseException as exc:
         ex.close(cancel=True)
