@@ -319,23 +319,38 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
     sigma_s on its own axis, misalignment sigma_m from the two others), times a gain that
     stands for the correlation of consecutive intervals (a turn entry is one rotation, not
     independent steps)."""
-    T = ins.t[kd] - ins.t[k_prev]
-    dth, dvs = _sums(ins.dth_c, ins.dv_c, k_prev + 1, kd + 1)
-    f = dvs / T
     g = opts.dynamic_noise_gain
-    if g <= 0:
-        return f
     s_g = 0.0 if opts.scale_factors else spec.gyro_scale_factor
     s_a = 0.0 if opts.scale_factors else spec.accel_scale_factor
-    m_g, m_a = spec.gyro_misalignment_rad, spec.accel_misalignment_rad
-    a2 = dth * dth
-    q_att = s_g**2 * a2 + m_g**2 * (a2.sum() - a2)
-    C = ins.C_out[kd]
-    Q[6:9, 6:9] += g * (C * q_att) @ C.T
-    if f_prev is not None:
-        df2 = (f - f_prev) ** 2
-        Q[9:12, 9:12] += g * np.diag(s_a**2 * df2 + m_a**2 * (df2.sum() - df2))
+    f = np.empty(3)
+    _dynamic_q_kernel(Q, ins.t, ins.dth_c, ins.dv_c, ins.C_out[kd], k_prev, kd, g, s_g,
+                      spec.gyro_misalignment_rad, s_a, spec.accel_misalignment_rad,
+                      f_prev if f_prev is not None else f, f_prev is not None, f)
     return f
+
+
+@numba.njit(cache=True)
+def _dynamic_q_kernel(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a, f_prev,
+                      have_prev, f_out):
+    dth, dvs = _sums(dth_c, dv_c, k_prev + 1, kd + 1)
+    T = t[kd] - t[k_prev]
+    for j in range(3):
+        f_out[j] = dvs[j] / T
+    if g <= 0.0:
+        return
+    a2 = dth * dth
+    q = s_g**2 * a2 + m_g**2 * (a2.sum() - a2)
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += C[i, k] * q[k] * C[j, k]
+            Q[6 + i, 6 + j] += g * acc
+    if have_prev:
+        df2 = (f_out - f_prev) ** 2
+        tot = df2.sum()
+        for i in range(3):
+            Q[9 + i, 9 + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
 
 
 @dataclass

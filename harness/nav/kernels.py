@@ -33,20 +33,39 @@ def c_ne(lat, lon, out):
 
 
 @numba.njit(cache=True)
-def ecef_to_lla(x, y, z, n_iter=2):
-    """frames.ecef_to_lla for one point (Bowring; two iterations agree with four to
-    < 1e-13 rad and < 1 um below 50 km altitude, tests/nav/test_kernels.py)."""
-    lon = np.arctan2(y, x)
+def ecef_to_lla_sc(x, y, z, n_iter=2):
+    """frames.ecef_to_lla for one point (Bowring on the parametric latitude), also returning
+    sin/cos of latitude and longitude. The iteration runs on sines and cosines (normalised
+    pairs) instead of angles, so it needs no trigonometric calls; two iterations agree with
+    frames' four to < 1e-13 rad and < 1 um below 50 km (tests/nav/test_kernels.py)."""
     p = np.hypot(x, y)
+    if p > 0.0:
+        so, co = y / p, x / p
+    else:
+        so, co = 0.0, 1.0
     ep2 = E2 / (1.0 - E2)
-    beta = np.arctan2(z, (1.0 - F) * p)
-    lat = 0.0
+    # beta_0 from tan(beta) = z / ((1 - f) p)
+    bs, bc = z, (1.0 - F) * p
+    nb = np.hypot(bs, bc)
+    sb, cb = bs / nb, bc / nb
+    sl, cl = 0.0, 1.0
     for _ in range(n_iter):
-        sb, cb = np.sin(beta), np.cos(beta)
-        lat = np.arctan2(z + ep2 * B_M * sb**3, p - E2 * A_M * cb**3)
-        beta = np.arctan2((1.0 - F) * np.sin(lat), np.cos(lat))
-    s, c = np.sin(lat), np.cos(lat)
-    alt = p * c + z * s - A_M * np.sqrt(1.0 - E2 * s * s)
+        ls, lc = z + ep2 * B_M * sb**3, p - E2 * A_M * cb**3
+        nl = np.hypot(ls, lc)
+        sl, cl = ls / nl, lc / nl
+        bs, bc = (1.0 - F) * sl, cl
+        nb = np.hypot(bs, bc)
+        sb, cb = bs / nb, bc / nb
+    lat = np.arctan2(sl, cl)
+    lon = np.arctan2(y, x)
+    alt = p * cl + z * sl - A_M * np.sqrt(1.0 - E2 * sl * sl)
+    return lat, lon, alt, sl, cl, so, co
+
+
+@numba.njit(cache=True)
+def ecef_to_lla(x, y, z, n_iter=2):
+    """frames.ecef_to_lla for one point."""
+    lat, lon, alt, _, _, _, _ = ecef_to_lla_sc(x, y, z, n_iter)
     return lat, lon, alt
 
 
@@ -182,8 +201,7 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
         vx = v_e[k, 0] + C[0, 0] * ax + C[0, 1] * ay + C[0, 2] * az
         vy = v_e[k, 1] + C[1, 0] * ax + C[1, 1] * ay + C[1, 2] * az
         vz = v_e[k, 2] + C[2, 0] * ax + C[2, 1] * ay + C[2, 2] * az
-        lat, lon, alt = ecef_to_lla(rx, ry, rz)
-        sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+        lat, lon, alt, sl, cl, so, co = ecef_to_lla_sc(rx, ry, rz)
         n0, n1, n2 = -sl * co, -sl * so, cl      # rows of C_ne
         e0, e1 = -so, co
         d0, d1, d2 = -cl * co, -cl * so, -sl
