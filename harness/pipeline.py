@@ -10,6 +10,7 @@ from harness.sensors.gnss import emulate_gnss
 from harness.sensors.gnss_config import GnssConfig
 from harness.sensors.imu import ImuInstance, emulate_imu
 from harness.sensors.presets import ImuSpec, load_imu_spec
+from harness.nav.schemes import NavResult
 from harness.sensors.streams import sensor_rngs
 
 
@@ -51,7 +52,7 @@ class RunOutputs:
     """Everything one (truth, IMU class, scheme, seed) run produced."""
 
     sensors: SensorOutputs
-    result: "NavResult"  # noqa: F821
+    result: NavResult
     errors: pd.DataFrame
     errors_smoothed: pd.DataFrame | None
     metrics: dict

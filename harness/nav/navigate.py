@@ -168,7 +168,6 @@ def _sigma_frame(fp: FilterPass, P) -> tuple[pd.DataFrame, np.ndarray]:
     df = pd.DataFrame(vals, columns=list(SIGMA_COLS), index=pd.Index(fp.t_epoch, name=c.INDEX))
     for i, name in enumerate(("sigma_psi_n_rad", "sigma_psi_e_rad", "sigma_psi_d_rad")):
         df[name] = d[:, 6 + i]
-    n = fp.layout.n
     full = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0, None))
     if fp.layout.scale_factors:
         for i, name in enumerate(("sigma_sax", "sigma_say", "sigma_saz", "sigma_sgx",
@@ -180,7 +179,6 @@ def _sigma_frame(fp: FilterPass, P) -> tuple[pd.DataFrame, np.ndarray]:
     if fp.layout.clock >= 0:
         df["sigma_clock_bias_m"] = full[:, fp.layout.clock]
         df["sigma_clock_drift_m_s"] = full[:, fp.layout.clock + 1]
-    del n
     return df, cov
 
 
