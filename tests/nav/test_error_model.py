@@ -110,6 +110,16 @@ def _perturbed(C, v, r, x):
     return frames.rotvec_to_dcm(x[6:9]) @ C, v + x[3:6], r + x[0:3]
 
 
+def _random_error(rng, n):
+    """Position (1 m), velocity (0.1 m/s), attitude and gyro residual (1e-3) errors."""
+    x = np.zeros(n)
+    x[0:3] = rng.normal(0, 1.0, 3)
+    x[3:6] = rng.normal(0, 0.1, 3)
+    x[6:9] = rng.normal(0, 1e-3, 3)
+    x[12:15] = rng.normal(0, 1e-3, 3)
+    return x
+
+
 def test_loose_measurement_jacobian(stretch):
     C, v, r, w = _state(stretch, 500)
     lever = np.array([1.2, -0.3, -1.8])
@@ -119,11 +129,7 @@ def test_loose_measurement_jacobian(stretch):
     m0 = meas.loose(lay, C, v, r, w, lever, fix, np.ones(6))
     rng = np.random.default_rng(4)
     for _ in range(5):
-        x = np.zeros(lay.n)
-        x[0:3] = rng.normal(0, 1.0, 3)
-        x[3:6] = rng.normal(0, 0.1, 3)
-        x[6:9] = rng.normal(0, 1e-3, 3)
-        x[12:15] = rng.normal(0, 1e-3, 3)
+        x = _random_error(rng, lay.n)
         Cp, vp, rp = _perturbed(C, v, r, x)
         m1 = meas.loose(lay, Cp, vp, rp, w + x[12:15], lever, fix, np.ones(6))
         assert np.allclose(m1.dz - m0.dz, m0.H @ x, atol=2e-5)
@@ -145,11 +151,7 @@ def test_tight_measurement_jacobian(stretch):
             "prn": np.arange(1, 7)}
     m0 = meas.tight(lay, C, v, r, w, lever, sats)
     for _ in range(5):
-        x = np.zeros(lay.n)
-        x[0:3] = rng.normal(0, 1.0, 3)
-        x[3:6] = rng.normal(0, 0.1, 3)
-        x[6:9] = rng.normal(0, 1e-3, 3)
-        x[12:15] = rng.normal(0, 1e-3, 3)
+        x = _random_error(rng, lay.n)
         Cp, vp, rp = _perturbed(C, v, r, x)
         m1 = meas.tight(lay, Cp, vp, rp, w + x[12:15], lever, sats)
         d, lin = m1.dz - m0.dz, m0.H @ x
