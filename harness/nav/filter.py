@@ -178,121 +178,160 @@ class _Epochs:
         self.kv, self.kd, self.rows = kv[ok], kd[ok], np.flatnonzero(ok)
 
 
+class _Pass:
+    """One forward pass's working state: the strapdown, the error model, filterpy's filter,
+    the measurement inputs and the bookkeeping (set up once, then stepped per epoch)."""
+
+    def __init__(self, scheme, imu, sensors, aircraft, start, opts: FilterOptions, gravity):
+        self.scheme, self.opts = scheme, opts
+        self.spec, self.cfg = sensors.imu_spec, sensors.gnss_config
+        fixes = sensors.gnss
+        gm_sigma, gm_tau = _fix_error_model(fixes, self.cfg)
+        self.lay = lay = layout(scheme, opts.scale_factors, self.cfg.multipath
+                                if scheme == "tight" else max(gm_sigma) > 0.0)
+        k0, C0, v0, r0, unc, self.heading_known = start
+        lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
+        P0 = _p0(lay, frames.C_en(lat0, lon0), unc, self.spec, gm_sigma)
+        self.t = t = imu.index.to_numpy(dtype=float)
+        self.ins = SegmentIntegrator(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS), C0,
+                                     v0, r0, gravity)
+        self.ins.k = k0
+        self.ins.C_out[k0], self.ins.v_out[k0], self.ins.r_out[k0] = C0, v0, r0
+        self.em = ErrorModel(lay, _noise(self.spec, self.cfg, opts, gm_sigma, gm_tau), gravity,
+                             max(1, int(round(1.0 / np.median(np.diff(t)) / opts.cov_rate_hz))))
+        if lay.mp >= 0:
+            self.em.mp_tau_s = self.cfg.multipath_corr_time_s
+            sig_low = float(airborne_multipath_sigma_m(np.radians(10.0)))
+            self.em.mp_sigma[:] = sig_low
+            P0[lay.mp:, lay.mp:] = np.eye(lay.N_MP) * sig_low**2
+        antenna = aircraft.gnss_antenna_b_m if opts.antenna_b_m is None else opts.antenna_b_m
+        self.lever = np.asarray(antenna, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
+        self.epochs = _Epochs(t, fixes, k0)
+        self.fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
+        self.fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(self.fx), axis=1)
+        self.tv_all = fixes.index.to_numpy(dtype=float)
+        self.raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
+        self.sig_fix = self._fix_sigmas(fixes)
+        self.kf = KalmanFilter(dim_x=lay.n, dim_z=1)
+        self.kf.x = np.zeros((lay.n, 1))
+        self.kf.P = P0.copy()
+        J, n = len(self.epochs.kv) + 1, lay.n
+        self.fp = fp = FilterPass(lay, np.empty(J), np.empty(J, np.int64), np.zeros((J, n)),
+                                  np.empty((J, n, n)), np.zeros((J, n)), np.empty((J, n, n)),
+                                  np.empty((J, n, n)), np.zeros((J, 12)), self.ins)
+        fp.t_epoch[0], fp.k_epoch[0] = t[k0], k0
+        fp.P_prior[0] = fp.P_post[0] = P0
+        fp.Phi[0] = np.eye(n)
+        self.gates = chi2.ppf(opts.gate_prob, 1), chi2.ppf(opts.gate_prob, 3)
+        self.counts = {"epochs": J - 1, "fixes_used": 0, "rejected": 0, "accepted": 0,
+                       "rejected_by_kind": {}, "heading_resets": [], "non_pd_events": 0,
+                       "rejected_runs": [], "clock_initialised_s": None}
+        self.runs: dict[str, int] = {}
+        self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
+        self.k_prev, self.f_prev = k0, None
+
+    def _fix_sigmas(self, fixes) -> np.ndarray:
+        """R of the loose fixes: the receiver's reported accuracy, less the correlated part
+        the Gauss-Markov state carries."""
+        sig = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+                     "sigma_vd_m_s"]].to_numpy(dtype=float).copy()
+        if self.lay.gnss_gm >= 0:
+            corr = fixes[["sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m"]].to_numpy(float)
+            sig[:, :3] = np.sqrt(np.maximum(sig[:, :3] ** 2 - corr**2, (0.3 * sig[:, :3]) ** 2))
+        return sig
+
+    def predict(self, j, kv, kd, row) -> np.ndarray:
+        """Strapdown to t_v and t_d, Phi and Q over the interval, filterpy's predict;
+        returns Phi(t_d, t_v) for the delayed-state measurement."""
+        ins, em, lay = self.ins, self.em, self.lay
+        if lay.mp >= 0 and self.tv_all[row] in self.raw:  # multipath sigma at the elevations
+            sats = self.raw[self.tv_all[row]]
+            em.mp_sigma[sats["prn"].astype(np.int64) - 1] = airborne_multipath_sigma_m(
+                np.maximum(sats["elevation"], 0.0))
+        ins.run_to(kv)
+        Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, self.k_prev, kv)
+        ins.run_to(kd)
+        Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
+        Phi = Phi_b @ Phi_a
+        Q = em.process_noise(Phi, self.t[kd] - self.t[self.k_prev])
+        self.f_prev = _dynamic_q(Q, ins, self.k_prev, kd, self.spec, self.opts, self.f_prev)
+        self.kf.predict(F=Phi, Q=Q)
+        self.fp.x_prior[j], self.fp.P_prior[j], self.fp.Phi[j] = self.kf.x[:, 0], self.kf.P, Phi
+        return Phi_b
+
+    def measurements(self, kv, kd, row) -> list:
+        """The measurement sets of this epoch, formed with the INS state at t_v (and the
+        in-motion heading reset / clock initialisation when due)."""
+        ins, lay, kf, opts = self.ins, self.lay, self.kf, self.opts
+        C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        w = ins.dth_c[kv] / ins.dt[kv] if kv > 0 else ins.dth_raw[1] / ins.dt[1]
+        tv = self.tv_all[row]
+        mzs = []
+        if tv < self.align_end:
+            mzs.append(meas.zupt(lay, C, v, r, opts.zupt_sigma_m_s))
+        if (not self.heading_known) and self.fix_ok[row]:
+            self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
+                                                tv >= self.align_end, self.counts, tv)
+            C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        if self.scheme == "loose" and self.fix_ok[row]:
+            mzs.append(meas.loose(lay, C, v, r, w, self.lever, self.fx[row], self.sig_fix[row]))
+        elif self.scheme == "tight" and tv in self.raw:
+            sats = self.raw[tv]
+            if self.counts["clock_initialised_s"] is None:
+                self._init_clock(meas.clock_guess(C, v, r, w, self.lever, sats), tv)
+            mzs.append(meas.tight(lay, C, v, r, w, self.lever, sats, opts.use_doppler,
+                                  self.cfg.multipath))
+        return mzs
+
+    def _init_clock(self, guess, tv) -> None:
+        kf, i = self.kf, self.lay.clock
+        kf.x[i, 0], kf.x[i + 1, 0] = guess
+        kf.P[i:i + 2, :] = 0.0
+        kf.P[:, i:i + 2] = 0.0
+        kf.P[i, i], kf.P[i + 1, i + 1] = 30.0**2, 2.0**2
+        self.counts["clock_initialised_s"] = tv
+
+    def update(self, mzs, Phi_b, tv, td) -> None:
+        """Gate and apply each set; a run of fully rejected epochs of a kind opens its block."""
+        Pinv_b = _inv(Phi_b)
+        counts, runs = self.counts, self.runs
+        for mz in mzs:
+            for kind, ok, worst in _update(self.kf, mz, Pinv_b, *self.gates, tv, td,
+                                           self.fp.innovations, counts):
+                if ok and kind in ("pos", "pr"):
+                    counts["fixes_used"] += 1
+                runs[kind] = 0 if ok else runs.get(kind, 0) + 1
+                if runs[kind] == self.opts.max_rejected_run:
+                    counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
+                                                    "innovation": float(worst)})
+                    _inflate(self.kf, kind, worst)
+                    runs[kind] = 0
+
+    def close_epoch(self, j, kd) -> None:
+        """Store the posterior, feed the corrections back, reset."""
+        kf, fp, ins = self.kf, self.fp, self.ins
+        _check_pd(kf, self.counts)
+        fp.x_post[j], fp.P_post[j] = kf.x[:, 0], kf.P
+        _feedback(kf, ins, self.lay, self.lay.feedback_mask)
+        fp.bias[j] = np.concatenate([ins.ba, ins.bg, ins.sa, ins.sg])
+        fp.t_epoch[j], fp.k_epoch[j] = self.t[kd], kd
+        self.k_prev = kd
+
+
 def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: FilterOptions,
             gravity: str = "jsbsim") -> FilterPass:
     """The forward filter pass from ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty,
     heading_known)."""
-    spec, cfg = sensors.imu_spec, sensors.gnss_config
-    fixes = sensors.gnss
-    gm_sigma, gm_tau = _fix_error_model(fixes, cfg)
-    lay = layout(scheme, opts.scale_factors,
-                 cfg.multipath if scheme == "tight" else max(gm_sigma) > 0.0)
-    k0, C0, v0, r0, unc, heading_known = start
-    lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
-    P0 = _p0(lay, frames.C_en(lat0, lon0), unc, spec, gm_sigma)
-    t = imu.index.to_numpy(dtype=float)
-    ins = SegmentIntegrator(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS), C0, v0, r0,
-                            gravity)
-    ins.k = k0
-    ins.C_out[k0], ins.v_out[k0], ins.r_out[k0] = ins.C, ins.v, ins.r
-    imu_rate = 1.0 / np.median(np.diff(t))
-    em = ErrorModel(lay, _noise(spec, cfg, opts, gm_sigma, gm_tau), gravity,
-                    max(1, int(round(imu_rate / opts.cov_rate_hz))))
-    if lay.mp >= 0:
-        em.mp_tau_s = cfg.multipath_corr_time_s
-        sig_low = float(airborne_multipath_sigma_m(np.radians(10.0)))
-        em.mp_sigma[:] = sig_low
-        P0[lay.mp:, lay.mp:] = np.eye(lay.N_MP) * sig_low**2
-    antenna = aircraft.gnss_antenna_b_m if opts.antenna_b_m is None else opts.antenna_b_m
-    lever = np.asarray(antenna, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
-    ep = _Epochs(t, fixes, k0)
-    fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
-    fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(fx), axis=1)
-    tv_all = fixes.index.to_numpy(dtype=float)
-    raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
-    # R: the receiver's reported accuracy, less the correlated part the state carries
-    sig_fix = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
-                     "sigma_vd_m_s"]].to_numpy(dtype=float).copy()
-    if lay.gnss_gm >= 0:
-        corr = fixes[["sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m"]].to_numpy(dtype=float)
-        sig_fix[:, :3] = np.sqrt(np.maximum(sig_fix[:, :3] ** 2 - corr**2,
-                                            (0.3 * sig_fix[:, :3]) ** 2))
-    kf = KalmanFilter(dim_x=lay.n, dim_z=1)
-    kf.x = np.zeros((lay.n, 1))
-    kf.P = P0.copy()
-    J = len(ep.kv) + 1
-    n = lay.n
-    fp = FilterPass(lay, np.empty(J), np.empty(J, np.int64), np.zeros((J, n)),
-                    np.empty((J, n, n)), np.zeros((J, n)), np.empty((J, n, n)),
-                    np.empty((J, n, n)), np.zeros((J, 12)), ins)
-    fp.t_epoch[0], fp.k_epoch[0] = t[k0], k0
-    fp.P_prior[0] = fp.P_post[0] = P0
-    fp.Phi[0] = np.eye(n)
-    gate1, gate3 = chi2.ppf(opts.gate_prob, 1), chi2.ppf(opts.gate_prob, 3)
-    fb = lay.feedback_mask
-    counts = {"epochs": J - 1, "fixes_used": 0, "rejected": 0, "accepted": 0,
-              "rejected_by_kind": {}, "heading_resets": [], "non_pd_events": 0,
-              "rejected_runs": [], "clock_initialised_s": None}
-    runs: dict[str, int] = {}
-    align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
-    k_prev = k0
-    f_prev = None
+    p = _Pass(scheme, imu, sensors, aircraft, start, opts, gravity)
+    ep = p.epochs
     for j, (kv, kd, row) in enumerate(zip(ep.kv, ep.kd, ep.rows), start=1):
-        if lay.mp >= 0 and tv_all[row] in raw:  # multipath sigma at today's elevations
-            sats = raw[tv_all[row]]
-            em.mp_sigma[sats["prn"].astype(np.int64) - 1] = airborne_multipath_sigma_m(
-                np.maximum(sats["elevation"], 0.0))
-        ins.run_to(kv)
-        Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv)
-        ins.run_to(kd)
-        Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
-        Phi = Phi_b @ Phi_a
-        Q = em.process_noise(Phi, t[kd] - t[k_prev])
-        f_prev = _dynamic_q(Q, ins, k_prev, kd, spec, opts, f_prev)
-        kf.predict(F=Phi, Q=Q)
-        fp.x_prior[j], fp.P_prior[j], fp.Phi[j] = kf.x[:, 0], kf.P, Phi
-        C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
-        w = ins.dth_c[kv] / ins.dt[kv] if kv > 0 else ins.dth_raw[1] / ins.dt[1]
-        tv = tv_all[row]
-        mzs = []
-        if tv < align_end:
-            mzs.append(meas.zupt(lay, C, v, r, opts.zupt_sigma_m_s))
-        if (not heading_known) and fix_ok[row]:
-            heading_known = _heading_reset(kf, ins, kv, kd, fx[row], lever, opts,
-                                           tv >= align_end, counts, tv)
-            C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
-        if scheme == "loose" and fix_ok[row]:
-            mzs.append(meas.loose(lay, C, v, r, w, lever, fx[row], sig_fix[row]))
-        elif scheme == "tight" and tv in raw:
-            sats = raw[tv]
-            if counts["clock_initialised_s"] is None:
-                b0, d0 = meas.clock_guess(C, v, r, w, lever, sats)
-                kf.x[lay.clock, 0], kf.x[lay.clock + 1, 0] = b0, d0
-                kf.P[lay.clock, :] = kf.P[:, lay.clock] = 0.0
-                kf.P[lay.clock + 1, :] = kf.P[:, lay.clock + 1] = 0.0
-                kf.P[lay.clock, lay.clock], kf.P[lay.clock + 1, lay.clock + 1] = 30.0**2, 2.0**2
-                counts["clock_initialised_s"] = tv
-            mzs.append(meas.tight(lay, C, v, r, w, lever, sats, opts.use_doppler, cfg.multipath))
+        Phi_b = p.predict(j, kv, kd, row)
+        mzs = p.measurements(kv, kd, row)
         if mzs:
-            Pinv_b = _inv(Phi_b)
-            for mz in mzs:
-                for kind, ok, worst in _update(kf, mz, Pinv_b, gate1, gate3, tv, t[kd],
-                                               fp.innovations, counts):
-                    if ok and kind in ("pos", "pr"):
-                        counts["fixes_used"] += 1
-                    runs[kind] = 0 if ok else runs.get(kind, 0) + 1
-                    if runs[kind] == opts.max_rejected_run:
-                        counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
-                                                        "innovation": float(worst)})
-                        _inflate(kf, kind, worst)
-                        runs[kind] = 0
-        _check_pd(kf, counts)
-        fp.x_post[j], fp.P_post[j] = kf.x[:, 0], kf.P
-        _feedback(kf, ins, lay, fb)
-        fp.bias[j] = np.concatenate([ins.ba, ins.bg, ins.sa, ins.sg])
-        fp.t_epoch[j], fp.k_epoch[j] = t[kd], kd
-        k_prev = kd
-    ins.run_to(len(t) - 1)
+            p.update(mzs, Phi_b, p.tv_all[row], p.t[kd])
+        p.close_epoch(j, kd)
+    p.ins.run_to(len(p.t) - 1)
+    fp, counts = p.fp, p.counts
     fp.bias[0] = 0.0
     counts["rejected_frac"] = counts["rejected"] / max(1, counts["rejected"] + counts["accepted"])
     fp.info = counts
