@@ -73,25 +73,33 @@ def _history(args):
     return None if getattr(args, "no_history", False) else History(args.db)
 
 
+def _interruptible(args, what: str, kept_in: Path, run):
+    """``run(history)`` with SIGTERM treated as Ctrl-C; on an interruption say where the
+    finished runs are and return None (exit 130). The history is always closed."""
+    _sigterm_as_interrupt()
+    h = _history(args)
+    try:
+        return run(h)
+    except KeyboardInterrupt:
+        print(f"harness {what}: interrupted; the finished runs are kept in {kept_in}; run the "
+              "same command again to resume", file=sys.stderr)
+        return None
+    finally:
+        if h is not None:
+            h.close()
+
+
 def cmd_campaign(args) -> int:
     from harness.campaign import load_matrix, run_campaign
     from harness.campaign.summary import summarize
 
     matrix = load_matrix(args.matrix)
     out = Path(args.out or f"runs/campaign-{matrix.name}")
-    _sigterm_as_interrupt()
-    h = _history(args)
-    try:
-        o = run_campaign(matrix, out, history=h, scheduler=args.scheduler,
-                         workers=args.workers, progress=not args.quiet,
-                         retry_failed=args.retry_failed)
-    except KeyboardInterrupt:
-        print(f"harness campaign: interrupted; the finished runs are kept in {out}; run the "
-              "same command again to resume", file=sys.stderr)
+    o = _interruptible(args, "campaign", out, lambda h: run_campaign(
+        matrix, out, history=h, scheduler=args.scheduler, workers=args.workers,
+        progress=not args.quiet, retry_failed=args.retry_failed))
+    if o is None:
         return 130
-    finally:
-        if h is not None:
-            h.close()
     _print_summary(summarize(o.records))
     print(f"campaign {matrix.name}: {o.n_ok} ok, {o.n_failed} failed, {o.n_skipped} resumed "
           f"of {o.n_runs} runs in {o.wall_s:.1f} s on {o.executor} -> {out}")
@@ -116,19 +124,11 @@ def cmd_nightly(args) -> int:
 
     matrix = load_matrix(args.matrix)
     out = Path(args.out or f"reports/{today()}")
-    _sigterm_as_interrupt()
-    h = _history(args)
-    try:
-        res = run_nightly(matrix, out, h, scheduler=args.scheduler, workers=args.workers,
-                          baseline=args.baseline, progress=not args.quiet,
-                          retry_failed=args.retry_failed)
-    except KeyboardInterrupt:
-        print(f"harness nightly: interrupted; finished runs are kept in {out / 'campaign'}; "
-              "run the same command again to resume", file=sys.stderr)
+    res = _interruptible(args, "nightly", out / "campaign", lambda h: run_nightly(
+        matrix, out, h, scheduler=args.scheduler, workers=args.workers,
+        baseline=args.baseline, progress=not args.quiet, retry_failed=args.retry_failed))
+    if res is None:
         return 130
-    finally:
-        if h is not None:
-            h.close()
     o = res.outcome
     print(f"nightly {matrix.name}: {o.n_ok} ok, {o.n_failed} failed, {o.n_skipped} resumed of "
           f"{o.n_runs} runs in {o.wall_s:.1f} s")

@@ -259,36 +259,33 @@ def _run(fl: FlightSpec, spec: ImuSpec, scheme: str, seed: int, outage: str,
                    spec.name, spec, scheme, seed, outage, gnss, imu_rate, h, cfg, fl.aircraft)
 
 
-def _profile(entry: str, where: str, base_dir: Path, cache: dict) -> Profile:
-    k = ("profile", entry)
+def _cached(kind: str, entry: str, where: str, cache: dict, load):
+    """Load ``entry`` once per matrix; a bad entry names the matrix key it came from."""
+    k = (kind, entry)
     if k not in cache:
-        target = _relative(entry, base_dir) if entry.endswith(".toml") else entry
         try:
-            cache[k] = load_profile(str(target))
+            cache[k] = load(entry)
         except ValueError as exc:
             raise ValueError(f"{where} = {entry!r}: {exc}") from None
     return cache[k]
+
+
+def _by_name_or_path(entry: str, base_dir: Path) -> str:
+    return str(_relative(entry, base_dir)) if entry.endswith(".toml") else entry
+
+
+def _profile(entry: str, where: str, base_dir: Path, cache: dict) -> Profile:
+    return _cached("profile", entry, where, cache,
+                   lambda e: load_profile(_by_name_or_path(e, base_dir)))
 
 
 def _aircraft(name: str, where: str, cache: dict) -> AircraftConfig:
-    k = ("aircraft", name)
-    if k not in cache:
-        try:
-            cache[k] = load_aircraft(name)
-        except ValueError as exc:
-            raise ValueError(f"{where} = {name!r}: {exc}") from None
-    return cache[k]
+    return _cached("aircraft", name, where, cache, load_aircraft)
 
 
 def _imu(entry: str, where: str, base_dir: Path, cache: dict) -> ImuSpec:
-    k = ("imu", entry)
-    if k not in cache:
-        target = _relative(entry, base_dir) if entry.endswith(".toml") else entry
-        try:
-            cache[k] = load_imu_spec(str(target))
-        except ValueError as exc:
-            raise ValueError(f"{where} = {entry!r}: {exc}") from None
-    return cache[k]
+    return _cached("imu", entry, where, cache,
+                   lambda e: load_imu_spec(_by_name_or_path(e, base_dir)))
 
 
 def _gnss(prof: Profile, windows: tuple, where: str, scen: str) -> GnssConfig:

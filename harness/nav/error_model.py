@@ -60,13 +60,6 @@ class StateLayout:
         """States propagated through F (all but the independent multipath states)."""
         return self.mp if self.mp >= 0 else self.n
 
-    POS = 0
-    VEL = 3
-    ATT = 6
-    BA = 9
-    BG = 12
-    FEEDBACK = 15  # states 0..14 (and the scale factors) are fed back and reset
-
     @property
     def sa(self) -> int:
         return 15 if self.scale_factors else -1
@@ -77,6 +70,8 @@ class StateLayout:
 
     @property
     def feedback_mask(self) -> np.ndarray:
+        """Position, velocity, attitude (0..8), IMU biases (9..14) and scale factors are fed
+        back to the strapdown and reset; GNSS error, clock and multipath states are not."""
         m = np.zeros(self.n, dtype=bool)
         m[:21 if self.scale_factors else 15] = True
         return m

@@ -94,6 +94,13 @@ class FilterPass:
     info: dict = field(default_factory=dict)
 
 
+def _levelling_tilt(C_nb) -> np.ndarray:
+    """The NED tilt error a stationary levelling leaves for body accelerometer bias b:
+    psi_N = -b_E / g, psi_E = b_N / g (dv/dt = 0 at its end), i.e. psi_n = A b."""
+    A = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / 9.80665
+    return A @ C_nb
+
+
 def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gm_sigma) -> np.ndarray:
     P = np.zeros((lay.n, lay.n))
     P[0:3, 0:3] = np.eye(3) * unc.pos_m**2
@@ -103,9 +110,7 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gm_sigma) -> np.n
     P[9:12, 9:12] = np.eye(3) * (spec.accel_bias_m_s2**2 + (spec.accel_bias_instability_m_s2 / peak)**2)
     P[12:15, 12:15] = np.eye(3) * (spec.gyro_bias_rad_s**2 + (spec.gyro_bias_instability_rad_s / peak)**2)
     if unc.levelled_C_nb is not None:
-        # psi_N = -b_E / g, psi_E = b_N / g  (dv/dt = 0 at the end of levelling)
-        A = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / 9.80665
-        A = C_en @ A @ np.asarray(unc.levelled_C_nb)
+        A = C_en @ _levelling_tilt(np.asarray(unc.levelled_C_nb))
         Pb = P[9:12, 9:12]
         P[6:9, 6:9] = A @ Pb @ A.T + C_en @ np.diag([unc.tilt_rad**2 * 1e-2] * 2 + [
             unc.heading_rad**2]) @ C_en.T
@@ -546,8 +551,7 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     Pn[8, 8] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
     # the tilt learned while standing used the wrong heading (Earth rate removed in the
     # wrong direction): re-open it to the levelling accuracy, -b_h / g
-    A = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]]) / 9.80665
-    A = A @ (C_en.T @ C)
+    A = _levelling_tilt(C_en.T @ C)
     for i in (6, 7):
         Pn[i, :] = Pn[:, i] = 0.0
     Pb = Pn[9:12, 9:12]

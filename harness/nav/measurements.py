@@ -21,7 +21,8 @@ with the broadcast satellite clock, the Klobuchar ionosphere and the Saastamoine
 troposphere the receiver models (the emulator's ``sat_clock_m``, ``iono_m``, ``tropo_m``:
 the same broadcast models, so their residual is not emulated). The receiver clock bias b
 and drift d are filter states (not fed back). Noise: the receiver's reported code / rate
-sigma plus the DO-229 airborne multipath sigma at that elevation.
+sigma (multipath is a state; without those states its DO-229 sigma is added to R). The
+antenna kinematics are computed in the numba kernels (harness.nav.kernels).
 """
 from __future__ import annotations
 
@@ -29,14 +30,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness import earth, frames
+from harness import frames
 from harness.nav import kernels
 from harness.nav.error_model import StateLayout
 from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
 from harness.sensors.propagation import airborne_multipath_sigma_m
-
-_W_IE_E = np.array([0.0, 0.0, earth.OMEGA_IE_RAD_S])
-
 
 @dataclass
 class Measurement:
@@ -45,14 +43,6 @@ class Measurement:
     R: np.ndarray        # (m,) variances (independent measurements)
     kind: list[str]      # per row: pos, vel, pr, rr, zupt
     channel: list[str]   # per row: n/e/d or the PRN
-
-
-def antenna(C, v, r, w_ib_b, lever_b):
-    """Antenna position and velocity (ECEF) and the two lever-arm vectors C l, C (w_eb x l)."""
-    w_eb = w_ib_b - C.T @ _W_IE_E
-    cl = C @ lever_b
-    cwl = C @ np.cross(w_eb, lever_b)
-    return r + cl, v + cwl, cl, cwl
 
 
 def loose(lay: StateLayout, C, v, r, w_ib_b, lever_b, fix, sigma_white) -> Measurement:
