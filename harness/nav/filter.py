@@ -167,20 +167,30 @@ def _tight_epochs(raw: pd.DataFrame) -> dict:
 
 
 class _Epochs:
-    """The filter's epoch schedule on the IMU clock: (k_valid, k_deliver, fix row)."""
+    """The filter's epoch schedule on the IMU clock: (k_valid, k_deliver, dt_valid, fix row).
+
+    The IMU clock may be non-uniform (recorded logs: jittery timestamps) and a fix's time
+    of validity t_v need not fall on an IMU sample: k_valid is the sample at or before t_v
+    (``searchsorted`` on the time array, no rate arithmetic) and dt_valid = t_v - t[k_valid]
+    (0 <= dt_valid < one IMU interval) is carried into the measurement (see
+    ``_Pass.state_at_validity``). k_deliver is the first sample at or after the delivery
+    time t_d (the update is applied there). Times within ``SNAP_S`` of a sample count as
+    on it (dt_valid = 0 exactly: simulated runs are unchanged bit for bit)."""
+
+    SNAP_S = 1e-6
 
     def __init__(self, t_imu: np.ndarray, fixes: pd.DataFrame, k_start: int):
-        rate = 1.0 / np.median(np.diff(t_imu))
-        t0 = t_imu[0]
         tv = fixes.index.to_numpy(dtype=float)
         td = fixes["t_deliver_s"].to_numpy(dtype=float)
-        kv = np.rint((tv - t0) * rate).astype(np.int64)
-        kd = np.ceil((td - t0) * rate - 1e-6).astype(np.int64)
-        ok = (kv > k_start) & (kd < len(t_imu))
-        if np.any(np.abs(t_imu[np.clip(kv[ok], 0, len(t_imu) - 1)] - tv[ok]) > 1e-6):
-            raise ValueError("GNSS epochs do not fall on IMU epochs (the GNSS rate must divide "
-                             "the IMU rate)")
+        n = len(t_imu)
+        kv = np.searchsorted(t_imu, tv + self.SNAP_S, side="right").astype(np.int64) - 1
+        kd = np.searchsorted(t_imu, td - self.SNAP_S, side="left").astype(np.int64)
+        kd = np.maximum(kd, kv)
+        ok = (kv > k_start) & (kd < n)
+        dt = tv - t_imu[np.clip(kv, 0, n - 1)]
+        dt[np.abs(dt) <= self.SNAP_S] = 0.0
         self.kv, self.kd, self.rows = kv[ok], kd[ok], np.flatnonzero(ok)
+        self.dt_valid = np.maximum(dt[ok], 0.0)
 
 
 class _Pass:
@@ -202,6 +212,8 @@ class _Pass:
                                      v0, r0, gravity)
         self.ins.k = k0
         self.ins.C_out[k0], self.ins.v_out[k0], self.ins.r_out[k0] = C0, v0, r0
+        # covariance sub-steps counted in samples (each sub-step's F uses its own dt, so a
+        # non-uniform IMU clock only makes the sub-steps unequal, never wrong)
         self.em = ErrorModel(lay, _noise(self.spec, self.cfg, opts, gm_sigma, gm_tau), gravity,
                              max(1, int(round(1.0 / np.median(np.diff(t)) / opts.cov_rate_hz))))
         if lay.mp >= 0:
@@ -264,11 +276,29 @@ class _Pass:
         self.fp.x_prior[j], self.fp.P_prior[j], self.fp.Phi[j] = self.kf.x[:, 0], self.kf.P, Phi
         return Phi_b
 
-    def measurements(self, kv, kd, row) -> list:
+    def state_at_validity(self, kv: int, dtv: float):
+        """The INS state (C_eb, v_e, r_e) at the fix's time of validity t_v = t[kv] + dtv,
+        0 <= dtv < t[kv+1] - t[kv], from the samples around it:
+            r(t_v) ~ r_k + v_k dtv                     (error |a| dtv^2 / 2)
+            v(t_v) ~ v_k + (v_k+1 - v_k) dtv / h       (error ~ |jerk| h dtv / 2)
+        with a the acceleration, h the IMU interval; C is the one of sample k (the
+        antenna lever term then errs by |w| dtv |l|, w the body rate, l the lever arm).
+        For a 100 Hz IMU (dtv < 10 ms) under 2 g that is < 1 mm in position. The error
+        state is referred to sample k (its change over dtv is second order). dtv = 0
+        returns the stored sample itself."""
+        ins = self.ins
+        C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        if dtv > 0.0:
+            r = r + v * dtv
+            if ins.k > kv:
+                v = v + (ins.v_out[kv + 1] - v) * (dtv / ins.dt[kv + 1])
+        return C, v, r
+
+    def measurements(self, kv, kd, row, dtv: float = 0.0) -> list:
         """The measurement sets of this epoch, formed with the INS state at t_v (and the
         in-motion heading reset / clock initialisation when due)."""
         ins, lay, kf, opts = self.ins, self.lay, self.kf, self.opts
-        C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+        C, v, r = self.state_at_validity(kv, dtv)
         w = ins.dth_c[kv] / ins.dt[kv] if kv > 0 else ins.dth_raw[1] / ins.dt[1]
         tv = self.tv_all[row]
         mzs = []
@@ -276,8 +306,8 @@ class _Pass:
             mzs.append(meas.zupt(lay, C, v, r, opts.zupt_sigma_m_s))
         if (not self.heading_known) and self.fix_ok[row]:
             self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
-                                                tv >= self.align_end, self.counts, tv)
-            C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
+                                                tv >= self.align_end, self.counts, tv, dtv)
+            C, v, r = self.state_at_validity(kv, dtv)
         if self.scheme == "loose" and self.fix_ok[row]:
             mzs.append(meas.loose(lay, C, v, r, w, self.lever, self.fx[row], self.sig_fix[row]))
         elif self.scheme == "tight" and tv in self.raw:
@@ -329,9 +359,9 @@ def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: Filt
     heading_known)."""
     p = _Pass(scheme, imu, sensors, aircraft, start, opts, gravity)
     ep = p.epochs
-    for j, (kv, kd, row) in enumerate(zip(ep.kv, ep.kd, ep.rows), start=1):
+    for j, (kv, kd, row, dtv) in enumerate(zip(ep.kv, ep.kd, ep.rows, ep.dt_valid), start=1):
         Phi_b = p.predict(j, kv, kd, row)
-        mzs = p.measurements(kv, kd, row)
+        mzs = p.measurements(kv, kd, row, float(dtv))
         if mzs:
             p.update(mzs, Phi_b, p.tv_all[row], p.t[kd])
         p.close_epoch(j, kd)
@@ -520,7 +550,8 @@ def _inflate(kf, kind: str, worst: float) -> None:
     kf.P[i:i + 3, i:i + 3] = np.eye(3) * s2
 
 
-def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv) -> bool:
+def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv,
+                   dtv: float = 0.0) -> bool:
     """Classes that cannot gyrocompass: once the GNSS ground speed exceeds the threshold,
     reset heading to the track (no crab on the runway), and position and velocity to the
     fix (the wrong heading has spoilt them), with matching covariances."""
@@ -535,12 +566,12 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     R = C_en @ frames.euler_to_dcm(0.0, 0.0, yaw_new - yaw) @ C_en.T
     ins.C_out[kv] = R @ ins.C_out[kv]
     C = R @ ins.C
-    dt_lat = ins.t[kd] - ins.t[kv]
+    dt_lat = ins.t[kd] - ins.t[kv] - dtv  # from t_v (= t[kv] + dtv) to the update sample
     v_fix = frames.C_en(fix[0], fix[1]) @ np.asarray(fix[3:6], float)
     v = v_fix + (ins.v_out[kd] - ins.v_out[kv])
     r = frames.lla_to_ecef(fix[0], fix[1], fix[2]) - C @ lever + v_fix * dt_lat
     ins.set_state(C, v, r)
-    ins.v_out[kv], ins.r_out[kv] = v_fix, r - v_fix * dt_lat
+    ins.v_out[kv], ins.r_out[kv] = v_fix, r - v_fix * (dt_lat + dtv)
     M = np.eye(kf.P.shape[0])
     M[6:9, 6:9] = C_en.T @ R  # psi_e -> psi_n, turned with the attitude by the yaw change
     Pn = M @ kf.P @ M.T
