@@ -44,9 +44,24 @@ from harness.nav.strapdown import gravity_constants
 W_IE = earth.OMEGA_IE_RAD_S
 
 
+#: first index of each 3-state block of the INS core (every scheme's filter starts with
+#: these; numba kernels use the integers, Python code the StateLayout slices)
+I_POS, I_VEL, I_ATT, I_BA, I_BG = 0, 3, 6, 9, 12
+N_CORE = 15          # the 15-state INS core
+I_SA, I_SG = 15, 18  # scale factors (the 21-state option)
+N_CORE_SF = 21
+
+
+def _blk(i: int) -> slice:
+    return slice(i, i + 3)
+
+
 @dataclass(frozen=True)
 class StateLayout:
-    """Indices of the error-state blocks (-1: absent)."""
+    """Indices of the error-state blocks: the INS core (named slices POS, VEL, ATT, BA, BG
+    and, with scale factors, SA, SG) followed by the scheme's extra states (-1: absent).
+    The layout answers "where is the gyro bias" (``lay.BG``); no code indexes the state
+    with literal numbers. A coupling scheme (harness.nav.coupling) builds its layout."""
 
     n: int
     scale_factors: bool
@@ -54,6 +69,15 @@ class StateLayout:
     clock: int     # index of the clock bias (drift follows), or -1
     mp: int = -1   # first of the per-PRN pseudorange multipath states (PRN p at mp + p - 1)
     N_MP = 32
+    POS = _blk(I_POS)
+    VEL = _blk(I_VEL)
+    ATT = _blk(I_ATT)
+    BA = _blk(I_BA)
+    BG = _blk(I_BG)
+    #: position, velocity and attitude together (the navigation errors)
+    NAV = slice(I_POS, I_ATT + 3)
+    #: the two bias blocks together (accelerometer then gyro)
+    BIAS = slice(I_BA, I_BG + 3)
 
     @property
     def n_core(self) -> int:
@@ -61,35 +85,61 @@ class StateLayout:
         return self.mp if self.mp >= 0 else self.n
 
     @property
+    def n_ins(self) -> int:
+        """The INS states (core plus scale factors): the ones fed back to the strapdown."""
+        return N_CORE_SF if self.scale_factors else N_CORE
+
+    @property
     def sa(self) -> int:
-        return 15 if self.scale_factors else -1
+        return I_SA if self.scale_factors else -1
 
     @property
     def sg(self) -> int:
-        return 18 if self.scale_factors else -1
+        return I_SG if self.scale_factors else -1
+
+    @property
+    def SA(self) -> slice:
+        return _blk(I_SA) if self.scale_factors else slice(0, 0)
+
+    @property
+    def SG(self) -> slice:
+        return _blk(I_SG) if self.scale_factors else slice(0, 0)
+
+    @property
+    def SCALE(self) -> slice:
+        """Both scale-factor blocks (empty without them)."""
+        return slice(I_SA, I_SG + 3) if self.scale_factors else slice(0, 0)
+
+    @property
+    def GM(self) -> slice:
+        """The loose filter's NED fix-error states (empty if absent)."""
+        return _blk(self.gnss_gm) if self.gnss_gm >= 0 else slice(0, 0)
+
+    @property
+    def CLOCK(self) -> slice:
+        """Receiver clock bias and drift (empty if absent)."""
+        return slice(self.clock, self.clock + 2) if self.clock >= 0 else slice(0, 0)
+
+    @property
+    def MP(self) -> slice:
+        """Per-PRN multipath states (empty if absent)."""
+        return slice(self.mp, self.mp + self.N_MP) if self.mp >= 0 else slice(0, 0)
 
     @property
     def feedback_mask(self) -> np.ndarray:
-        """Position, velocity, attitude (0..8), IMU biases (9..14) and scale factors are fed
-        back to the strapdown and reset; GNSS error, clock and multipath states are not."""
+        """Position, velocity, attitude, IMU biases and scale factors are fed back to the
+        strapdown and reset; GNSS error, clock and multipath states are not."""
         m = np.zeros(self.n, dtype=bool)
-        m[:21 if self.scale_factors else 15] = True
+        m[:self.n_ins] = True
         return m
 
 
 def layout(scheme: str, scale_factors: bool, gnss_gm: bool = True) -> StateLayout:
-    n = 21 if scale_factors else 15
-    gm = clk = -1
-    if scheme == "loose":
-        if gnss_gm:
-            gm, n = n, n + 3
-    elif scheme == "tight":
-        clk, n = n, n + 2
-        if gnss_gm:  # here: one multipath Gauss-Markov state per PRN
-            return StateLayout(n + StateLayout.N_MP, scale_factors, -1, clk, n)
-    else:
-        raise ValueError(f"no filter layout for scheme {scheme!r}")
-    return StateLayout(n, scale_factors, gm, clk)
+    """The state layout of a registered scheme (``gnss_gm``: the scheme's optional extra
+    error states, see its ``state_layout``)."""
+    from harness.nav.coupling import coupling_class
+
+    return coupling_class(scheme).state_layout(scale_factors, gnss_gm)
 
 
 @dataclass(frozen=True)
@@ -124,10 +174,10 @@ def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:
     are NED)."""
     q = np.zeros((lay.n_core, lay.n_core))
     for i in range(3):
-        q[3 + i, 3 + i] = nm.vrw**2
-        q[6 + i, 6 + i] = nm.arw**2
-        q[9 + i, 9 + i] = nm.q_ba
-        q[12 + i, 12 + i] = nm.q_bg
+        q[I_VEL + i, I_VEL + i] = nm.vrw**2
+        q[I_ATT + i, I_ATT + i] = nm.arw**2
+        q[I_BA + i, I_BA + i] = nm.q_ba
+        q[I_BG + i, I_BG + i] = nm.q_bg
     if lay.gnss_gm >= 0:
         for i in range(3):
             q[lay.gnss_gm + i, lay.gnss_gm + i] = 2.0 * nm.gm_sigma_ned[i] ** 2 / nm.gm_tau_s
@@ -139,39 +189,42 @@ def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _fill_F(F, C, f_b, w_b, r, gm_mu, sa, sg, gmi, gm_tau, clk):
+    """F of the module docstring's dynamics (block starts I_POS, I_VEL, I_ATT, I_BA, I_BG;
+    the extra states at sa, sg, gmi, clk, -1 if absent)."""
     F[:, :] = 0.0
+    p, v, a = I_POS, I_VEL, I_ATT
     for i in range(3):
-        F[i, 3 + i] = 1.0
+        F[p + i, v + i] = 1.0
     # gravity gradient G = -(mu/r^3)(I - 3 u u^T) + centrifugal gradient
     rr = np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
     k = gm_mu / (rr * rr * rr)
     for i in range(3):
         for j in range(3):
-            F[3 + i, j] = 3.0 * k * r[i] * r[j] / (rr * rr)
-        F[3 + i, i] -= k
-    F[3, 0] += W_IE * W_IE
-    F[4, 1] += W_IE * W_IE
+            F[v + i, p + j] = 3.0 * k * r[i] * r[j] / (rr * rr)
+        F[v + i, p + i] -= k
+    F[v, p] += W_IE * W_IE
+    F[v + 1, p + 1] += W_IE * W_IE
     # -2 Omega_ie
-    F[3, 4] = 2.0 * W_IE
-    F[4, 3] = -2.0 * W_IE
+    F[v, v + 1] = 2.0 * W_IE
+    F[v + 1, v] = -2.0 * W_IE
     # -[(C f) x]
     fe = C @ f_b
-    F[3, 7] = fe[2]
-    F[3, 8] = -fe[1]
-    F[4, 6] = -fe[2]
-    F[4, 8] = fe[0]
-    F[5, 6] = fe[1]
-    F[5, 7] = -fe[0]
+    F[v, a + 1] = fe[2]
+    F[v, a + 2] = -fe[1]
+    F[v + 1, a] = -fe[2]
+    F[v + 1, a + 2] = fe[0]
+    F[v + 2, a] = fe[1]
+    F[v + 2, a + 1] = -fe[0]
     # -Omega_ie psi
-    F[6, 7] = W_IE
-    F[7, 6] = -W_IE
+    F[a, a + 1] = W_IE
+    F[a + 1, a] = -W_IE
     for i in range(3):
         for j in range(3):
-            F[3 + i, 9 + j] = C[i, j]
-            F[6 + i, 12 + j] = C[i, j]
+            F[v + i, I_BA + j] = C[i, j]
+            F[a + i, I_BG + j] = C[i, j]
             if sa >= 0:
-                F[3 + i, sa + j] = C[i, j] * f_b[j]
-                F[6 + i, sg + j] = C[i, j] * w_b[j]
+                F[v + i, sa + j] = C[i, j] * f_b[j]
+                F[a + i, sg + j] = C[i, j] * w_b[j]
     if gmi >= 0:
         for i in range(3):
             F[gmi + i, gmi + i] = -1.0 / gm_tau

@@ -33,11 +33,12 @@ from scipy.stats import chi2
 from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
-from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noise, layout
+from harness.nav import coupling as couplings
+from harness.nav.coupling.base import Coupling, EpochState
+from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
 from harness.sensors.imu import gm_adev_peak_ratio
-from harness.sensors.propagation import airborne_multipath_sigma_m
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,7 @@ class FilterPass:
     ins: SegmentIntegrator
     innovations: InnovationLog = field(default_factory=lambda: InnovationLog())
     info: dict = field(default_factory=dict)
+    coupling: Coupling | None = None  # the scheme (its output columns)
 
 
 def _levelling_tilt(C_nb) -> np.ndarray:
@@ -101,69 +103,35 @@ def _levelling_tilt(C_nb) -> np.ndarray:
     return A @ C_nb
 
 
-def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gm_sigma) -> np.ndarray:
+def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
+    """Initial covariance of the INS core (the scheme adds its extra states)."""
     P = np.zeros((lay.n, lay.n))
-    P[0:3, 0:3] = np.eye(3) * unc.pos_m**2
-    P[3:6, 3:6] = np.eye(3) * unc.vel_m_s**2
-    P[6:9, 6:9] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2, unc.heading_rad**2]) @ C_en.T
+    P[lay.POS, lay.POS] = np.eye(3) * unc.pos_m**2
+    P[lay.VEL, lay.VEL] = np.eye(3) * unc.vel_m_s**2
+    P[lay.ATT, lay.ATT] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2,
+                                          unc.heading_rad**2]) @ C_en.T
     peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
-    P[9:12, 9:12] = np.eye(3) * (spec.accel_bias_m_s2**2 + (spec.accel_bias_instability_m_s2 / peak)**2)
-    P[12:15, 12:15] = np.eye(3) * (spec.gyro_bias_rad_s**2 + (spec.gyro_bias_instability_rad_s / peak)**2)
+    P[lay.BA, lay.BA] = np.eye(3) * (spec.accel_bias_m_s2**2
+                                     + (spec.accel_bias_instability_m_s2 / peak)**2)
+    P[lay.BG, lay.BG] = np.eye(3) * (spec.gyro_bias_rad_s**2
+                                     + (spec.gyro_bias_instability_rad_s / peak)**2)
     if unc.levelled_C_nb is not None:
         A = C_en @ _levelling_tilt(np.asarray(unc.levelled_C_nb))
-        Pb = P[9:12, 9:12]
-        P[6:9, 6:9] = A @ Pb @ A.T + C_en @ np.diag([unc.tilt_rad**2 * 1e-2] * 2 + [
+        Pb = P[lay.BA, lay.BA]
+        P[lay.ATT, lay.ATT] = A @ Pb @ A.T + C_en @ np.diag([unc.tilt_rad**2 * 1e-2] * 2 + [
             unc.heading_rad**2]) @ C_en.T
-        P[6:9, 9:12] = A @ Pb
-        P[9:12, 6:9] = (A @ Pb).T
+        P[lay.ATT, lay.BA] = A @ Pb
+        P[lay.BA, lay.ATT] = (A @ Pb).T
     if lay.scale_factors:
-        P[15:18, 15:18] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
-        P[18:21, 18:21] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
-    if lay.gnss_gm >= 0:
-        P[lay.gnss_gm:lay.gnss_gm + 3, lay.gnss_gm:lay.gnss_gm + 3] = np.diag(np.square(gm_sigma))
+        P[lay.SA, lay.SA] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
+        P[lay.SG, lay.SG] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
     return P
 
 
-def _fix_error_model(fixes, cfg) -> tuple[tuple[float, float, float], float]:
-    """The correlated part of the fix error the filter models as a Gauss-Markov state: the
-    receiver's reported correlated sigma (median over the fixes) and its time constant
-    (multipath for least-squares fixes, the configured one for modelled fixes)."""
-    ok = fixes["fix_type"].to_numpy() >= 3
-    cols = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
-    if not ok.any() or not all(col in fixes for col in cols):
-        return (0.0, 0.0, 0.0), 1.0
-    s = tuple(float(np.nanmedian(fixes[col].to_numpy()[ok])) for col in cols)
-    tau = cfg.corr_time_s if cfg.fix_source == "model" else cfg.multipath_corr_time_s
-    return s, tau
-
-
-def _noise(spec, gnss_cfg, opts: FilterOptions, gm_sigma, gm_tau) -> NoiseModel:
-    from harness.sensors import clock
-
+def _noise(spec, opts: FilterOptions) -> NoiseModel:
+    """The INS core's noise (the scheme fills in its extra states' noise)."""
     vrw, arw, q_ba, q_bg = imu_noise(spec, opts.unmodelled_accel_m_s2, opts.unmodelled_gyro_rad_s)
-    s_f, s_g = clock.oscillator(gnss_cfg.oscillator).psd_m2()
-    return NoiseModel(vrw, arw, q_ba, q_bg, tuple(gm_sigma), gm_tau, s_f, s_g)
-
-
-def _tight_epochs(raw: pd.DataFrame) -> dict:
-    """gnss_raw grouped by epoch: {t_v: dict of arrays}."""
-    if raw is None or raw.empty:
-        return {}
-    t = raw["t_s"].to_numpy()
-    cols = {"pos": raw[["sat_x_m", "sat_y_m", "sat_z_m"]].to_numpy(),
-            "vel": raw[["sat_vx_m_s", "sat_vy_m_s", "sat_vz_m_s"]].to_numpy(),
-            "pr": raw["pseudorange_m"].to_numpy(), "rr": raw["range_rate_m_s"].to_numpy(),
-            "sat_clock": raw["sat_clock_m"].to_numpy(),
-            "sat_clock_drift": raw["sat_clock_drift_m_s"].to_numpy(),
-            "iono": raw["iono_m"].to_numpy(), "tropo": raw["tropo_m"].to_numpy(),
-            "sigma_pr": raw["sigma_pr_m"].to_numpy(), "sigma_rr": raw["sigma_rr_m_s"].to_numpy(),
-            "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy()}
-    edges = np.flatnonzero(np.diff(t)) + 1
-    starts = np.concatenate([[0], edges])
-    ends = np.concatenate([edges, [len(t)]])
-    labels = np.array([f"G{int(p):02d}" for p in range(0, 64)])[cols["prn"].astype(int) % 64]
-    return {float(t[a]): {**{k: v[a:b] for k, v in cols.items()},
-                          "channels": list(labels[a:b])} for a, b in zip(starts, ends)}
+    return NoiseModel(vrw, arw, q_ba, q_bg)
 
 
 class _Epochs:
@@ -198,15 +166,13 @@ class _Pass:
     the measurement inputs and the bookkeeping (set up once, then stepped per epoch)."""
 
     def __init__(self, scheme, imu, sensors, aircraft, start, opts: FilterOptions, gravity):
-        self.scheme, self.opts = scheme, opts
+        self.coupling = cp = couplings.make(scheme)
+        self.opts, self.sensors = opts, sensors
         self.spec, self.cfg = sensors.imu_spec, sensors.gnss_config
-        fixes = sensors.gnss
-        gm_sigma, gm_tau = _fix_error_model(fixes, self.cfg)
-        self.lay = lay = layout(scheme, opts.scale_factors, self.cfg.multipath
-                                if scheme == "tight" else max(gm_sigma) > 0.0)
+        self.lay = lay = cp.layout(opts.scale_factors, sensors)
         k0, C0, v0, r0, unc, self.heading_known = start
         lat0, lon0, _ = frames.ecef_to_lla(np.asarray(r0, float))
-        P0 = _p0(lay, frames.C_en(lat0, lon0), unc, self.spec, gm_sigma)
+        P0 = _p0(lay, frames.C_en(lat0, lon0), unc, self.spec)
         self.t = t = imu.index.to_numpy(dtype=float)
         self.ins = SegmentIntegrator(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS), C0,
                                      v0, r0, gravity)
@@ -214,57 +180,44 @@ class _Pass:
         self.ins.C_out[k0], self.ins.v_out[k0], self.ins.r_out[k0] = C0, v0, r0
         # covariance sub-steps counted in samples (each sub-step's F uses its own dt, so a
         # non-uniform IMU clock only makes the sub-steps unequal, never wrong)
-        self.em = ErrorModel(lay, _noise(self.spec, self.cfg, opts, gm_sigma, gm_tau), gravity,
+        self.em = ErrorModel(lay, cp.noise(sensors, _noise(self.spec, opts)), gravity,
                              max(1, int(round(1.0 / np.median(np.diff(t)) / opts.cov_rate_hz))))
-        if lay.mp >= 0:
-            self.em.mp_tau_s = self.cfg.multipath_corr_time_s
-            sig_low = float(airborne_multipath_sigma_m(np.radians(10.0)))
-            self.em.mp_sigma[:] = sig_low
-            P0[lay.mp:, lay.mp:] = np.eye(lay.N_MP) * sig_low**2
         antenna = aircraft.gnss_antenna_b_m if opts.antenna_b_m is None else opts.antenna_b_m
         self.lever = np.asarray(antenna, float) - np.asarray(aircraft.imu_lever_arm_b_m, float)
-        self.epochs = _Epochs(t, fixes, k0)
-        self.fx = fixes[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
-        self.fix_ok = (fixes["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(self.fx), axis=1)
-        self.tv_all = fixes.index.to_numpy(dtype=float)
-        self.raw = _tight_epochs(sensors.gnss_raw) if scheme == "tight" else {}
-        self.sig_fix = self._fix_sigmas(fixes)
+        table = cp.epochs(sensors)
+        self.epochs = _Epochs(t, table, k0)
+        self.fx = table[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
+        self.fix_ok = (table["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(self.fx), axis=1)
+        self.tv_all = table.index.to_numpy(dtype=float)
+        self.counts = {"epochs": len(self.epochs.kv), "fixes_used": 0, "rejected": 0,
+                       "accepted": 0, "rejected_by_kind": {}, "heading_resets": [],
+                       "non_pd_events": 0, "rejected_runs": [], "clock_initialised_s": None}
         self.kf = KalmanFilter(dim_x=lay.n, dim_z=1)
+        cp.setup(self, P0)
         self.kf.x = np.zeros((lay.n, 1))
         self.kf.P = P0.copy()
-        J, n = len(self.epochs.kv) + 1, lay.n
-        self.fp = fp = FilterPass(lay, np.empty(J), np.empty(J, np.int64), np.zeros((J, n)),
-                                  np.empty((J, n, n)), np.zeros((J, n)), np.empty((J, n, n)),
-                                  np.empty((J, n, n)), np.zeros((J, 12)), self.ins)
-        fp.t_epoch[0], fp.k_epoch[0] = t[k0], k0
-        fp.P_prior[0] = fp.P_post[0] = P0
-        fp.Phi[0] = np.eye(n)
+        self.fp = self._storage(P0, k0)
         self.gates = chi2.ppf(opts.gate_prob, 1), chi2.ppf(opts.gate_prob, 3)
-        self.counts = {"epochs": J - 1, "fixes_used": 0, "rejected": 0, "accepted": 0,
-                       "rejected_by_kind": {}, "heading_resets": [], "non_pd_events": 0,
-                       "rejected_runs": [], "clock_initialised_s": None}
         self.runs: dict[str, int] = {}
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
         self.k_prev, self.f_prev = k0, None
 
-    def _fix_sigmas(self, fixes) -> np.ndarray:
-        """R of the loose fixes: the receiver's reported accuracy, less the correlated part
-        the Gauss-Markov state carries."""
-        sig = fixes[["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
-                     "sigma_vd_m_s"]].to_numpy(dtype=float).copy()
-        if self.lay.gnss_gm >= 0:
-            corr = fixes[["sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m"]].to_numpy(float)
-            sig[:, :3] = np.sqrt(np.maximum(sig[:, :3] ** 2 - corr**2, (0.3 * sig[:, :3]) ** 2))
-        return sig
+    def _storage(self, P0, k0) -> FilterPass:
+        J, n = len(self.epochs.kv) + 1, self.lay.n
+        fp = FilterPass(self.lay, np.empty(J), np.empty(J, np.int64), np.zeros((J, n)),
+                        np.empty((J, n, n)), np.zeros((J, n)), np.empty((J, n, n)),
+                        np.empty((J, n, n)), np.zeros((J, 12)), self.ins,
+                        coupling=self.coupling)
+        fp.t_epoch[0], fp.k_epoch[0] = self.t[k0], k0
+        fp.P_prior[0] = fp.P_post[0] = P0
+        fp.Phi[0] = np.eye(n)
+        return fp
 
     def predict(self, j, kv, kd, row) -> np.ndarray:
         """Strapdown to t_v and t_d, Phi and Q over the interval, filterpy's predict;
         returns Phi(t_d, t_v) for the delayed-state measurement."""
-        ins, em, lay = self.ins, self.em, self.lay
-        if lay.mp >= 0 and self.tv_all[row] in self.raw:  # multipath sigma at the elevations
-            sats = self.raw[self.tv_all[row]]
-            em.mp_sigma[sats["prn"].astype(np.int64) - 1] = airborne_multipath_sigma_m(
-                np.maximum(sats["elevation"], 0.0))
+        ins, em = self.ins, self.em
+        self.coupling.before_predict(self, self.tv_all[row])
         ins.run_to(kv)
         Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, self.k_prev, kv)
         ins.run_to(kd)
@@ -295,8 +248,9 @@ class _Pass:
         return C, v, r
 
     def measurements(self, kv, kd, row, dtv: float = 0.0) -> list:
-        """The measurement sets of this epoch, formed with the INS state at t_v (and the
-        in-motion heading reset / clock initialisation when due)."""
+        """The measurement sets of this epoch, formed with the INS state at t_v: the ground
+        alignment's zero-velocity update, the in-motion heading reset when due, then the
+        scheme's own sets."""
         ins, lay, kf, opts = self.ins, self.lay, self.kf, self.opts
         C, v, r = self.state_at_validity(kv, dtv)
         w = ins.dth_c[kv] / ins.dt[kv] if kv > 0 else ins.dth_raw[1] / ins.dt[1]
@@ -308,23 +262,9 @@ class _Pass:
             self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
                                                 tv >= self.align_end, self.counts, tv, dtv)
             C, v, r = self.state_at_validity(kv, dtv)
-        if self.scheme == "loose" and self.fix_ok[row]:
-            mzs.append(meas.loose(lay, C, v, r, w, self.lever, self.fx[row], self.sig_fix[row]))
-        elif self.scheme == "tight" and tv in self.raw:
-            sats = self.raw[tv]
-            if self.counts["clock_initialised_s"] is None:
-                self._init_clock(meas.clock_guess(C, v, r, w, self.lever, sats), tv)
-            mzs.append(meas.tight(lay, C, v, r, w, self.lever, sats, opts.use_doppler,
-                                  self.cfg.multipath))
+        mzs += self.coupling.measurements(self, EpochState(tv, int(row), C, v, r, w,
+                                                           self.lever))
         return mzs
-
-    def _init_clock(self, guess, tv) -> None:
-        kf, i = self.kf, self.lay.clock
-        kf.x[i, 0], kf.x[i + 1, 0] = guess
-        kf.P[i:i + 2, :] = 0.0
-        kf.P[:, i:i + 2] = 0.0
-        kf.P[i, i], kf.P[i + 1, i + 1] = 30.0**2, 2.0**2
-        self.counts["clock_initialised_s"] = tv
 
     def update(self, mzs, Phi_b, tv, td) -> None:
         """Gate and apply each set; a run of fully rejected epochs of a kind opens its block."""
@@ -333,13 +273,13 @@ class _Pass:
         for mz in mzs:
             for kind, ok, worst in _update(self.kf, mz, Pinv_b, *self.gates, tv, td,
                                            self.fp.innovations, counts):
-                if ok and kind in ("pos", "pr"):
+                if ok and kind in self.coupling.fix_kinds:
                     counts["fixes_used"] += 1
                 runs[kind] = 0 if ok else runs.get(kind, 0) + 1
                 if runs[kind] == self.opts.max_rejected_run:
                     counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
                                                     "innovation": float(worst)})
-                    _inflate(self.kf, kind, worst)
+                    _inflate(self.kf, self.lay, kind, worst)
                     runs[kind] = 0
 
     def close_epoch(self, j, kd) -> None:
@@ -351,12 +291,13 @@ class _Pass:
         fp.bias[j] = np.concatenate([ins.ba, ins.bg, ins.sa, ins.sg])
         fp.t_epoch[j], fp.k_epoch[j] = self.t[kd], kd
         self.k_prev = kd
+        self.coupling.after_epoch(self, j)
 
 
-def forward(scheme: str, imu: pd.DataFrame, sensors, aircraft, start, opts: FilterOptions,
-            gravity: str = "jsbsim") -> FilterPass:
-    """The forward filter pass from ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty,
-    heading_known)."""
+def forward(scheme: str | Coupling, imu: pd.DataFrame, sensors, aircraft, start,
+            opts: FilterOptions, gravity: str = "jsbsim") -> FilterPass:
+    """The forward filter pass of a coupling scheme (a registered name or a Coupling) from
+    ``start`` = (k0, C_eb, v_e, r_e, InitialUncertainty, heading_known)."""
     p = _Pass(scheme, imu, sensors, aircraft, start, opts, gravity)
     ep = p.epochs
     for j, (kv, kd, row, dtv) in enumerate(zip(ep.kv, ep.kd, ep.rows, ep.dt_valid), start=1):
@@ -419,12 +360,12 @@ def _dynamic_q_kernel(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a, f
             acc = 0.0
             for k in range(3):
                 acc += C[i, k] * q[k] * C[j, k]
-            Q[6 + i, 6 + j] += g * acc
+            Q[I_ATT + i, I_ATT + j] += g * acc
     if have_prev:
         df2 = (f_out - f_prev) ** 2
         tot = df2.sum()
         for i in range(3):
-            Q[9 + i, 9 + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
+            Q[I_BA + i, I_BA + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
 
 
 @dataclass
@@ -486,7 +427,7 @@ def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log: Inno
     S[np.diag_indices_from(S)] += mz.R
     sd = np.sqrt(np.diag(S))
     keep = np.empty(len(y), dtype=np.bool_)
-    _gate(y, S, mz.kind[0] in ("pos", "vel", "zupt"), gate1, gate3, keep)
+    _gate(y, S, mz.gate_dof == 3, gate1, gate3, keep)
     log.add(tv, td, mz, y, sd, keep)
     nacc = int(keep.sum())
     counts["rejected"] += len(y) - nacc
@@ -516,14 +457,14 @@ def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log: Inno
 def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
     x = kf.x[:, 0]
     R = np.empty((3, 3))
-    _rotvec_dcm(-x[6:9], R)
+    _rotvec_dcm(-x[lay.ATT], R)
     C = R @ ins.C
-    ins.set_state(C, ins.v - x[3:6], ins.r - x[0:3])
-    ins.ba += x[9:12]
-    ins.bg += x[12:15]
+    ins.set_state(C, ins.v - x[lay.VEL], ins.r - x[lay.POS])
+    ins.ba += x[lay.BA]
+    ins.bg += x[lay.BG]
     if lay.scale_factors:
-        ins.sa += x[15:18]
-        ins.sg += x[18:21]
+        ins.sa += x[lay.SA]
+        ins.sg += x[lay.SG]
     kf.x[fb, 0] = 0.0
 
 
@@ -538,16 +479,16 @@ def _check_pd(kf, counts) -> None:
         kf.P = (V * np.maximum(w, 1e-12)) @ V.T
 
 
-def _inflate(kf, kind: str, worst: float) -> None:
+def _inflate(kf, lay: StateLayout, kind: str, worst: float) -> None:
     """After ``max_rejected_run`` epochs in a row with every measurement of a kind rejected,
     the INS and GNSS disagree persistently: widen the matching block (position for pos /
     pr / zupt..., velocity for vel / rr) to the size of the disagreement, so that the next
     measurements are taken again (a reset to GNSS; the event is reported in metrics)."""
-    i = 3 if kind in ("vel", "rr", "zupt") else 0
-    s2 = max(worst**2, float(np.max(np.diag(kf.P)[i:i + 3])))
-    kf.P[i:i + 3, :] = 0.0
-    kf.P[:, i:i + 3] = 0.0
-    kf.P[i:i + 3, i:i + 3] = np.eye(3) * s2
+    b = lay.VEL if kind in meas.VELOCITY_KINDS else lay.POS
+    s2 = max(worst**2, float(np.max(np.diag(kf.P)[b])))
+    kf.P[b, :] = 0.0
+    kf.P[:, b] = 0.0
+    kf.P[b, b] = np.eye(3) * s2
 
 
 def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv,
@@ -572,23 +513,26 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     r = frames.lla_to_ecef(fix[0], fix[1], fix[2]) - C @ lever + v_fix * dt_lat
     ins.set_state(C, v, r)
     ins.v_out[kv], ins.r_out[kv] = v_fix, r - v_fix * (dt_lat + dtv)
+    lay = StateLayout  # the INS core's named blocks (class attributes)
+    tilt = np.arange(lay.ATT.start, lay.ATT.start + 2)  # psi_N, psi_E
+    yaw_i = lay.ATT.start + 2                           # psi_D
     M = np.eye(kf.P.shape[0])
-    M[6:9, 6:9] = C_en.T @ R  # psi_e -> psi_n, turned with the attitude by the yaw change
+    M[lay.ATT, lay.ATT] = C_en.T @ R  # psi_e -> psi_n, turned with the attitude by the yaw
     Pn = M @ kf.P @ M.T
-    for i in (0, 1, 2, 3, 4, 5, 8):
+    for i in (*range(lay.POS.start, lay.VEL.stop), yaw_i):
         Pn[i, :] = Pn[:, i] = 0.0
-    Pn[0:3, 0:3] = np.eye(3) * 5.0**2
-    Pn[3:6, 3:6] = np.eye(3) * 0.2**2
-    Pn[8, 8] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
+    Pn[lay.POS, lay.POS] = np.eye(3) * 5.0**2
+    Pn[lay.VEL, lay.VEL] = np.eye(3) * 0.2**2
+    Pn[yaw_i, yaw_i] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
     # the tilt learned while standing used the wrong heading (Earth rate removed in the
     # wrong direction): re-open it to the levelling accuracy, -b_h / g
     A = _levelling_tilt(C_en.T @ C)
-    for i in (6, 7):
+    for i in tilt:
         Pn[i, :] = Pn[:, i] = 0.0
-    Pb = Pn[9:12, 9:12]
-    Pn[6:8, 6:8] = (A @ Pb @ A.T)[:2, :2] + np.eye(2) * 1e-8
-    Pn[6:8, 9:12] = (A @ Pb)[:2]
-    Pn[9:12, 6:8] = Pn[6:8, 9:12].T
+    Pb = Pn[lay.BA, lay.BA]
+    Pn[np.ix_(tilt, tilt)] = (A @ Pb @ A.T)[:2, :2] + np.eye(2) * 1e-8
+    Pn[tilt, lay.BA] = (A @ Pb)[:2]
+    Pn[lay.BA, tilt] = Pn[tilt, lay.BA].T
     kf.P = M.T @ Pn @ M
     counts["heading_resets"].append({"t_s": float(tv), "from_deg": math.degrees(yaw),
                                      "to_deg": math.degrees(yaw_new)})

@@ -11,6 +11,7 @@ import numpy as np
 
 from harness import earth
 from harness.frames import A_M, B_M, E2, F
+from harness.nav.error_model import I_ATT, I_BG, I_POS, I_VEL
 from harness.nav.strapdown import _rotvec_dcm
 
 W_IE = earth.OMEGA_IE_RAD_S
@@ -110,19 +111,21 @@ def loose_rows(C, v, r, w_ib, lever, fix, gm, H, dz):
     Hva = -(Cn @ S)
     skew(lever, S)
     Hvg = -(Cn @ C @ S)
+    # rows 0..2: position (n, e, d), rows 3..5: velocity
     for i in range(3):
         for j in range(3):
-            H[i, j] = Cn[i, j]
-            H[3 + i, 3 + j] = Cn[i, j]
-            H[i, 6 + j] = Hpa[i, j]
-            H[3 + i, 6 + j] = Hva[i, j]
-            H[3 + i, 12 + j] = Hvg[i, j]
+            H[i, I_POS + j] = Cn[i, j]
+            H[3 + i, I_VEL + j] = Cn[i, j]
+            H[i, I_ATT + j] = Hpa[i, j]
+            H[3 + i, I_ATT + j] = Hva[i, j]
+            H[3 + i, I_BG + j] = Hvg[i, j]
         if gm >= 0:
             H[i, gm + i] = -1.0
-    dr = r + cl - zr
-    dv = v + cwl - zv
-    dz[0:3] = Cn @ dr
-    dz[3:6] = Cn @ dv
+    dr = Cn @ (r + cl - zr)
+    dv = Cn @ (v + cwl - zv)
+    for i in range(3):
+        dz[i] = dr[i]
+        dz[3 + i] = dv[i]
 
 
 @numba.njit(cache=True)
@@ -153,17 +156,17 @@ def tight_rows(C, v, r, w_ib, lever, pos, vel, corr_pr, corr_rr, pr, rr, clk, do
         u = d / rho
         uS1 = u @ S1
         for j in range(3):
-            H[s, j] = -u[j]
-            H[s, 6 + j] = uS1[j]
+            H[s, I_POS + j] = -u[j]
+            H[s, I_ATT + j] = uS1[j]
         H[s, clk] = -1.0
         dz[s] = rho + corr_pr[s] - pr[s]
         if doppler:
             uS2 = u @ S2
             uCS3 = u @ CS3
             for j in range(3):
-                H[ns + s, 3 + j] = -u[j]
-                H[ns + s, 6 + j] = uS2[j]
-                H[ns + s, 12 + j] = uCS3[j]
+                H[ns + s, I_VEL + j] = -u[j]
+                H[ns + s, I_ATT + j] = uS2[j]
+                H[ns + s, I_BG + j] = uCS3[j]
             H[ns + s, clk + 1] = -1.0
             rr_hat = (u[0] * (vx - v_a[0]) + u[1] * (vy - v_a[1])
                       + u[2] * (vel[s, 2] - v_a[2]))
@@ -249,14 +252,15 @@ def inv(A):
 
 @numba.njit(cache=True)
 def remove_errors(C_eb, v_e, r_e, err, C_out, v_out, r_out):
-    """C = Rot(-psi) C_hat, v = v_hat - dv, r = r_hat - dr per sample (err columns 0..8)."""
+    """C = Rot(-psi) C_hat, v = v_hat - dv, r = r_hat - dr per sample (err: error states,
+    the INS core's layout)."""
     R = np.empty((3, 3))
     phi = np.empty(3)
     for k in range(C_eb.shape[0]):
         for j in range(3):
-            phi[j] = -err[k, 6 + j]
-            v_out[k, j] = v_e[k, j] - err[k, 3 + j]
-            r_out[k, j] = r_e[k, j] - err[k, j]
+            phi[j] = -err[k, I_ATT + j]
+            v_out[k, j] = v_e[k, j] - err[k, I_VEL + j]
+            r_out[k, j] = r_e[k, j] - err[k, I_POS + j]
         _rotvec_dcm(phi, R)
         for i in range(3):
             for j in range(3):

@@ -36,6 +36,11 @@ from harness.nav.error_model import StateLayout
 from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
 from harness.sensors.propagation import airborne_multipath_sigma_m
 
+#: measurement kinds that observe the velocity (a run of their rejections widens the
+#: velocity block); every other kind observes the position
+VELOCITY_KINDS = frozenset({"vel", "rr", "zupt"})
+
+
 @dataclass
 class Measurement:
     dz: np.ndarray       # (m,) predicted minus measured
@@ -43,6 +48,8 @@ class Measurement:
     R: np.ndarray        # (m,) variances (independent measurements)
     kind: list[str]      # per row: pos, vel, pr, rr, zupt
     channel: list[str]   # per row: n/e/d or the PRN
+    #: rows gated together: 3 (NED 3-vectors, NIS over each 3x3 block) or 1 (scalars)
+    gate_dof: int = 1
 
 
 def loose(lay: StateLayout, C, v, r, w_ib_b, lever_b, fix, sigma_white) -> Measurement:
@@ -53,7 +60,7 @@ def loose(lay: StateLayout, C, v, r, w_ib_b, lever_b, fix, sigma_white) -> Measu
     dz = np.empty(6)
     kernels.loose_rows(C, v, r, np.asarray(w_ib_b, float), np.asarray(lever_b, float),
                        np.asarray(fix, float), lay.gnss_gm, H, dz)
-    return Measurement(dz, H, np.asarray(sigma_white, float) ** 2, _LOOSE_KIND, _LOOSE_CHAN)
+    return Measurement(dz, H, np.asarray(sigma_white, float) ** 2, _LOOSE_KIND, _LOOSE_CHAN, 3)
 
 
 _LOOSE_KIND = ["pos"] * 3 + ["vel"] * 3
@@ -65,8 +72,8 @@ def zupt(lay: StateLayout, C, v, r, sigma_m_s: float) -> Measurement:
     lat, lon, _ = frames.ecef_to_lla(r)
     C_ne = frames.C_ne(lat, lon)
     H = np.zeros((3, lay.n))
-    H[:, 3:6] = C_ne
-    return Measurement(C_ne @ v, H, np.full(3, sigma_m_s**2), ["zupt"] * 3, ["n", "e", "d"])
+    H[:, lay.VEL] = C_ne
+    return Measurement(C_ne @ v, H, np.full(3, sigma_m_s**2), ["zupt"] * 3, ["n", "e", "d"], 3)
 
 
 def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
@@ -98,7 +105,9 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
 def clock_guess(C, v, r, w_ib_b, lever_b, sats: dict) -> tuple[float, float]:
     """Receiver clock bias and drift from one epoch's residuals (median), to start the
     clock states near their value (they enter the measurements linearly)."""
-    lay = StateLayout(17, False, -1, 15)
+    from harness.nav.error_model import N_CORE
+
+    lay = StateLayout(N_CORE + 2, False, -1, N_CORE)  # the INS core and the clock
     mz = tight(lay, C, v, r, w_ib_b, lever_b, sats)
     s = len(sats["pr"])
     return float(np.median(-mz.dz[:s])), float(np.median(-mz.dz[s:]))

@@ -12,7 +12,9 @@ import pandas as pd
 
 from harness import conventions as c
 from harness import frames
+from harness.nav import coupling as couplings
 from harness.nav import smoother
+from harness.nav.error_model import StateLayout
 from harness.nav.filter import FilterOptions, FilterPass, forward
 from harness.nav.free import InitialErrors, nav_frame, run_free, truth_initial_state
 from harness.nav.schemes import SIGMA_COLS, NavResult, check_scheme
@@ -21,25 +23,40 @@ from harness.nav.strapdown import InsTrajectory
 INIT_MODES = ("truth", "gnss", "ground")
 
 
-def navigate(scheme: str, truth, sensors, aircraft, init: str = "truth",
+def navigate(scheme, truth, sensors, aircraft, init: str = "truth",
              errors: InitialErrors | None = None, gravity: str = "jsbsim",
              options: FilterOptions | None = None) -> NavResult:
-    """The NavResult of ``scheme`` ("free", "loose", "tight") over the emulated sensors."""
-    check_scheme(scheme)
+    """The NavResult of ``scheme`` (a name registered in harness.nav.coupling, e.g. "free",
+    "loose", "tight", or a Coupling instance) over the emulated sensors."""
+    cp = couplings.make(check_scheme(scheme) if isinstance(scheme, str) else scheme)
     if init not in INIT_MODES:
         raise ValueError(f"init {init!r} unknown; choose one of {', '.join(INIT_MODES)}")
+    _check_needs(cp, sensors)
     lever = aircraft.imu_lever_arm_b_m
-    if scheme == "free":
+    if not cp.filtered:
         if init == "ground":
-            raise ValueError("init 'ground' needs a filter scheme (loose or tight): the fine "
-                             "alignment runs in the filter")
+            filt = [n for n, k in couplings.COUPLINGS.items() if k.filtered]
+            raise ValueError(f"init 'ground' needs a filter scheme ({' or '.join(filt)}): "
+                             "the fine alignment runs in the filter")
         nav = run_free(truth, sensors.imu, lever, errors or InitialErrors(), gravity=gravity,
                        init=init, fixes=sensors.gnss, antenna_b_m=aircraft.gnss_antenna_b_m)
-        return NavResult("free", nav)
+        return NavResult(cp.name, nav)
     opts = options or FilterOptions()
     start, align = _start(init, truth, sensors, aircraft, errors, opts)
-    fp = forward(scheme, sensors.imu, sensors, aircraft, start, opts, gravity)
-    return _outputs(scheme, fp, sensors, aircraft, opts, align)
+    fp = forward(cp, sensors.imu, sensors, aircraft, start, opts, gravity)
+    return _outputs(cp.name, fp, sensors, aircraft, opts, align)
+
+
+_STREAMS = {"imu": "imu", "gnss": "gnss", "gnss_raw": "gnss_raw"}
+
+
+def _check_needs(cp, sensors) -> None:
+    """Every sensor stream the scheme reads is present."""
+    for need in sorted(cp.needs):
+        if getattr(sensors, _STREAMS.get(need, need), None) is None:
+            raise ValueError(f"scheme {cp.name!r} needs the {need!r} sensor stream, which "
+                             "this run does not have; choose a scheme that uses what the "
+                             "log records")
 
 
 # ------------------------------------------------------------------------------ start
@@ -137,7 +154,8 @@ def _nav_cov(P, C_ne):
     M = np.zeros((J, 9, 9))
     for i in range(3):
         M[:, 3 * i:3 * i + 3, 3 * i:3 * i + 3] = C_ne
-    return M @ P[:, :9, :9] @ np.swapaxes(M, 1, 2)
+    nav = StateLayout.NAV
+    return M @ P[:, nav, nav] @ np.swapaxes(M, 1, 2)
 
 
 def _euler_cov(Ppsi_n, C_nb):
@@ -160,35 +178,33 @@ def _sigma_frame(fp: FilterPass, P) -> tuple[pd.DataFrame, np.ndarray]:
     C_ne = frames.C_ne(lat, lon)
     cov = _nav_cov(P, C_ne)
     C_nb = C_ne @ ins.C_out[k]
-    ceul = _euler_cov(cov[:, 6:9, 6:9], C_nb)
+    lay = fp.layout  # cov is ordered like the layout's NAV block: POS, VEL, ATT
+    ceul = _euler_cov(cov[:, lay.ATT, lay.ATT], C_nb)
     d = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0, None))
     de = np.sqrt(np.clip(np.diagonal(ceul, axis1=1, axis2=2), 0, None))
-    db = np.sqrt(np.clip(np.diagonal(P[:, 9:15, 9:15], axis1=1, axis2=2), 0, None))
-    vals = np.concatenate([d[:, :6], de, db], axis=1)
+    db = np.sqrt(np.clip(np.diagonal(P[:, lay.BIAS, lay.BIAS], axis1=1, axis2=2), 0, None))
+    vals = np.concatenate([d[:, lay.POS], d[:, lay.VEL], de, db], axis=1)
     df = pd.DataFrame(vals, columns=list(SIGMA_COLS), index=pd.Index(fp.t_epoch, name=c.INDEX))
-    for i, name in enumerate(("sigma_psi_n_rad", "sigma_psi_e_rad", "sigma_psi_d_rad")):
-        df[name] = d[:, 6 + i]
+    for name, col in zip(("sigma_psi_n_rad", "sigma_psi_e_rad", "sigma_psi_d_rad"),
+                         d[:, lay.ATT].T):
+        df[name] = col
     full = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0, None))
-    if fp.layout.scale_factors:
-        for i, name in enumerate(("sigma_sax", "sigma_say", "sigma_saz", "sigma_sgx",
-                                  "sigma_sgy", "sigma_sgz")):
-            df[name] = full[:, 15 + i]
-    if fp.layout.gnss_gm >= 0:
-        for i, ax in enumerate("ned"):
-            df[f"sigma_gnss_err_{ax}_m"] = full[:, fp.layout.gnss_gm + i]
-    if fp.layout.clock >= 0:
-        df["sigma_clock_bias_m"] = full[:, fp.layout.clock]
-        df["sigma_clock_drift_m_s"] = full[:, fp.layout.clock + 1]
+    if lay.scale_factors:
+        for name, col in zip(("sigma_sax", "sigma_say", "sigma_saz", "sigma_sgx",
+                              "sigma_sgy", "sigma_sgz"), full[:, lay.SCALE].T):
+            df[name] = col
+    for name, col in fp.coupling.sigma_columns(lay, full).items():
+        df[name] = col
     return df, cov
 
 
 def _states_frame(fp: FilterPass, x) -> pd.DataFrame:
     """Estimated sensor errors per epoch: totals b_hat + residual estimate."""
     lay = fp.layout
-    b = fp.bias.copy()
-    b[:, 0:6] += x[:, 9:15]
+    b = fp.bias.copy()  # columns: b_a, b_g, s_a, s_g (FilterPass.bias)
+    b[:, 0:6] += x[:, lay.BIAS]
     if lay.scale_factors:
-        b[:, 6:12] += x[:, 15:21]
+        b[:, 6:12] += x[:, lay.SCALE]
     cols = {}
     for i, ax in enumerate("xyz"):
         cols[f"accel_bias_{ax}_m_s2"] = b[:, i]
@@ -196,12 +212,7 @@ def _states_frame(fp: FilterPass, x) -> pd.DataFrame:
         if lay.scale_factors:
             cols[f"accel_scale_{ax}"] = b[:, 6 + i]
             cols[f"gyro_scale_{ax}"] = b[:, 9 + i]
-    if lay.gnss_gm >= 0:
-        for i, ax in enumerate("ned"):
-            cols[f"gnss_err_{ax}_m"] = x[:, lay.gnss_gm + i]
-    if lay.clock >= 0:
-        cols["clock_bias_m"] = x[:, lay.clock]
-        cols["clock_drift_m_s"] = x[:, lay.clock + 1]
+    cols.update(fp.coupling.state_columns(lay, x))
     return pd.DataFrame(cols, index=pd.Index(fp.t_epoch, name=c.INDEX))
 
 
@@ -220,7 +231,7 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
     err = smoother.corrections(ins.t, fp.k_epoch, xs, fp.x_post, fp.layout.feedback_mask)[sl]
     C_s, v_s, r_s = smoother.apply(ins.C_out[sl], ins.v_out[sl], ins.r_out[sl], err)
     nav_s = nav_frame(InsTrajectory(ins.t[sl], C_s, v_s, r_s), None, lever, week0, tow0,
-                      w_ib_b=w[sl] - err[:, 12:15], f_ib_b=f[sl] - err[:, 9:12])
+                      w_ib_b=w[sl] - err[:, StateLayout.BG], f_ib_b=f[sl] - err[:, StateLayout.BA])
     sigma, cov = _sigma_frame(fp, fp.P_post)
     sigma_s, cov_s = _sigma_frame(fp, Ps)
     innov = fp.innovations.frame()

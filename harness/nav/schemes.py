@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-SCHEMES = ("free", "loose", "tight")
+from harness.nav.coupling import COUPLINGS, coupling_class
+
+#: the registered coupling schemes (harness.nav.coupling.COUPLINGS)
+SCHEMES = tuple(COUPLINGS)
 
 #: sigma.parquet columns (index t_s = filter epoch): position NED (m), velocity NED (m/s),
 #: attitude roll/pitch/yaw (rad), accelerometer / gyro residual biases (body, SI).
@@ -53,6 +56,5 @@ class NavResult:
 
 
 def check_scheme(name: str) -> str:
-    if name not in SCHEMES:
-        raise ValueError(f"scheme {name!r} unknown; choose one of {', '.join(SCHEMES)}")
+    coupling_class(name)  # ValueError naming the registered schemes
     return name

@@ -1,0 +1,92 @@
+"""loose: the error-state EKF on the receiver's position / velocity fixes.
+
+Extra states: the fix's correlated error as a first-order Gauss-Markov process per NED axis
+(the receiver's reported correlated sigma and its time constant), when the receiver
+reports one. R: the reported fix sigmas less that correlated part. Measurement rows:
+harness.nav.measurements.loose (numba kernel kernels.loose_rows).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import numpy as np
+import pandas as pd
+
+from harness.nav import measurements as meas
+from harness.nav.coupling.base import CouplingBase, EpochState, ins_states
+from harness.nav.error_model import NoiseModel, StateLayout
+
+_FIX_SIGMA_COLS = ["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+                   "sigma_vd_m_s"]
+_CORR_COLS = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
+
+
+def fix_error_model(fixes: pd.DataFrame, cfg) -> tuple[tuple[float, float, float], float]:
+    """The correlated part of the fix error the filter models as a Gauss-Markov state: the
+    receiver's reported correlated sigma (median over the fixes) and its time constant
+    (multipath for least-squares fixes, the configured one for modelled fixes)."""
+    ok = fixes["fix_type"].to_numpy() >= 3
+    if not ok.any() or not all(col in fixes for col in _CORR_COLS):
+        return (0.0, 0.0, 0.0), 1.0
+    s = tuple(float(np.nanmedian(fixes[col].to_numpy()[ok])) for col in _CORR_COLS)
+    tau = cfg.corr_time_s if cfg.fix_source == "model" else cfg.multipath_corr_time_s
+    return s, tau
+
+
+class LooseCoupling(CouplingBase):
+    name: ClassVar[str] = "loose"
+    needs: ClassVar[frozenset[str]] = frozenset({"imu", "gnss"})
+    fix_kinds: ClassVar[frozenset[str]] = frozenset({"pos"})
+
+    def __init__(self):
+        self.gm_sigma, self.gm_tau = (0.0, 0.0, 0.0), 1.0
+        self.sig_fix = np.zeros((0, 6))
+
+    @classmethod
+    def state_layout(cls, scale_factors: bool, extra: bool = True) -> StateLayout:
+        n = ins_states(scale_factors)
+        if extra:  # the 3 NED fix-error states after the INS core
+            return StateLayout(n + 3, scale_factors, n, -1)
+        return StateLayout(n, scale_factors, -1, -1)
+
+    def layout(self, scale_factors: bool, sensors) -> StateLayout:
+        self.gm_sigma, self.gm_tau = fix_error_model(sensors.gnss, sensors.gnss_config)
+        return self.state_layout(scale_factors, max(self.gm_sigma) > 0.0)
+
+    def noise(self, sensors, base: NoiseModel) -> NoiseModel:
+        return dataclasses.replace(base, gm_sigma_ned=tuple(self.gm_sigma),
+                                   gm_tau_s=self.gm_tau)
+
+    def setup(self, filt, P0) -> None:
+        lay = filt.lay
+        if lay.gnss_gm >= 0:
+            P0[lay.GM, lay.GM] = np.diag(np.square(self.gm_sigma))
+        self.sig_fix = self._fix_sigmas(filt.sensors.gnss, lay)
+
+    @staticmethod
+    def _fix_sigmas(fixes, lay: StateLayout) -> np.ndarray:
+        """R of the fixes: the receiver's reported accuracy, less the correlated part the
+        Gauss-Markov state carries (at least 30 % of the reported sigma stays white)."""
+        sig = fixes[_FIX_SIGMA_COLS].to_numpy(dtype=float).copy()
+        if lay.gnss_gm >= 0:
+            corr = fixes[list(_CORR_COLS)].to_numpy(float)
+            sig[:, :3] = np.sqrt(np.maximum(sig[:, :3] ** 2 - corr**2, (0.3 * sig[:, :3]) ** 2))
+        return sig
+
+    def measurements(self, filt, ep: EpochState) -> list:
+        if not filt.fix_ok[ep.row]:
+            return []
+        return [meas.loose(filt.lay, ep.C_eb, ep.v_e_m_s, ep.r_e_m, ep.w_ib_b_rad_s,
+                           ep.lever_b_m, filt.fx[ep.row], self.sig_fix[ep.row])]
+
+    def sigma_columns(self, lay, sd) -> dict:
+        if lay.gnss_gm < 0:
+            return {}
+        return {f"sigma_gnss_err_{ax}_m": sd[:, lay.gnss_gm + i] for i, ax in enumerate("ned")}
+
+    def state_columns(self, lay, x) -> dict:
+        if lay.gnss_gm < 0:
+            return {}
+        return {f"gnss_err_{ax}_m": x[:, lay.gnss_gm + i] for i, ax in enumerate("ned")}
+
