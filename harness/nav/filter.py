@@ -28,14 +28,15 @@ import numba
 import numpy as np
 import pandas as pd
 from filterpy.kalman import KalmanFilter
-from scipy.stats import chi2
 
 from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
+from harness.nav import integrity
 from harness.nav.coupling.base import Coupling, EpochState
 from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
+from harness.nav.integrity import InnovationLog
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
 from harness.sensors.imu import gm_adev_peak_ratio
@@ -58,8 +59,13 @@ class InitialUncertainty:
 class FilterOptions:
     scale_factors: bool = False      # 21 IMU states instead of 15
     cov_rate_hz: float = 10.0        # covariance sub-step rate
-    gate_prob: float = 0.999         # chi-square gate (1 - false-alarm probability)
-    max_rejected_run: int = 10       # epochs in a row with every measurement rejected
+    gate_prob: float = 0.999         # chi-square gate (1 - false-alarm probability): beyond
+    #                                  it a measurement is down-weighted (robust "huber")
+    #                                  or rejected (robust "none"); harness.nav.integrity
+    robust: str = "huber"            # "huber" or "none"
+    reject_prob: float = 1.0 - 1e-7  # robust "huber": the gross-error gate (rejected beyond)
+    max_rejected_run: int = 3        # epochs in a row with every measurement of a kind
+    #                                  rejected before its covariance block is widened
     init_sigma: InitialUncertainty = InitialUncertainty()
     draw_init_errors: bool = True    # init "truth": draw the errors from init_sigma
     zupt_sigma_m_s: float = 0.02
@@ -190,14 +196,15 @@ class _Pass:
         self.fix_ok = (table["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(self.fx), axis=1)
         self.tv_all = table.index.to_numpy(dtype=float)
         self.counts = {"epochs": len(self.epochs.kv), "fixes_used": 0, "rejected": 0,
-                       "accepted": 0, "rejected_by_kind": {}, "heading_resets": [],
+                       "accepted": 0, "rejected_by_kind": {}, "downweighted": 0,
+                       "downweighted_by_kind": {}, "heading_resets": [],
                        "non_pd_events": 0, "rejected_runs": [], "clock_initialised_s": None}
         self.kf = KalmanFilter(dim_x=lay.n, dim_z=1)
         cp.setup(self, P0)
         self.kf.x = np.zeros((lay.n, 1))
         self.kf.P = P0.copy()
         self.fp = self._storage(P0, k0)
-        self.gates = chi2.ppf(opts.gate_prob, 1), chi2.ppf(opts.gate_prob, 3)
+        self.gates = integrity.Gates.from_options(opts.gate_prob, opts.reject_prob, opts.robust)
         self.runs: dict[str, int] = {}
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
         self.k_prev, self.f_prev = k0, None
@@ -271,15 +278,16 @@ class _Pass:
         Pinv_b = _inv(Phi_b)
         counts, runs = self.counts, self.runs
         for mz in mzs:
-            for kind, ok, worst in _update(self.kf, mz, Pinv_b, *self.gates, tv, td,
-                                           self.fp.innovations, counts):
+            for kind, ok, worst in integrity.apply(self.kf, mz, Pinv_b, self.gates, tv, td,
+                                                   self.fp.innovations, counts):
                 if ok and kind in self.coupling.fix_kinds:
                     counts["fixes_used"] += 1
                 runs[kind] = 0 if ok else runs.get(kind, 0) + 1
                 if runs[kind] == self.opts.max_rejected_run:
                     counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
                                                     "innovation": float(worst)})
-                    _inflate(self.kf, self.lay, kind, worst)
+                    integrity.inflate(self.kf, self.lay, kind, worst)
+                    self.fp.innovations.mark_inflated(kind)
                     runs[kind] = 0
 
     def close_epoch(self, j, kd) -> None:
@@ -368,92 +376,6 @@ def _dynamic_q_kernel(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a, f
             Q[I_BA + i, I_BA + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
 
 
-@dataclass
-class InnovationLog:
-    """Per scalar measurement, appended per epoch as arrays (one DataFrame at the end)."""
-
-    t_s: list = field(default_factory=list)
-    t_update_s: list = field(default_factory=list)
-    kind: list = field(default_factory=list)
-    channel: list = field(default_factory=list)
-    innovation: list = field(default_factory=list)
-    sigma: list = field(default_factory=list)
-    accepted: list = field(default_factory=list)
-
-    def add(self, tv, td, mz, y, sd, keep):
-        n = len(y)
-        self.t_s.append(np.full(n, tv))
-        self.t_update_s.append(np.full(n, td))
-        self.kind += mz.kind
-        self.channel += mz.channel
-        self.innovation.append(-y)
-        self.sigma.append(sd)
-        self.accepted.append(keep)
-
-    def frame(self) -> pd.DataFrame:
-        from harness.nav.schemes import INNOVATION_COLS
-
-        if not self.kind:
-            return pd.DataFrame({k: [] for k in INNOVATION_COLS})
-        innov, sig = np.concatenate(self.innovation), np.concatenate(self.sigma)
-        return pd.DataFrame({
-            "t_s": np.concatenate(self.t_s), "t_update_s": np.concatenate(self.t_update_s),
-            "kind": pd.Categorical(self.kind), "channel": pd.Categorical(self.channel),
-            "innovation": innov, "sigma": sig, "ratio": innov / sig,
-            "accepted": np.concatenate(self.accepted)})[list(INNOVATION_COLS)]
-
-
-@numba.njit(cache=True)
-def _gate(y, S, block3, gate1, gate3, keep):
-    """Chi-square gate: 3-vectors (NIS = y^T S^-1 y over each 3x3 block) or scalars."""
-    n = y.shape[0]
-    if block3:
-        for a in range(0, n, 3):
-            nis = y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
-            for i in range(3):
-                keep[a + i] = nis <= gate3
-    else:
-        for i in range(n):
-            keep[i] = y[i] * y[i] <= gate1 * S[i, i]
-
-
-def _update(kf, mz: meas.Measurement, Phi_b_inv, gate1, gate3, tv, td, log: InnovationLog,
-            counts):
-    """Gate and apply one measurement set; returns [(kind, any accepted, largest |innov|)]
-    per measurement kind in the set."""
-    H = mz.H @ Phi_b_inv
-    y = mz.dz - H @ kf.x[:, 0]            # predicted minus measured, after the prior
-    S = H @ kf.P @ H.T
-    S[np.diag_indices_from(S)] += mz.R
-    sd = np.sqrt(np.diag(S))
-    keep = np.empty(len(y), dtype=np.bool_)
-    _gate(y, S, mz.gate_dof == 3, gate1, gate3, keep)
-    log.add(tv, td, mz, y, sd, keep)
-    nacc = int(keep.sum())
-    counts["rejected"] += len(y) - nacc
-    counts["accepted"] += nacc
-    if nacc < len(y):
-        rk = counts["rejected_by_kind"]
-        for i in np.flatnonzero(~keep):
-            rk[mz.kind[i]] = rk.get(mz.kind[i], 0) + 1
-    # the kinds come in contiguous runs (pos, vel / pr, rr / zupt)
-    out, i = [], 0
-    while i < len(y):
-        k = mz.kind[i]
-        j = i
-        while j < len(y) and mz.kind[j] == k:
-            j += 1
-        out.append((k, bool(keep[i:j].any()), float(np.max(np.abs(y[i:j])))))
-        i = j
-    if nacc:
-        kf.dim_z = nacc
-        if nacc == len(y):
-            kf.update(mz.dz[:, None], R=np.diag(mz.R), H=H)
-        else:
-            kf.update(mz.dz[keep][:, None], R=np.diag(mz.R[keep]), H=H[keep])
-    return out
-
-
 def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
     x = kf.x[:, 0]
     R = np.empty((3, 3))
@@ -477,18 +399,6 @@ def _check_pd(kf, counts) -> None:
         counts["non_pd_events"] += 1
         w, V = np.linalg.eigh(kf.P)
         kf.P = (V * np.maximum(w, 1e-12)) @ V.T
-
-
-def _inflate(kf, lay: StateLayout, kind: str, worst: float) -> None:
-    """After ``max_rejected_run`` epochs in a row with every measurement of a kind rejected,
-    the INS and GNSS disagree persistently: widen the matching block (position for pos /
-    pr / zupt..., velocity for vel / rr) to the size of the disagreement, so that the next
-    measurements are taken again (a reset to GNSS; the event is reported in metrics)."""
-    b = lay.VEL if kind in meas.VELOCITY_KINDS else lay.POS
-    s2 = max(worst**2, float(np.max(np.diag(kf.P)[b])))
-    kf.P[b, :] = 0.0
-    kf.P[:, b] = 0.0
-    kf.P[b, b] = np.eye(3) * s2
 
 
 def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv,

@@ -237,11 +237,15 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
     innov = fp.innovations.frame()
     info = dict(fp.info)
     gnss = {k: info.pop(k) for k in ("fixes_used", "rejected", "accepted", "rejected_frac",
-                                     "rejected_by_kind", "clock_initialised_s")}
+                                     "rejected_by_kind", "downweighted",
+                                     "downweighted_by_kind", "clock_initialised_s")}
     div = {k: info.pop(k) for k in ("non_pd_events", "rejected_runs")}
     div["diverged"] = bool(div["non_pd_events"] or div["rejected_runs"])
+    div["inflations"] = len(div["rejected_runs"])
     filt = {"states": fp.layout.n, "scale_factors": opts.scale_factors,
             "cov_rate_hz": opts.cov_rate_hz, "gate_prob": opts.gate_prob,
+            "robust": opts.robust, "reject_prob": opts.reject_prob,
+            "max_rejected_run": opts.max_rejected_run,
             "epochs": info.pop("epochs"), "heading_resets": info.pop("heading_resets")}
     return NavResult(scheme, nav, nav_s, sigma, sigma_s, innov, _states_frame(fp, fp.x_post),
                      {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align},

@@ -35,9 +35,11 @@ SIGMA_COLS = ("sigma_n_m", "sigma_e_m", "sigma_d_m",
 #: innovations.parquet columns (RangeIndex): t_s (time of validity), t_update_s (when it
 #: was applied), kind ("pos", "vel", "pr", "rr", "zupt"), channel ("n"/"e"/"d" or "G07"),
 #: innovation (measured minus predicted, SI), sigma (sqrt of the innovation variance),
-#: ratio (innovation / sigma), accepted (bool, False = rejected by the chi-square gate).
+#: ratio (innovation / sigma), accepted (bool, False = rejected by the gate), weight (1 =
+#: full update, 0 = rejected, between: Huber down-weighted), inflated (bool: this kind's
+#: run of rejections widened the covariance at this epoch); see harness.nav.integrity.
 INNOVATION_COLS = ("t_s", "t_update_s", "kind", "channel", "innovation", "sigma", "ratio",
-                   "accepted")
+                   "accepted", "weight", "inflated")
 
 
 @dataclass(frozen=True)

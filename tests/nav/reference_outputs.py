@@ -50,15 +50,18 @@ type = "level"
 duration_s = 10
 """
 
+#: the integrity of b5cff46 (hard chi-square gate, inflation after 10 rejected epochs)
+B5 = {"robust": "none", "max_rejected_run": 10}
+
 #: (name, profile, imu, scheme, init, FilterOptions kwargs)
 CASES = (
-    ("free", "level_short", "tactical", "free", "truth", {}),
-    ("loose", "level_short", "tactical", "loose", "truth", {}),
-    ("loose21_gnss", "level_short", "tactical", "loose", "gnss", {"scale_factors": True}),
-    ("tight", "level_short", "tactical", "tight", "truth", {}),
-    ("tight_nodoppler", "level_short", "tactical", "tight", "truth", {"use_doppler": False}),
-    ("loose_ground", "ground", "automotive", "loose", "ground", {"align_s": 75.0}),
-    ("tight_ground", "ground", "automotive", "tight", "ground", {"align_s": 75.0}),
+    ("free", "level_short", "tactical", "free", "truth", B5),
+    ("loose", "level_short", "tactical", "loose", "truth", B5),
+    ("loose21_gnss", "level_short", "tactical", "loose", "gnss", {"scale_factors": True, **B5}),
+    ("tight", "level_short", "tactical", "tight", "truth", B5),
+    ("tight_nodoppler", "level_short", "tactical", "tight", "truth", {"use_doppler": False, **B5}),
+    ("loose_ground", "ground", "automotive", "loose", "ground", {"align_s": 75.0, **B5}),
+    ("tight_ground", "ground", "automotive", "tight", "ground", {"align_s": 75.0, **B5}),
 )
 
 
