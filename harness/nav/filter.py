@@ -117,10 +117,10 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
     P[lay.ATT, lay.ATT] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2,
                                           unc.heading_rad**2]) @ C_en.T
     peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
-    P[lay.BA, lay.BA] = np.eye(3) * (spec.accel_bias_m_s2**2
-                                     + (spec.accel_bias_instability_m_s2 / peak)**2)
-    P[lay.BG, lay.BG] = np.eye(3) * (spec.gyro_bias_rad_s**2
-                                     + (spec.gyro_bias_instability_rad_s / peak)**2)
+    P[lay.BA, lay.BA] = np.eye(3) * max(spec.accel_bias_m_s2**2 + (
+        spec.accel_bias_instability_m_s2 / peak)**2, ACCEL_BIAS_FLOOR_M_S2**2)
+    P[lay.BG, lay.BG] = np.eye(3) * max(spec.gyro_bias_rad_s**2 + (
+        spec.gyro_bias_instability_rad_s / peak)**2, GYRO_BIAS_FLOOR_RAD_S**2)
     if unc.levelled_C_nb is not None:
         A = C_en @ _levelling_tilt(np.asarray(unc.levelled_C_nb))
         Pb = P[lay.BA, lay.BA]
@@ -134,10 +134,29 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
     return P
 
 
+class NumericalFailure(RuntimeError):
+    """The filter or smoother failed numerically (not an input error: a bug to report)."""
+
+
+#: Numerical floors of the INS core's uncertainty, far below any real sensor class
+#: (navigation grade: accelerometer bias ~25 ug = 2.5e-4 m/s^2, gyro ~0.003 deg/h =
+#: 1.5e-8 rad/s, ARW ~0.002 deg/rt-h = 6e-7 rad/s/rt-Hz), so that a zero-noise (ideal) IMU
+#: keeps P positive definite: a bias the filter is certain of (P0 = Q = 0) makes P
+#: singular and the smoother's Cholesky factorisation fail. Real classes are unaffected
+#: (max(x, floor) = x).
+ACCEL_BIAS_FLOOR_M_S2 = 1e-6      # 0.1 ug
+GYRO_BIAS_FLOOR_RAD_S = 1e-10     # 2e-5 deg/h
+VRW_FLOOR_M_S2_RT_HZ = 1e-7
+ARW_FLOOR_RAD_S_RT_HZ = 1e-9
+FLOOR_TIME_S = 3600.0             # the bias floors are reached as random walks in 1 h
+
+
 def _noise(spec, opts: FilterOptions) -> NoiseModel:
-    """The INS core's noise (the scheme fills in its extra states' noise)."""
+    """The INS core's noise (the scheme fills in its extra states' noise), floored."""
     vrw, arw, q_ba, q_bg = imu_noise(spec, opts.unmodelled_accel_m_s2, opts.unmodelled_gyro_rad_s)
-    return NoiseModel(vrw, arw, q_ba, q_bg)
+    return NoiseModel(max(vrw, VRW_FLOOR_M_S2_RT_HZ), max(arw, ARW_FLOOR_RAD_S_RT_HZ),
+                      max(q_ba, ACCEL_BIAS_FLOOR_M_S2**2 / FLOOR_TIME_S),
+                      max(q_bg, GYRO_BIAS_FLOOR_RAD_S**2 / FLOOR_TIME_S))
 
 
 class _Epochs:

@@ -15,7 +15,7 @@ from harness import frames
 from harness.nav import coupling as couplings
 from harness.nav import smoother
 from harness.nav.error_model import StateLayout
-from harness.nav.filter import FilterOptions, FilterPass, forward
+from harness.nav.filter import FilterOptions, FilterPass, NumericalFailure, forward
 from harness.nav.free import InitialErrors, nav_frame, run_free, truth_initial_state
 from harness.nav.schemes import SIGMA_COLS, NavResult, check_scheme
 from harness.nav.strapdown import InsTrajectory
@@ -43,8 +43,13 @@ def navigate(scheme, truth, sensors, aircraft, init: str = "truth",
         return NavResult(cp.name, nav)
     opts = options or FilterOptions()
     start, align = _start(init, truth, sensors, aircraft, errors, opts)
-    fp = forward(cp, sensors.imu, sensors, aircraft, start, opts, gravity)
-    return _outputs(cp.name, fp, sensors, aircraft, opts, align)
+    try:
+        fp = forward(cp, sensors.imu, sensors, aircraft, start, opts, gravity)
+        return _outputs(cp.name, fp, sensors, aircraft, opts, align)
+    except np.linalg.LinAlgError as exc:  # a ValueError subclass: never report it as input
+        raise NumericalFailure(f"scheme {cp.name!r}, init {init!r}: numerical failure in "
+                               f"the filter or smoother ({exc}); this is not an input "
+                               "error") from exc
 
 
 _STREAMS = {"imu": "imu", "gnss": "gnss", "gnss_raw": "gnss_raw"}

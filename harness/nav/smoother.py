@@ -27,11 +27,25 @@ def rts(x_prior, P_prior, x_post, P_post, Phi):
     xs = x_post.copy()
     Ps = P_post.copy()
     for k in range(J - 2, -1, -1):
-        cf = cho_factor(P_prior[k + 1], check_finite=False)
-        A = cho_solve(cf, Phi[k + 1] @ P_post[k], check_finite=False).T
+        A = _gain(P_prior[k + 1], Phi[k + 1] @ P_post[k])
         xs[k] = x_post[k] + A @ (xs[k + 1] - x_prior[k + 1])
         Ps[k] = P_post[k] + A @ (Ps[k + 1] - P_prior[k + 1]) @ A.T
     return xs, 0.5 * (Ps + np.swapaxes(Ps, 1, 2))
+
+
+def _gain(P_pred, PhiP) -> np.ndarray:
+    """A = P^+ Phi^T (P^-)^-1 by Cholesky; a prior that is not numerically positive
+    definite (a state the filter is certain of) is solved on its eigen-decomposition with
+    the non-positive eigenvalues set to a floor relative to the largest (pseudo-inverse
+    on the certain directions: no correction flows through them)."""
+    try:
+        cf = cho_factor(P_pred, check_finite=False)
+        return cho_solve(cf, PhiP, check_finite=False).T
+    except np.linalg.LinAlgError:
+        w, V = np.linalg.eigh(0.5 * (P_pred + P_pred.T))
+        tol = max(float(w[-1]), 0.0) * P_pred.shape[0] * np.finfo(float).eps
+        inv_w = np.where(w > tol, 1.0 / np.where(w > tol, w, 1.0), 0.0)
+        return ((V * inv_w) @ V.T @ PhiP).T
 
 
 def corrections(t, k_epoch, x_s, x_post, fb_mask) -> np.ndarray:
