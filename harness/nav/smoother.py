@@ -59,7 +59,8 @@ def corrections(t, k_epoch, x_s, x_post, fb_mask) -> np.ndarray:
 
 
 def apply(C_eb, v_e, r_e, err) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Remove the errors (dr, dv, psi in columns 0..8) from a strapdown trajectory."""
+    """Remove the errors (the INS core's POS, VEL, ATT states of err) from a strapdown
+    trajectory."""
     C, v, r = np.empty_like(C_eb), np.empty_like(v_e), np.empty_like(r_e)
     kernels.remove_errors(np.ascontiguousarray(C_eb), np.ascontiguousarray(v_e),
                           np.ascontiguousarray(r_e), np.ascontiguousarray(err), C, v, r)
