@@ -26,8 +26,8 @@ INIT_MODES = ("truth", "gnss", "ground")
 def navigate(scheme, truth, sensors, aircraft, init: str = "truth",
              errors: InitialErrors | None = None, gravity: str = "jsbsim",
              options: FilterOptions | None = None) -> NavResult:
-    """The NavResult of ``scheme`` (a name registered in harness.nav.coupling, e.g. "free",
-    "loose", "tight", or a Coupling instance) over the emulated sensors."""
+    """The NavResult of ``scheme`` (a name in harness.nav.coupling.COUPLINGS, or a
+    Coupling instance) over the emulated sensors."""
     cp = couplings.make(check_scheme(scheme) if isinstance(scheme, str) else scheme)
     if init not in INIT_MODES:
         raise ValueError(f"init {init!r} unknown; choose one of {', '.join(INIT_MODES)}")
