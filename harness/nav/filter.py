@@ -269,7 +269,7 @@ class _Pass:
         C, v, r = ins.C_out[kv], ins.v_out[kv], ins.r_out[kv]
         if dtv > 0.0:
             r = r + v * dtv
-            if ins.k > kv:
+            if ins.k > kv and ins.dt[kv + 1] > 0.0:
                 v = v + (ins.v_out[kv + 1] - v) * (dtv / ins.dt[kv + 1])
         return C, v, r
 
