@@ -5,6 +5,14 @@ tests/nav/test_reference_outputs.py asserts them. The expected values there were
 from the code before the Coupling refactor (branch point b5cff46), so a refactor that
 changes any number of nav, sigma, innovations or states output fails the test.
 
+What the navigation code reads from outside harness/nav is frozen, so that later changes
+of the emulators, presets or flight code (which legitimately change the numbers) do not
+touch this test: the sensor inputs (IMU, fixes, raw measurements, the IMU class spec and
+the GNSS config as emulated at b5cff46, and the first truth rows) are stored in
+tests/nav/data/reference/ (``--freeze`` rewrites them), and the two model functions the
+filter imports from the sensor side, ``imu_noise``'s bias PSD and the Gauss-Markov
+Allan-peak ratio, are pinned to their b5cff46 definitions during the runs.
+
 The runs: level_short (60 s cruise, calm air) with the tactical IMU for free, loose (15 and
 21 states, truth and gnss init), tight; and a short ground-hold-then-takeoff profile with
 the automotive IMU (cannot gyrocompass: heading reset from the GNSS track) and loose / tight
@@ -12,11 +20,16 @@ the automotive IMU (cannot gyrocompass: heading reset from the GNSS track) and l
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
+import math
 import sys
 import tempfile
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -25,10 +38,16 @@ sys.path.insert(0, str(Path(__file__).parents[1] / "flight"))
 from flight_cache import flown  # noqa: E402
 
 from harness.config import load_aircraft  # noqa: E402
+from harness.nav import filter as nav_filter  # noqa: E402
 from harness.nav.filter import FilterOptions  # noqa: E402
 from harness.nav.navigate import navigate  # noqa: E402
-from harness.pipeline import emulate_sensors  # noqa: E402
+from harness.pipeline import SensorOutputs, emulate_sensors  # noqa: E402
 from harness.sensors.gnss_config import GnssConfig  # noqa: E402
+from harness.sensors.presets import ImuSpec  # noqa: E402
+
+DATA = Path(__file__).parent / "data" / "reference"
+#: the Gauss-Markov Allan-deviation peak ratio of b5cff46 (harness.sensors.imu)
+GM_PEAK_RATIO_B5CFF46 = 0.6173642831444414
 
 GROUND_PROFILE = """name = "ground_short"
 description = "test: 80 s parked, takeoff, climb"
@@ -90,12 +109,75 @@ def digest(df: pd.DataFrame | None) -> str:
     return h.hexdigest()[:16]
 
 
+def _imu_noise_b5cff46(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0):
+    """harness.nav.error_model.imu_noise as of b5cff46 (bias PSD 2 sigma_bi^2 / tau + K^2)."""
+    def q_bias(sigma_bi, tau, rrw):
+        gm = 2.0 * sigma_bi**2 / tau if (sigma_bi > 0 and math.isfinite(tau) and tau > 0) else 0.0
+        return gm + rrw**2
+    return (math.hypot(spec.vrw_m_s2_rt_hz, vrw_extra), math.hypot(spec.arw_rad_s_rt_hz, arw_extra),
+            q_bias(spec.accel_bias_instability_m_s2, spec.accel_bias_corr_time_s,
+                   spec.accel_rrw_m_s2_rt_s),
+            q_bias(spec.gyro_bias_instability_rad_s, spec.gyro_bias_corr_time_s,
+                   spec.gyro_rrw_rad_s_rt_s))
+
+
+@contextmanager
+def _pinned_models():
+    saved = nav_filter.imu_noise, nav_filter.gm_adev_peak_ratio
+    nav_filter.imu_noise = _imu_noise_b5cff46
+    nav_filter.gm_adev_peak_ratio = lambda: GM_PEAK_RATIO_B5CFF46
+    try:
+        yield
+    finally:
+        nav_filter.imu_noise, nav_filter.gm_adev_peak_ratio = saved
+
+
+def _inputs_key(profile: str, imu: str) -> str:
+    return f"{profile}_{imu}"
+
+
+def freeze() -> None:
+    """Write the sensor inputs of every case (run on the b5cff46 emulators)."""
+    ac = load_aircraft("c172x")
+    for key in sorted({(c[1], c[2]) for c in CASES}):
+        profile, imu = key
+        truth = _truth(profile)
+        s = emulate_sensors(truth, ac, imu, GnssConfig(), 1, 100.0)
+        d = DATA / _inputs_key(profile, imu)
+        d.mkdir(parents=True, exist_ok=True)
+        s.imu.to_parquet(d / "imu.parquet")
+        s.gnss.to_parquet(d / "gnss.parquet")
+        s.gnss_raw.to_parquet(d / "gnss_raw.parquet")
+        truth.iloc[:3].to_parquet(d / "truth_head.parquet")
+        spec = {k: v for k, v in dataclasses.asdict(s.imu_spec).items() if k != "source"}
+        cfg = dataclasses.asdict(s.gnss_config)
+        lever = {"imu_lever_arm_b_m": list(ac.imu_lever_arm_b_m),
+                 "gnss_antenna_b_m": list(ac.gnss_antenna_b_m)}
+        (d / "config.json").write_text(json.dumps({"imu_spec": spec, "gnss_config": cfg,
+                                                   "seed": s.seed, "aircraft": lever},
+                                                  indent=1))
+
+
+@lru_cache(maxsize=None)
+def _frozen(profile: str, imu: str):
+    import pandas as pd
+
+    d = DATA / _inputs_key(profile, imu)
+    cfg = json.loads((d / "config.json").read_text())
+    gc = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["gnss_config"].items()}
+    spec = ImuSpec(**cfg["imu_spec"])
+    s = SensorOutputs(pd.read_parquet(d / "imu.parquet"), pd.read_parquet(d / "gnss.parquet"),
+                      pd.read_parquet(d / "gnss_raw.parquet"), spec, None, GnssConfig(**gc),
+                      cfg["seed"])
+    ac = SimpleNamespace(**{k: tuple(v) for k, v in cfg["aircraft"].items()})
+    return pd.read_parquet(d / "truth_head.parquet"), s, ac
+
+
 def run_case(name: str):
     _, profile, imu, scheme, init, kw = next(c for c in CASES if c[0] == name)
-    truth = _truth(profile)
-    ac = load_aircraft("c172x")
-    s = emulate_sensors(truth, ac, imu, GnssConfig(), 1, 100.0)
-    return navigate(scheme, truth, s, ac, init=init, options=FilterOptions(**kw))
+    truth, s, ac = _frozen(profile, imu)
+    with _pinned_models():
+        return navigate(scheme, truth, s, ac, init=init, options=FilterOptions(**kw))
 
 
 #: the innovations columns of the reference code (later columns are not hashed)
@@ -113,6 +195,6 @@ def case_hashes(name: str) -> dict[str, str]:
 
 
 if __name__ == "__main__":
-    import json
-
+    if "--freeze" in sys.argv:
+        freeze()
     print(json.dumps({name: case_hashes(name) for name, *_ in CASES}, indent=1))

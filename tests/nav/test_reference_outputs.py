@@ -2,9 +2,13 @@
 
 The hashes below were computed by tests/nav/reference_outputs.py on the code of commit
 b5cff46 (before the Coupling interface, the off-grid GNSS epochs and the integrity
-changes), on this machine's numpy/numba (deterministic). Each case runs in about 3 s.
+changes), on this machine's numpy/numba (deterministic). Each case runs in a few seconds.
 Integrity options that changed defaults since are set in reference_outputs.CASES to
-their b5cff46 behaviour, so the refactor itself is what is checked.
+their b5cff46 behaviour, and the inputs from outside harness/nav (emulated sensors, IMU
+class, GNSS config, lever arms, the filter's two sensor-side model functions) are frozen
+there, so what is checked is the navigation code itself. A change that is meant to move
+the numbers (a new model in harness/nav) updates EXPECTED with the script's output and
+says so in its commit.
 """
 from __future__ import annotations
 
