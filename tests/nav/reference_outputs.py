@@ -164,8 +164,11 @@ def _frozen(profile: str, imu: str):
 
     d = DATA / _inputs_key(profile, imu)
     cfg = json.loads((d / "config.json").read_text())
-    gc = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["gnss_config"].items()}
-    spec = ImuSpec(**cfg["imu_spec"])
+    known = {f.name for f in dataclasses.fields(GnssConfig)}  # fields added later: defaults
+    gc = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg["gnss_config"].items()
+          if k in known}
+    known = {f.name for f in dataclasses.fields(ImuSpec)}
+    spec = ImuSpec(**{k: v for k, v in cfg["imu_spec"].items() if k in known})
     s = SensorOutputs(pd.read_parquet(d / "imu.parquet"), pd.read_parquet(d / "gnss.parquet"),
                       pd.read_parquet(d / "gnss_raw.parquet"), spec, None, GnssConfig(**gc),
                       cfg["seed"])
