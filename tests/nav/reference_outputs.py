@@ -169,9 +169,10 @@ def _frozen(profile: str, imu: str):
           if k in known}
     known = {f.name for f in dataclasses.fields(ImuSpec)}
     spec = ImuSpec(**{k: v for k, v in cfg["imu_spec"].items() if k in known})
-    s = SensorOutputs(pd.read_parquet(d / "imu.parquet"), pd.read_parquet(d / "gnss.parquet"),
-                      pd.read_parquet(d / "gnss_raw.parquet"), spec, None, GnssConfig(**gc),
-                      cfg["seed"])
+    s = SensorOutputs(imu=pd.read_parquet(d / "imu.parquet"),
+                      gnss=pd.read_parquet(d / "gnss.parquet"),
+                      gnss_raw=pd.read_parquet(d / "gnss_raw.parquet"), imu_spec=spec,
+                      imu_instance=None, gnss_config=GnssConfig(**gc), seed=cfg["seed"])
     ac = SimpleNamespace(**{k: tuple(v) for k, v in cfg["aircraft"].items()})
     return pd.read_parquet(d / "truth_head.parquet"), s, ac
 
