@@ -19,7 +19,7 @@ filter's receiver clock bias and drift (m, m/s).
 
 Noise (from the IMU *class* spec, never from the drawn sensor): velocity random walk and
 angle random walk as white specific force / rate; each bias as a random walk whose PSD is
-the in-run Gauss-Markov driving noise 2 sigma_bi^2 / tau plus the rate random walk K^2; the
+``presets.bias_model(spec).rw_psd`` (sum 2 sigma_k^2 / tau_k of the in-run GM sum, + K^2); the
 turn-on bias sits in the initial covariance. This keeps the constant turn-on bias a
 constant in the filter (a Gauss-Markov state would pull it back towards zero).
 
@@ -108,14 +108,9 @@ class NoiseModel:
 
 def imu_noise(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0) -> tuple[float, ...]:
     """(vrw, arw, q_ba, q_bg) of an ImuSpec (the class the filter believes)."""
-    def q_bias(sigma_bi, tau, rrw):
-        gm = 2.0 * sigma_bi**2 / tau if (sigma_bi > 0 and math.isfinite(tau) and tau > 0) else 0.0
-        return gm + rrw**2
+    from harness.sensors.presets import bias_model  # the emulator's own spec -> process map
     return (math.hypot(spec.vrw_m_s2_rt_hz, vrw_extra), math.hypot(spec.arw_rad_s_rt_hz, arw_extra),
-            q_bias(spec.accel_bias_instability_m_s2, spec.accel_bias_corr_time_s,
-                   spec.accel_rrw_m_s2_rt_s),
-            q_bias(spec.gyro_bias_instability_rad_s, spec.gyro_bias_corr_time_s,
-                   spec.gyro_rrw_rad_s_rt_s))
+            bias_model(spec, "accel").rw_psd, bias_model(spec, "gyro").rw_psd)
 
 
 def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:

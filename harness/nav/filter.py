@@ -36,7 +36,7 @@ from harness.nav import measurements as meas
 from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noise, layout
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
-from harness.sensors.imu import gm_adev_peak_ratio
+from harness.sensors.presets import bias_model
 from harness.sensors.propagation import airborne_multipath_sigma_m
 
 
@@ -106,9 +106,8 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec, gm_sigma) -> np.n
     P[0:3, 0:3] = np.eye(3) * unc.pos_m**2
     P[3:6, 3:6] = np.eye(3) * unc.vel_m_s**2
     P[6:9, 6:9] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2, unc.heading_rad**2]) @ C_en.T
-    peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
-    P[9:12, 9:12] = np.eye(3) * (spec.accel_bias_m_s2**2 + (spec.accel_bias_instability_m_s2 / peak)**2)
-    P[12:15, 12:15] = np.eye(3) * (spec.gyro_bias_rad_s**2 + (spec.gyro_bias_instability_rad_s / peak)**2)
+    P[9:12, 9:12] = np.eye(3) * bias_model(spec, "accel").p0_sigma**2  # turn-on + in-run
+    P[12:15, 12:15] = np.eye(3) * bias_model(spec, "gyro").p0_sigma**2
     if unc.levelled_C_nb is not None:
         A = C_en @ _levelling_tilt(np.asarray(unc.levelled_C_nb))
         Pb = P[9:12, 9:12]

@@ -8,7 +8,8 @@ Model (the paper; Groves 2nd ed. §4.4.6 "error models"), per output interval of
 with f = dv / dt and w = dtheta / dt the interval means of the truth (so the rate output is
 exactly the increment output divided by dt), M = I + diag(scale factors) + misalignment
 (off-diagonal), G_g the gyro g-sensitivity matrix and b(t) = turn-on bias (drawn once per
-sensor) + in-run bias instability (first-order Gauss-Markov) + bias random walk. Written on
+sensor) + in-run bias instability (a sum of Gauss-Markov processes whose Allan deviation is
+flat at the spec's floor, ``presets.bias_model``) + bias random walk. Written on
 increments (what is integrated over the interval):
 
     dtheta_meas = dtheta + (M_g - I) dtheta + G_g dv + b_g dt + N_g sqrt(dt) xi
@@ -43,7 +44,7 @@ from harness.conventions import (
     vec,
 )
 from harness.sensors.columns import IMU_COLS
-from harness.sensors.presets import ImuSpec, load_imu_spec
+from harness.sensors.presets import ImuSpec, bias_model, gm_avar_shape, load_imu_spec  # noqa: F401
 
 _INCREMENT_COLS = DTHETA_COLS + DV_COLS + RATE_COLS + SPECIFIC_FORCE_COLS
 
@@ -52,20 +53,14 @@ _INCREMENT_COLS = DTHETA_COLS + DV_COLS + RATE_COLS + SPECIFIC_FORCE_COLS
 def gm_adev_peak_ratio() -> float:
     """Peak of the Allan deviation of a unit-variance first-order Gauss-Markov process.
 
-    For a GM process of variance s^2 and correlation time T the Allan variance is
-        AVAR(tau) = s^2 / u^2 (2u - 3 + 4 exp(-u) - exp(-2u)),  u = tau / T
-    (from its autocorrelation s^2 exp(-|t|/T)); its square root peaks at u = 1.8926 with
-    the value 0.61736 s. A GM process therefore shows an Allan "floor" of 0.617 s.
+    With AVAR(tau) = s^2 g(tau / T) (:func:`~harness.sensors.presets.gm_avar_shape`) its
+    square root peaks at u = 1.8926 with the value 0.61736 s. A single GM process is NOT
+    how the emulator models the bias instability any more (see ``presets.bias_model``);
+    this stays as a reference number for tests.
     """
     res = minimize_scalar(lambda u: -gm_avar_shape(u), bounds=(0.5, 5.0), method="bounded",
                           options={"xatol": 1e-10})
     return float(np.sqrt(-res.fun))
-
-
-def gm_avar_shape(u):
-    """Allan variance of a unit-variance GM process at tau = u * T (see gm_adev_peak_ratio)."""
-    u = np.asarray(u, dtype=float)
-    return (2.0 * u - 3.0 + 4.0 * np.exp(-u) - np.exp(-2.0 * u)) / u**2
 
 
 def _frozen(a) -> np.ndarray:
@@ -91,10 +86,8 @@ class ImuInstance:
     g_sensitivity: np.ndarray
     arw_rad_s_rt_hz: float
     vrw_m_s2_rt_hz: float
-    gyro_gm_sigma_rad_s: float
-    accel_gm_sigma_m_s2: float
-    gyro_bias_corr_time_s: float
-    accel_bias_corr_time_s: float
+    gyro_bias_components: tuple[tuple[float, float], ...]  # in-run GM (sigma, tau_s)
+    accel_bias_components: tuple[tuple[float, float], ...]
     gyro_rrw_rad_s_rt_s: float
     accel_rrw_m_s2_rt_s: float
     gyro_range_rad_s: float
@@ -123,7 +116,8 @@ def draw(spec: ImuSpec, rng: np.random.Generator) -> ImuInstance:
 
     Each element is an independent zero-mean normal with the spec's 1-sigma. Draw order is
     fixed (gyro bias, accel bias, M_g, M_a, G_g), so a seed always gives the same sensor.
-    The GM sigma is set so that the Allan-deviation floor equals the spec's bias instability.
+    The in-run processes come from :func:`~harness.sensors.presets.bias_model`, so that the
+    Allan-deviation floor equals the spec's bias instability.
     """
     spec = load_imu_spec(spec)
     b_g = rng.standard_normal(3) * spec.gyro_bias_rad_s
@@ -131,15 +125,12 @@ def draw(spec: ImuSpec, rng: np.random.Generator) -> ImuInstance:
     m_g = _error_matrix(rng, spec.gyro_scale_factor, spec.gyro_misalignment_rad)
     m_a = _error_matrix(rng, spec.accel_scale_factor, spec.accel_misalignment_rad)
     g_g = rng.standard_normal((3, 3)) * spec.gyro_g_sensitivity_rad_s_per_m_s2
-    peak = gm_adev_peak_ratio()
     return ImuInstance(
         spec=spec, gyro_bias_rad_s=b_g, accel_bias_m_s2=b_a, gyro_matrix=m_g,
         accel_matrix=m_a, g_sensitivity=g_g,
         arw_rad_s_rt_hz=spec.arw_rad_s_rt_hz, vrw_m_s2_rt_hz=spec.vrw_m_s2_rt_hz,
-        gyro_gm_sigma_rad_s=spec.gyro_bias_instability_rad_s / peak,
-        accel_gm_sigma_m_s2=spec.accel_bias_instability_m_s2 / peak,
-        gyro_bias_corr_time_s=spec.gyro_bias_corr_time_s,
-        accel_bias_corr_time_s=spec.accel_bias_corr_time_s,
+        gyro_bias_components=bias_model(spec, "gyro").components,
+        accel_bias_components=bias_model(spec, "accel").components,
         gyro_rrw_rad_s_rt_s=spec.gyro_rrw_rad_s_rt_s,
         accel_rrw_m_s2_rt_s=spec.accel_rrw_m_s2_rt_s,
         gyro_range_rad_s=spec.gyro_range_rad_s, accel_range_m_s2=spec.accel_range_m_s2,
@@ -223,14 +214,21 @@ def _truth_intervals(truth: pd.DataFrame, n: int, dt: float):
     return truth.index[: (m - 1) * n + 1 : n], dth_out, dv_out
 
 
-def _bias_increments(inst: ImuInstance, xi: np.ndarray, dt: float):
-    """Bias * dt for gyro and accel (m, 3) each: turn-on + GM + random walk."""
-    b_g = (inst.gyro_bias_rad_s
-           + gauss_markov(xi[2], inst.gyro_gm_sigma_rad_s, inst.gyro_bias_corr_time_s, dt)
-           + random_walk(xi[4], inst.gyro_rrw_rad_s_rt_s, dt))
-    b_a = (inst.accel_bias_m_s2
-           + gauss_markov(xi[3], inst.accel_gm_sigma_m_s2, inst.accel_bias_corr_time_s, dt)
-           + random_walk(xi[5], inst.accel_rrw_m_s2_rt_s, dt))
+def _in_run_bias(components, rrw: float, m: int, dt: float, rng) -> np.ndarray:
+    """In-run bias (m, 3): sum of the GM components plus the random walk; the unit normals
+    are drawn in a fixed order (random walk, then each component) whatever the values."""
+    b = random_walk(rng.standard_normal((m, 3)), rrw, dt)
+    for sigma, tau in components:
+        b = b + gauss_markov(rng.standard_normal((m, 3)), sigma, tau, dt)
+    return b
+
+
+def _bias_increments(inst: ImuInstance, m: int, dt: float, rng):
+    """Bias * dt for gyro and accel (m, 3) each: turn-on + in-run GM sum + random walk."""
+    b_g = inst.gyro_bias_rad_s + _in_run_bias(inst.gyro_bias_components,
+                                              inst.gyro_rrw_rad_s_rt_s, m, dt, rng)
+    b_a = inst.accel_bias_m_s2 + _in_run_bias(inst.accel_bias_components,
+                                              inst.accel_rrw_m_s2_rt_s, m, dt, rng)
     return b_g * dt, b_a * dt
 
 
@@ -247,11 +245,12 @@ def apply_errors(inst: ImuInstance, dth: np.ndarray, dv: np.ndarray, dt: float,
     """Measured increments (m, 3) from true ones over intervals of ``dt`` seconds.
 
     Returns (dtheta_meas, dv_meas, gyro_saturated, accel_saturated), before quantization.
-    Six (m, 3) unit-normal blocks are always drawn in the same order (gyro white, accel
-    white, gyro GM, accel GM, gyro RW, accel RW) whatever the parameters.
+    The (m, 3) unit-normal blocks are always drawn in the same order (gyro white, accel
+    white, then the gyro and the accel in-run bias, see :func:`_in_run_bias`) whatever the
+    parameters.
     """
-    xi = rng.standard_normal((6, len(dth), 3))
-    bias_g, bias_a = _bias_increments(inst, xi, dt)
+    xi = rng.standard_normal((2, len(dth), 3))
+    bias_g, bias_a = _bias_increments(inst, len(dth), dt, rng)
     dth_m = (dth + dth @ (inst.gyro_matrix - np.eye(3)).T + dv @ inst.g_sensitivity.T
              + bias_g + xi[0] * (inst.arw_rad_s_rt_hz * np.sqrt(dt)))
     dv_m = (dv + dv @ (inst.accel_matrix - np.eye(3)).T

@@ -16,9 +16,13 @@ Definitions (IEEE Std 952-1997 Annex C; Groves 2nd ed. §4.4):
 - ``arw`` / ``vrw``: white rate / specific-force noise as a root-PSD (angle / velocity random
   walk), Allan deviation N / sqrt(tau).
 - ``*_bias_instability``: the flat floor of the Allan deviation as datasheets quote it
-  ("in-run bias stability"); emulated as a first-order Gauss-Markov process with
-  ``*_bias_corr_time`` whose Allan-deviation peak equals this value. (IEEE 952's flicker
-  coefficient B is this floor divided by sqrt(2 ln 2 / pi) = 0.664.)
+  ("in-run bias stability"), the flicker floor of IEEE Std 952/1293: a flicker (1/f) rate
+  noise of PSD S(f) = B^2 / (2 pi f) has the flat Allan deviation B sqrt(2 ln 2 / pi) =
+  0.664 B, so the spec value is 0.664 B (B the flicker coefficient, :data:`FLICKER_FLOOR`).
+  Emulated by :func:`bias_model` as a sum of Gauss-Markov processes whose Allan curve is flat
+  at this value; the filter's bias Q and P0 come from the same function.
+- ``*_bias_corr_time``: the shortest correlation time of that sum; the Allan floor holds
+  (within 10 %) from about 2.6 to 120 times it (:func:`bias_model`).
 - ``*_rrw``: bias random walk (gyro rate random walk K, Allan deviation K sqrt(tau / 3)).
 - ``*_scale_factor``, ``*_misalignment``: 1-sigma of each diagonal / off-diagonal element
   of M - I. ``gyro_g_sensitivity``: 1-sigma of each element of G_g.
@@ -30,7 +34,10 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from pathlib import Path
+
+import numpy as np
 
 from harness.conventions import DEG_TO_RAD, G0_M_S2
 
@@ -244,3 +251,106 @@ def imu_table() -> str:
     lines = [f"{'name':<14s} {'grade':<13s} key numbers (1-sigma bias, white-noise density)"]
     lines += [spec.summary() for spec in list_imu_specs()]
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ bias process model
+#: Allan floor of flicker rate noise per unit flicker coefficient B: sqrt(2 ln 2 / pi)
+#: (IEEE Std 952-1997 Annex C, C.4: sigma(tau) = B sqrt(2 ln 2 / pi) = 0.664 B).
+FLICKER_FLOOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
+#: Gauss-Markov components of the in-run bias and their spacing in correlation time
+#: (half a decade): tau_k = T_c 10^(k/2), k = 0 .. N-1.
+N_BIAS_COMPONENTS = 5
+BIAS_TAU_SPACING = math.sqrt(10.0)
+
+
+def gm_avar_shape(u):
+    """Allan variance of a unit-variance first-order Gauss-Markov process at tau = u T.
+
+    AVAR(tau) = s^2 / u^2 (2u - 3 + 4 exp(-u) - exp(-2u)),  u = tau / T
+    (from its autocorrelation s^2 exp(-|t| / T); IEEE Std 952-1997 C.6).
+    """
+    u = np.asarray(u, dtype=float)
+    return (2.0 * u - 3.0 + 4.0 * np.exp(-u) - np.exp(-2.0 * u)) / u**2
+
+
+@lru_cache(maxsize=1)
+def _flicker_sum_peak() -> float:
+    """Peak Allan deviation of the GM sum with unit component variance, tau_0 = 1."""
+    taus = np.logspace(-1.0, 0.5 * N_BIAS_COMPONENTS + 1.0, 4001)
+    avar = sum(gm_avar_shape(taus / BIAS_TAU_SPACING**k) for k in range(N_BIAS_COMPONENTS))
+    return float(np.sqrt(avar.max()))
+
+
+@dataclass(frozen=True)
+class BiasModel:
+    """One sensor triad's bias processes (SI, per axis), derived from the spec only.
+
+    bias(t) = turn-on (constant, N(0, turn_on_sigma)) + sum_k GM(sigma_k, tau_k) + random
+    walk (rrw). ``floor`` is the spec's Allan floor; ``flicker_coefficient`` = floor / 0.664.
+    For the filter: ``p0_sigma`` (turn-on and the stationary in-run part) and
+    ``rw_psd``, the random-walk PSD of a bias state that follows the in-run process.
+    """
+
+    turn_on_sigma: float
+    components: tuple[tuple[float, float], ...]  # (sigma_k, tau_k_s)
+    rrw: float
+    floor: float
+    flicker_coefficient: float
+
+    @property
+    def stationary_sigma(self) -> float:
+        """Standard deviation of the in-run GM sum: sqrt(sum sigma_k^2)."""
+        return math.sqrt(sum(s * s for s, _ in self.components))
+
+    @property
+    def p0_sigma(self) -> float:
+        """Initial 1-sigma of the filter's bias state: turn-on and in-run part together."""
+        return math.hypot(self.turn_on_sigma, self.stationary_sigma)
+
+    @property
+    def rw_psd(self) -> float:
+        """Random-walk PSD for a filter bias state: sum 2 sigma_k^2 / tau_k + K^2.
+
+        The in-run sum changes over an interval T by a variance
+        sum 2 sigma_k^2 (1 - exp(-T / tau_k)) + K^2 T <= (sum 2 sigma_k^2 / tau_k + K^2) T
+        (1 - exp(-x) <= x), with equality as T -> 0: a random walk of this PSD matches the
+        bias's short-term growth exactly and bounds it at every longer horizon.
+        """
+        return sum(2.0 * s * s / t for s, t in self.components) + self.rrw**2
+
+    def avar(self, taus):
+        """Allan variance of the bias part alone (GM sum + K^2 tau / 3) at ``taus`` (s)."""
+        total = sum(s * s * gm_avar_shape(taus / t) for s, t in self.components)
+        return total + self.rrw**2 * taus / 3.0
+
+
+def bias_model(spec: ImuSpec, sensor: str) -> BiasModel:
+    """The spec -> bias-process mapping, the one place emulator and filter share.
+
+    ``sensor`` is "gyro" or "accel". Flicker noise of coefficient B = floor / 0.664 has,
+    in a band of frequencies [f, r f], the variance (B^2 / 2 pi) ln r (the integral of
+    B^2 / (2 pi f)); N = 5 GM processes half a decade apart (r = sqrt(10)) each carry that
+    variance (equal shares), then all are scaled by one factor so that the peak of their
+    summed Allan deviation equals the floor exactly: five bands alone reach 0.68 of the
+    floor, the rest being flicker power outside them, so each component carries
+    (floor / peak_unit)^2 with peak_unit = 1.049 the summed peak of unit variances
+    (computed here, not fitted). The summed curve stays within 10 % of the floor for tau
+    from 2.6 to 120 T_c (T_c = ``*_bias_corr_time``); with white noise and the random
+    walk added it is within 16 % of the datasheet curve N^2/tau + floor^2 + K^2 tau/3 for
+    every shipped class from 1.7 T_c on. Consequences for the filter: the stationary in-run
+    sigma is 2.13 x the floor and ``rw_psd`` is 2.69 floor^2 / T_c (+ K^2).
+    """
+    if sensor not in ("gyro", "accel"):
+        raise ValueError(f"bias_model: sensor = {sensor!r}; expected 'gyro' or 'accel'")
+    if sensor == "gyro":
+        turn_on, floor = spec.gyro_bias_rad_s, spec.gyro_bias_instability_rad_s
+        t_c, rrw = spec.gyro_bias_corr_time_s, spec.gyro_rrw_rad_s_rt_s
+    else:
+        turn_on, floor = spec.accel_bias_m_s2, spec.accel_bias_instability_m_s2
+        t_c, rrw = spec.accel_bias_corr_time_s, spec.accel_rrw_m_s2_rt_s
+    b_flicker = floor / FLICKER_FLOOR
+    # equal variances; the summed Allan peak sqrt(var_k) * peak_unit equals the floor
+    var_k = (floor / _flicker_sum_peak()) ** 2 if floor > 0.0 else 0.0
+    components = tuple((math.sqrt(var_k), t_c * BIAS_TAU_SPACING**k)
+                       for k in range(N_BIAS_COMPONENTS))
+    return BiasModel(turn_on, components, rrw, floor, b_flicker)

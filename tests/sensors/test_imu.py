@@ -129,9 +129,12 @@ def test_instance_is_frozen_and_gm_sigma_matches_allan_floor():
     assert gm_adev_peak_ratio() == pytest.approx(0.617364, abs=1e-6)
     u = np.linspace(0.1, 10, 2000)
     assert np.sqrt(gm_avar_shape(u)).max() == pytest.approx(gm_adev_peak_ratio(), rel=1e-5)
+    # the instance carries bias_model's components: their summed Allan peak is the floor
     spec = inst.spec
-    assert inst.gyro_gm_sigma_rad_s * gm_adev_peak_ratio() == pytest.approx(
-        spec.gyro_bias_instability_rad_s)
+    taus = np.logspace(1, 6, 3000)
+    avar = sum(s**2 * gm_avar_shape(taus / t) for s, t in inst.gyro_bias_components)
+    assert np.sqrt(avar.max()) == pytest.approx(spec.gyro_bias_instability_rad_s, rel=1e-4)
+    assert inst.gyro_bias_components[0][1] == spec.gyro_bias_corr_time_s
 
 
 # ---------------------------------------------------------------------- noise processes
