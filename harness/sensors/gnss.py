@@ -20,6 +20,12 @@ code-tracking jitter ~ 1/sqrt(C/N0)). A satellite is tracked when above the elev
 above the antenna mask in body axes (airframe shading in banks), with C/N0 above the tracking
 threshold (jamming lowers it) and outside outages. Times are true GPS times (the receiver
 clock error is in the observables, not in the time tags).
+
+World (``GnssConfig.world``, :mod:`harness.sensors.world`): in the default "honest" world the
+pseudorange carries a signal-in-space error and the truth ionosphere, troposphere and
+environment multipath, which differ from the broadcast / model values the raw columns
+(``sat_*``, ``sat_clock_m``, ``iono_m``, ``tropo_m``) and the receiver's fixes use; in the
+"known" world they are the same (I, T above, MP with ``multipath_corr_time_s``).
 """
 from __future__ import annotations
 
@@ -39,7 +45,7 @@ from harness.conventions import (
     VELOCITY_COLS,
     vec,
 )
-from harness.sensors import clock, constellation, propagation
+from harness.sensors import clock, constellation, propagation, world
 from harness.sensors.columns import FIX_3D, FIX_NONE, GNSS_FIX_COLS, GNSS_RAW_COLS
 from harness.sensors.gnss_config import (  # noqa: F401  (re-exported API)
     GnssConfig,
@@ -59,7 +65,7 @@ __all__ = [
 ]
 
 #: sub-streams of the "gnss" generator, in spawn order (append only)
-GNSS_STREAMS = ("fix", "clock", "raw", "multipath", "cn0")
+GNSS_STREAMS = ("fix", "clock", "raw", "multipath", "cn0", "world")
 
 
 # ------------------------------------------------------------------------------ antenna
@@ -194,6 +200,18 @@ def valid_fixes(fixes: pd.DataFrame) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------------ raw
+def _truth_delays(cfg, ant, geo, iono, tropo, rng, dt) -> np.ndarray:
+    """SISE + truth ionosphere + truth troposphere (N, S) the pseudoranges carry; in the
+    known world exactly the receiver's iono + tropo. Draw order: SISE, iono, tropo."""
+    if cfg.world == "known":
+        return iono + tropo
+    sise = world.sise_m(cfg, geo.sat_pos_e, geo.sat_vel_e, geo.los_e, dt, rng)
+    g = world.iono_field(cfg, ant.lat, ant.lon, geo.elevation_rad, geo.azimuth_rad, dt, rng)
+    tropo_true = world.tropo_truth_m(cfg, ant.lat, ant.alt, geo.elevation_rad, dt, rng)
+    return (sise + (world.iono_truth_m(cfg, iono, g) if cfg.iono else 0.0)
+            + (tropo_true if cfg.tropo else 0.0))
+
+
 def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
     """Long-format raw observables of the tracked satellites."""
     week, tow = gps_time(cfg, ant.t_s)
@@ -206,15 +224,15 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
                                           alm.klobuchar_beta) if cfg.iono else zeros)
     tropo = (propagation.tropo_delay_m(ant.lat[:, None], ant.alt[:, None], geo.elevation_rad)
              if cfg.tropo else zeros)
-    mp_unit = gauss_markov(streams["multipath"].standard_normal(shape), 1.0,
-                           cfg.multipath_corr_time_s, dt)
-    el_pos = np.maximum(geo.elevation_rad, 0.0)
-    mp = (mp_unit * propagation.airborne_multipath_sigma_m(el_pos) if cfg.multipath else zeros)
+    mp = (world.multipath_m(cfg, geo.elevation_rad, shape, dt, streams["multipath"])
+          if cfg.multipath else zeros)
     scale = 10.0 ** ((cfg.cn0_ref_db_hz - cn0) / 20.0)
     sig_pr, sig_rr = cfg.sigma_pr_m * scale, cfg.sigma_rr_m_s * scale
     eps = streams["raw"].standard_normal((2,) + shape)
     b, d = clk[0][:, None], clk[1][:, None]
-    pr = geo.range_m + b - constellation.C_M_S * dts + iono + tropo + mp + eps[0] * sig_pr
+    truth_delay = _truth_delays(cfg, ant, geo, iono, tropo, streams["world"], dt)
+    pr = (geo.range_m + b - constellation.C_M_S * dts + truth_delay + mp
+          + eps[0] * sig_pr)
     rr = geo.range_rate_m_s + d - constellation.C_M_S * ddts + eps[1] * sig_rr
     cols = {
         "t_s": ant.t_s[:, None], "gps_week": week[:, None], "gps_tow_s": tow[:, None],

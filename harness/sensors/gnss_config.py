@@ -61,6 +61,26 @@ class GnssConfig:
     start_gps_week: int = 2300
     start_tow_s: float = 345600.0
     almanac_path: str = ""
+    #: the world the pseudoranges are made from (harness/sensors/world.py): "honest" = truth
+    #: orbits/clocks, ionosphere, troposphere and multipath differ from what the receiver
+    #: corrects with (its raw columns carry the broadcast / model values); "known" = the
+    #: receiver's models are exact (the behaviour before the honest world)
+    world: str = "honest"
+    #: antenna environment of the truth multipath (world.MULTIPATH_ENVIRONMENTS); the
+    #: receiver and the filter are not told it
+    environment: str = "airborne"
+    sise_radial_sigma_m: float = 0.3
+    sise_along_sigma_m: float = 1.5
+    sise_cross_sigma_m: float = 0.8
+    sise_clock_sigma_m: float = 0.5
+    sise_orbit_corr_time_s: float = 3600.0
+    sise_clock_corr_time_s: float = 900.0
+    iono_residual_fraction: float = 0.5
+    iono_corr_length_m: float = 1.5e6
+    iono_corr_time_s: float = 1800.0
+    tropo_pressure_sigma_hpa: float = 10.0
+    tropo_zwd_fraction: float = 0.5
+    tropo_corr_time_s: float = 3600.0
 
     def __post_init__(self):
         if not 1.0 <= self.rate_hz <= 20.0:
@@ -73,9 +93,12 @@ class GnssConfig:
                                      f"angle in [-pi/2, pi/2] rad")
             elif f.type == "float" and not (np.isfinite(v) and v >= 0.0):
                 raise ValueError(f"GnssConfig.{f.name} = {v!r}: expected a finite value >= 0")
-        for name in ("corr_time_s", "multipath_corr_time_s"):
+        for name in ("corr_time_s", "multipath_corr_time_s", "sise_orbit_corr_time_s",
+                     "sise_clock_corr_time_s", "iono_corr_length_m", "iono_corr_time_s",
+                     "tropo_corr_time_s"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"GnssConfig.{name} must be > 0")
+        _check_world(self)
         clock.oscillator(self.oscillator)
         object.__setattr__(self, "outages", tuple(_window(w, 2, "outages") for w in self.outages))
         object.__setattr__(self, "jamming", tuple(_window(w, 3, "jamming") for w in self.jamming))
@@ -83,6 +106,17 @@ class GnssConfig:
         if self.fix_source not in ("lsq", "model"):
             raise ValueError(f"GnssConfig.fix_source = {self.fix_source!r}: expected 'lsq' "
                              "(least squares from the raw observables) or 'model'")
+
+
+def _check_world(cfg: GnssConfig) -> None:
+    from harness.sensors.world import MULTIPATH_ENVIRONMENTS
+
+    if cfg.world not in ("honest", "known"):
+        raise ValueError(f"GnssConfig.world = {cfg.world!r}: expected 'honest' (the truth "
+                         "differs from the receiver's models) or 'known' (models exact)")
+    if cfg.environment not in MULTIPATH_ENVIRONMENTS:
+        raise ValueError(f"GnssConfig.environment = {cfg.environment!r}: expected one of "
+                         f"{sorted(MULTIPATH_ENVIRONMENTS)}")
 
 
 def _window(w, n: int, name: str) -> tuple[float, ...]:

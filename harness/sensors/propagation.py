@@ -20,11 +20,7 @@ def klobuchar_delay_m(lat_rad, lon_rad, el_rad, az_rad, tow_s, alpha, beta):
     |x| < 1.57, x = 2 pi (t - 50400) / PER, else F 5e-9 seconds.
     """
     el = np.asarray(el_rad) / np.pi
-    phi_u = np.asarray(lat_rad) / np.pi
-    lam_u = np.asarray(lon_rad) / np.pi
-    psi = 0.0137 / (el + 0.11) - 0.022
-    phi_i = np.clip(phi_u + psi * np.cos(az_rad), -0.416, 0.416)
-    lam_i = lam_u + psi * np.sin(az_rad) / np.cos(phi_i * np.pi)
+    phi_i, lam_i = pierce_point_sc(lat_rad, lon_rad, el_rad, az_rad)
     phi_m = phi_i + 0.064 * np.cos((lam_i - 1.617) * np.pi)
     t = np.mod(4.32e4 * lam_i + np.asarray(tow_s), 86400.0)
     f = 1.0 + 16.0 * (0.53 - el) ** 3
@@ -33,6 +29,39 @@ def klobuchar_delay_m(lat_rad, lon_rad, el_rad, az_rad, tow_s, alpha, beta):
     x = 2.0 * np.pi * (t - 50400.0) / per
     day = 5e-9 + amp * (1.0 - x**2 / 2.0 + x**4 / 24.0)
     return C_M_S * f * np.where(np.abs(x) < 1.57, day, 5e-9)
+
+
+def pierce_point_sc(lat_rad, lon_rad, el_rad, az_rad):
+    """Klobuchar's ionospheric pierce point (phi_i, lambda_i) in semicircles:
+    psi = 0.0137 / (E + 0.11) - 0.022, phi_i = phi_u + psi cos A (clipped at +-0.416),
+    lambda_i = lambda_u + psi sin A / cos phi_i (IS-GPS-200 §20.3.3.5.2.5)."""
+    el = np.asarray(el_rad) / np.pi
+    psi = 0.0137 / (el + 0.11) - 0.022
+    phi_i = np.clip(np.asarray(lat_rad) / np.pi + psi * np.cos(az_rad), -0.416, 0.416)
+    lam_i = np.asarray(lon_rad) / np.pi + psi * np.sin(az_rad) / np.cos(phi_i * np.pi)
+    return phi_i, lam_i
+
+
+def isa_pressure_hpa(alt_m):
+    """ISA pressure: 1013.25 (1 - 2.25577e-5 h)^5.25588 below 11 km, exponential above
+    with a 6.34 km scale height (ICAO Doc 7488)."""
+    h = np.asarray(alt_m, dtype=float)
+    h_tp = np.minimum(h, 11000.0)
+    p = 1013.25 * (1.0 - 2.25577e-5 * np.maximum(h_tp, -500.0)) ** 5.25588
+    return p * np.exp(-np.maximum(h - 11000.0, 0.0) / 6340.0)
+
+
+def saastamoinen_zhd_m(p_hpa, lat_rad, alt_m):
+    """Hydrostatic zenith delay 0.0022768 P / (1 - 0.00266 cos 2 phi - 0.00028 h_km)
+    (Saastamoinen 1972, Davis et al. 1985)."""
+    h = np.asarray(alt_m, dtype=float)
+    return 0.0022768 * p_hpa / (1.0 - 0.00266 * np.cos(2.0 * np.asarray(lat_rad))
+                                - 0.00028e-3 * h)
+
+
+def wet_zenith_delay_m(alt_m):
+    """The receiver's wet zenith delay: 0.1 m exp(-h / 2 km) (a mid-latitude value)."""
+    return 0.1 * np.exp(-np.maximum(np.asarray(alt_m, dtype=float), 0.0) / 2000.0)
 
 
 def tropo_delay_m(lat_rad, alt_m, el_rad):
@@ -45,12 +74,8 @@ def tropo_delay_m(lat_rad, alt_m, el_rad):
     typical mid-latitude value). Mapping m(E) = 1.001 / sqrt(0.002001 + sin^2 E)
     (RTCA DO-229D §A.4.2.4).
     """
-    h = np.asarray(alt_m, dtype=float)
-    h_tp = np.minimum(h, 11000.0)
-    p = 1013.25 * (1.0 - 2.25577e-5 * np.maximum(h_tp, -500.0)) ** 5.25588
-    p = p * np.exp(-np.maximum(h - 11000.0, 0.0) / 6340.0)
-    zhd = 0.0022768 * p / (1.0 - 0.00266 * np.cos(2.0 * np.asarray(lat_rad)) - 0.00028e-3 * h)
-    zwd = 0.1 * np.exp(-np.maximum(h, 0.0) / 2000.0)
+    zhd = saastamoinen_zhd_m(isa_pressure_hpa(alt_m), lat_rad, alt_m)
+    zwd = wet_zenith_delay_m(alt_m)
     mapping = 1.001 / np.sqrt(0.002001 + np.sin(el_rad) ** 2)
     return (zhd + zwd) * mapping
 

@@ -88,7 +88,7 @@ def test_lever_arm_velocity_in_steady_turn(turn):
 
 # ---------------------------------------------------------------------- raw observables
 def test_pseudorange_minus_models_is_configured_noise(still):
-    cfg = GnssConfig(rate_hz=1.0, sigma_pr_m=0.8, sigma_rr_m_s=0.03)
+    cfg = GnssConfig(rate_hz=1.0, sigma_pr_m=0.8, sigma_rr_m_s=0.03, world="known")
     _, raw = emulate_gnss(still, cfg, ARM, np.random.default_rng(4))
     assert list(raw.columns) == list(GNSS_RAW_COLS)
     assert len(raw) > 6 * 1200

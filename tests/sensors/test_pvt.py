@@ -14,7 +14,10 @@ from harness.sensors.gnss_config import GnssConfig, parse_partial
 
 LAT, LON = np.radians(45.0), np.radians(10.0)
 ARM = np.array([1.5, -0.4, -2.0])
-CLEAN = GnssConfig(sigma_pr_m=0.0, sigma_rr_m_s=0.0, multipath=False, sigma_cn0_db=0.0)
+# the receiver's algebra: its models are exact here (world "known"); the honest world's
+# residuals are tested in test_world.py
+CLEAN = GnssConfig(sigma_pr_m=0.0, sigma_rr_m_s=0.0, multipath=False, sigma_cn0_db=0.0,
+                   world="known")
 
 
 def _errors(truth, fixes):
