@@ -169,7 +169,8 @@ def test_fix_error_grows_by_the_sise_through_the_geometry():
         fixes, raw = emulate_gnss(still, cfg, ARM, np.random.default_rng(seed))
         got.append(_horizontal_rms(fixes) ** 2)
         acc = []
-        for _, ep in raw.groupby("t_s"):
+        sub = raw[np.mod(raw["t_s"].to_numpy(), 60.0) == 0.0]  # geometry: once a minute
+        for _, ep in sub.groupby("t_s"):
             el, az = ep["elevation_rad"].to_numpy(), ep["azimuth_rad"].to_numpy()
             los_n = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), -np.sin(el)], 1)
             sat = ep[["sat_x_m", "sat_y_m", "sat_z_m"]].to_numpy()
