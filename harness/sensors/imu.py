@@ -15,6 +15,10 @@ increments (what is integrated over the interval):
     dtheta_meas = dtheta + (M_g - I) dtheta + G_g dv + b_g dt + N_g sqrt(dt) xi
     dv_meas     = dv     + (M_a - I) dv              + b_a dt + N_a sqrt(dt) xi
 
+plus, when the spec sets them (off by default), a temperature drift of the biases
+k_T (T(t) - T(0)) (warm-up exponential and the truth's ``air_temperature_degc`` if present)
+and an accelerometer vibration rectification k_vre x (moving 1 s variance of f) per axis.
+
 N the white-noise root-PSD (ARW / VRW), xi ~ N(0, 1). Then saturation (the interval-mean
 rate is clipped at the range; the row is flagged) and quantization of the increments with
 the residual carried to the next sample (IEEE Std 952 angle / velocity quantization), so the
@@ -47,6 +51,8 @@ from harness.sensors.columns import IMU_COLS
 from harness.sensors.presets import ImuSpec, bias_model, gm_avar_shape, load_imu_spec  # noqa: F401
 
 _INCREMENT_COLS = DTHETA_COLS + DV_COLS + RATE_COLS + SPECIFIC_FORCE_COLS
+#: optional truth column the sensor temperature follows (with its thermal lag)
+AIR_TEMP_COL = "air_temperature_degc"
 
 
 @lru_cache(maxsize=1)
@@ -95,10 +101,17 @@ class ImuInstance:
     gyro_quant_rad: float
     accel_quant_m_s: float
     name: str = field(default="")
+    #: this sensor's bias temperature coefficients (per axis, per degC) and vibration
+    #: rectification coefficients (per axis, s^2/m); the warm-up of its temperature
+    gyro_temp_coeff: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_temp_coeff: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_vre: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    temp_warmup_rise_degc: float = 0.0
+    temp_warmup_time_s: float = 600.0
 
     def __post_init__(self):
         for name in ("gyro_bias_rad_s", "accel_bias_m_s2", "gyro_matrix", "accel_matrix",
-                     "g_sensitivity"):
+                     "g_sensitivity", "gyro_temp_coeff", "accel_temp_coeff", "accel_vre"):
             object.__setattr__(self, name, _frozen(getattr(self, name)))
 
 
@@ -115,7 +128,9 @@ def draw(spec: ImuSpec, rng: np.random.Generator) -> ImuInstance:
     """Sample one sensor from its class: biases, scale factors, misalignments, G_g.
 
     Each element is an independent zero-mean normal with the spec's 1-sigma. Draw order is
-    fixed (gyro bias, accel bias, M_g, M_a, G_g), so a seed always gives the same sensor.
+    fixed (gyro bias, accel bias, M_g, M_a, G_g, then the optional gyro and accel
+    temperature coefficients and vibration rectification, drawn even when 0), so a seed
+    always gives the same sensor.
     The in-run processes come from :func:`~harness.sensors.presets.bias_model`, so that the
     Allan-deviation floor equals the spec's bias instability.
     """
@@ -125,6 +140,9 @@ def draw(spec: ImuSpec, rng: np.random.Generator) -> ImuInstance:
     m_g = _error_matrix(rng, spec.gyro_scale_factor, spec.gyro_misalignment_rad)
     m_a = _error_matrix(rng, spec.accel_scale_factor, spec.accel_misalignment_rad)
     g_g = rng.standard_normal((3, 3)) * spec.gyro_g_sensitivity_rad_s_per_m_s2
+    k_tg = rng.standard_normal(3) * spec.gyro_bias_temp_coeff_rad_s_per_degc
+    k_ta = rng.standard_normal(3) * spec.accel_bias_temp_coeff_m_s2_per_degc
+    k_vre = rng.standard_normal(3) * spec.accel_vibration_rectification_s2_m
     return ImuInstance(
         spec=spec, gyro_bias_rad_s=b_g, accel_bias_m_s2=b_a, gyro_matrix=m_g,
         accel_matrix=m_a, g_sensitivity=g_g,
@@ -135,7 +153,9 @@ def draw(spec: ImuSpec, rng: np.random.Generator) -> ImuInstance:
         accel_rrw_m_s2_rt_s=spec.accel_rrw_m_s2_rt_s,
         gyro_range_rad_s=spec.gyro_range_rad_s, accel_range_m_s2=spec.accel_range_m_s2,
         gyro_quant_rad=spec.gyro_quant_rad, accel_quant_m_s=spec.accel_quant_m_s,
-        name=spec.name,
+        name=spec.name, gyro_temp_coeff=k_tg, accel_temp_coeff=k_ta, accel_vre=k_vre,
+        temp_warmup_rise_degc=spec.temp_warmup_rise_degc,
+        temp_warmup_time_s=spec.temp_warmup_time_s,
     )
 
 
@@ -240,21 +260,63 @@ def _saturate(incr: np.ndarray, limit: float, dt: float) -> tuple[np.ndarray, np
     return np.where(over, np.sign(incr) * (limit * dt), incr), over.any(axis=1)
 
 
+def vibration_mean_square(f: np.ndarray, n_window: int) -> np.ndarray:
+    """Causal moving variance of the specific force (m, 3) over ``n_window`` samples: the
+    vibration power about the moving mean, (m^2/s^4) per axis (1 s windows in the emulator)."""
+    n_window = max(int(n_window), 1)
+    c1 = np.cumsum(np.vstack([np.zeros((1, 3)), f]), axis=0)
+    c2 = np.cumsum(np.vstack([np.zeros((1, 3)), f * f]), axis=0)
+    j = np.arange(1, len(f) + 1)
+    lo = np.maximum(j - n_window, 0)
+    n = (j - lo)[:, None]
+    mean = (c1[j] - c1[lo]) / n
+    return np.maximum((c2[j] - c2[lo]) / n - mean**2, 0.0)
+
+
+def sensor_temperature_change(inst: ImuInstance, t_s: np.ndarray,
+                              air_temp_degc: np.ndarray | None = None) -> np.ndarray:
+    """T(t) - T(0) of the sensor (degC): warm-up rise (1 - exp(-t / tau_w)) plus the air
+    temperature change seen through a first-order thermal lag of the same tau_w."""
+    tau = inst.temp_warmup_time_s
+    d_t = inst.temp_warmup_rise_degc * (1.0 - np.exp(-np.asarray(t_s, float) / tau))
+    if air_temp_degc is not None and len(t_s) > 1:
+        dt = float(t_s[1] - t_s[0])
+        a = np.exp(-dt / tau)
+        air = np.asarray(air_temp_degc, float) - air_temp_degc[0]
+        d_t = d_t + lfilter([1.0 - a], [1.0, -a], air)
+    return d_t
+
+
+def _deterministic_bias(inst: ImuInstance, dv: np.ndarray, dt: float, temp_change):
+    """Temperature drift (gyro, accel) and vibration rectification (accel), (m, 3) each."""
+    m = len(dv)
+    if temp_change is None:
+        temp_change = sensor_temperature_change(inst, np.arange(m) * dt)
+    b_g = np.asarray(temp_change)[:, None] * inst.gyro_temp_coeff
+    b_a = np.asarray(temp_change)[:, None] * inst.accel_temp_coeff
+    if np.any(inst.accel_vre):
+        b_a = b_a + vibration_mean_square(dv / dt, round(1.0 / dt)) * inst.accel_vre
+    return b_g, b_a
+
+
 def apply_errors(inst: ImuInstance, dth: np.ndarray, dv: np.ndarray, dt: float,
-                 rng: np.random.Generator):
+                 rng: np.random.Generator, temp_change_degc: np.ndarray | None = None):
     """Measured increments (m, 3) from true ones over intervals of ``dt`` seconds.
 
     Returns (dtheta_meas, dv_meas, gyro_saturated, accel_saturated), before quantization.
     The (m, 3) unit-normal blocks are always drawn in the same order (gyro white, accel
     white, then the gyro and the accel in-run bias, see :func:`_in_run_bias`) whatever the
-    parameters.
+    parameters. ``temp_change_degc`` (m,): the sensor's temperature change since the first
+    sample (default: the warm-up alone); temperature drift and vibration rectification
+    are deterministic given the instance (no draws).
     """
     xi = rng.standard_normal((2, len(dth), 3))
     bias_g, bias_a = _bias_increments(inst, len(dth), dt, rng)
+    det_g, det_a = _deterministic_bias(inst, dv, dt, temp_change_degc)
     dth_m = (dth + dth @ (inst.gyro_matrix - np.eye(3)).T + dv @ inst.g_sensitivity.T
-             + bias_g + xi[0] * (inst.arw_rad_s_rt_hz * np.sqrt(dt)))
+             + bias_g + det_g * dt + xi[0] * (inst.arw_rad_s_rt_hz * np.sqrt(dt)))
     dv_m = (dv + dv @ (inst.accel_matrix - np.eye(3)).T
-            + bias_a + xi[1] * (inst.vrw_m_s2_rt_hz * np.sqrt(dt)))
+            + bias_a + det_a * dt + xi[1] * (inst.vrw_m_s2_rt_hz * np.sqrt(dt)))
     dth_m, sat_g = _saturate(dth_m, inst.gyro_range_rad_s, dt)
     dv_m, sat_a = _saturate(dv_m, inst.accel_range_m_s2, dt)
     return dth_m, dv_m, sat_g, sat_a
@@ -278,7 +340,11 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     inst = (spec_or_instance if isinstance(spec_or_instance, ImuInstance)
             else draw(load_imu_spec(spec_or_instance), draw_rng))
     t_out, dth, dv = _truth_intervals(truth, n, dt)
-    dth_m, dv_m, sat_g, sat_a = apply_errors(inst, dth, dv, dt, noise_rng)
+    air = (truth[AIR_TEMP_COL].to_numpy(dtype=float)[: (len(dth) - 1) * n + 1 : n]
+           if AIR_TEMP_COL in truth.columns else None)
+    t_rel = np.asarray(t_out, dtype=float) - float(t_out[0])
+    temp_change = sensor_temperature_change(inst, t_rel, air)
+    dth_m, dv_m, sat_g, sat_a = apply_errors(inst, dth, dv, dt, noise_rng, temp_change)
     rates0 = np.concatenate([dth_m[0], dv_m[0]]) / dt
     dth_m[0] = 0.0
     dv_m[0] = 0.0

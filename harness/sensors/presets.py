@@ -28,6 +28,15 @@ Definitions (IEEE Std 952-1997 Annex C; Groves 2nd ed. §4.4):
   of M - I. ``gyro_g_sensitivity``: 1-sigma of each element of G_g.
 - ``*_range``: saturation limit of the rate / specific force on each axis.
 - ``*_quant``: quantum (LSB) of the delta-angle / delta-velocity output.
+
+Optional keys (:data:`OPTIONAL_QUANTITIES`, 0 = off, the default of every shipped class):
+- ``*_bias_temp_coeff``: 1-sigma per axis of the residual (after calibration) bias
+  temperature coefficient; the bias drifts by coeff x (T(t) - T(0)), T the sensor
+  temperature: a warm-up ``temp_warmup_rise_degc`` (1 - exp(-t / ``temp_warmup_time``))
+  plus the truth's air-temperature change if the truth has ``air_temperature_degc``.
+- ``accel_vibration_rectification``: 1-sigma per axis of the vibration rectification
+  coefficient (ug/g^2): a bias along the axis of k x the mean-square vibration on it.
+  The scale factor, misalignment and gyro g-sensitivity are the required keys above.
 """
 from __future__ import annotations
 
@@ -86,9 +95,25 @@ QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
     "accel_range": ("accel_range_m_s2", {"m_s2": 1.0, "g": G0_M_S2}),
     "accel_quant": ("accel_quant_m_s", {"m_s": 1.0, "mm_s": 1e-3}),
 }
+#: Optional quantities (default 0 = off): errors real sensors have that datasheets often
+#: omit. quantity -> (ImuSpec field, {unit suffix: factor to SI}). 1 ug/g^2 =
+#: 9.80665e-6 m/s^2 per (9.80665 m/s^2)^2 = 1e-6 / 9.80665 s^2/m.
+OPTIONAL_QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
+    "gyro_bias_temp_coeff": ("gyro_bias_temp_coeff_rad_s_per_degc",
+                             {"rad_s_per_degc": 1.0, "deg_h_per_degc": _DEG_H,
+                              "deg_s_per_degc": DEG_TO_RAD}),
+    "accel_bias_temp_coeff": ("accel_bias_temp_coeff_m_s2_per_degc",
+                              {"m_s2_per_degc": 1.0, "ug_per_degc": _UG, "mg_per_degc": _MG}),
+    "temp_warmup_rise": ("temp_warmup_rise_degc", {"degc": 1.0}),
+    "temp_warmup_time": ("temp_warmup_time_s", _TIME),
+    "accel_vibration_rectification": ("accel_vibration_rectification_s2_m",
+                                      {"s2_m": 1.0, "ug_g2": 1e-6 / G0_M_S2,
+                                       "mg_g2": 1e-3 / G0_M_S2}),
+}
+QUANTITIES = {**QUANTITIES, **OPTIONAL_QUANTITIES}
 TEXT_KEYS = ("name", "description", "grade", "reference")
 _MUST_BE_POSITIVE = ("gyro_bias_corr_time", "accel_bias_corr_time",
-                     "gyro_range", "accel_range")
+                     "gyro_range", "accel_range", "temp_warmup_time")
 _MAY_BE_INF = ("gyro_range", "accel_range")
 
 
@@ -121,6 +146,12 @@ class ImuSpec:
     accel_misalignment_rad: float
     accel_range_m_s2: float
     accel_quant_m_s: float
+    # optional (OPTIONAL_QUANTITIES; 0 = off): see the module docstring
+    gyro_bias_temp_coeff_rad_s_per_degc: float = 0.0
+    accel_bias_temp_coeff_m_s2_per_degc: float = 0.0
+    temp_warmup_rise_degc: float = 0.0
+    temp_warmup_time_s: float = 600.0
+    accel_vibration_rectification_s2_m: float = 0.0
     description: str = ""
     grade: str = ""
     reference: str = ""
@@ -196,7 +227,7 @@ def spec_from_table(table: dict, where: str, default_name: str = "") -> ImuSpec:
         given[quantity] = key
         field_name, units = QUANTITIES[quantity]
         values[field_name] = _number(where, key, value, quantity) * units[unit]
-    missing = [q for q in QUANTITIES if q not in given]
+    missing = [q for q in QUANTITIES if q not in given and q not in OPTIONAL_QUANTITIES]
     if missing:
         spell = "; ".join(f"{q}_<{'|'.join(QUANTITIES[q][1])}>" for q in missing)
         raise ValueError(f"{where}: missing key(s) {missing} (write 0 for none, inf for an "
@@ -354,3 +385,85 @@ def bias_model(spec: ImuSpec, sensor: str) -> BiasModel:
     components = tuple((math.sqrt(var_k), t_c * BIAS_TAU_SPACING**k)
                        for k in range(N_BIAS_COMPONENTS))
     return BiasModel(turn_on, components, rrw, floor, b_flicker)
+
+
+# ------------------------------------------------------------ margins for unmodelled terms
+#: max over x of (1 - exp(-x))^2 / x (at x = 1.2564): bounds a warm-up drift by a walk
+WARMUP_WALK_FACTOR = 0.40727
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """A representative motion for the margins (SI, per body axis, about the run's mean).
+
+    ``accel_rms_m_s2``: rms of the specific force about its mean (manoeuvres and gravity
+    re-projected by attitude changes); ``rate_rms_rad_s``: rms angular rate;
+    ``corr_time_s``: correlation time of both; ``vibration_ms_m2_s4``: mean-square
+    vibration (the emulator's 1 s moving variance of f); ``temp_rate_degc_s``: rate of the
+    air-temperature change (e.g. lapse rate x climb rate) over a horizon ``corr_time_s``.
+    """
+
+    accel_rms_m_s2: float = 1.0
+    rate_rms_rad_s: float = 0.05
+    corr_time_s: float = 10.0
+    vibration_ms_m2_s4: float = 0.0
+    temp_rate_degc_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class UnmodelledNoise:
+    """Margins for the errors the 15-state filter does not estimate (see unmodelled_noise).
+
+    ``*_white_psd``: added to VRW^2 / ARW^2 ((m/s^2)^2/Hz, (rad/s)^2/Hz); ``*_bias_rw_psd``:
+    added to the bias states' random-walk PSD; ``*_var``: the per-axis variance of each
+    signal-proportional term (what the emulator generates, for checking).
+    """
+
+    accel_white_psd: float
+    gyro_white_psd: float
+    accel_bias_rw_psd: float
+    gyro_bias_rw_psd: float
+    accel_sf_var: float
+    gyro_sf_var: float
+    gyro_g_var: float
+    accel_vre_var: float
+
+
+def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
+                     scale_factors_estimated: bool = False) -> UnmodelledNoise:
+    """Process-noise margins derived from the spec for the errors the filter leaves out.
+
+    Signal-proportional errors (per axis, expected over sensors drawn from the spec):
+    - scale factor + misalignment: e = (M - I) x; each row has one scale-factor and two
+      misalignment elements, so Var e_i = (sigma_sf^2 + 2 sigma_mis^2) x_rms^2
+      (only the misalignment when the filter estimates scale factors);
+    - gyro g-sensitivity: e = G_g f, three elements a row: Var = 3 sigma_G^2 f_rms^2;
+    - vibration rectification: b = k v, Var = sigma_k^2 v^2 (v the mean-square vibration).
+    Each varies with the motion, i.e. with its correlation time T_d; a process of variance
+    s^2 and correlation time T_d has the low-frequency PSD 2 s^2 T_d, so white noise of
+    that PSD gives the same velocity / attitude error growth for horizons >> T_d
+    (Brown & Hwang 4th ed. §2.9). The vibration rectification is a bias while the
+    vibration level holds, so it goes to the bias random walk instead: 2 s^2 / T_d (the
+    short-term growth of a GM bias, as in BiasModel.rw_psd).
+    Temperature drift b = k_T dT: a warm-up dT_w (1 - exp(-t / tau_w)) has a variance
+    sigma_kT^2 dT_w^2 (1 - exp(-t/tau_w))^2 <= q t for every t when
+    q = 0.407 sigma_kT^2 dT_w^2 / tau_w (max of (1 - e^-x)^2 / x); an air-temperature ramp
+    r over the horizon T_d adds q = sigma_kT^2 r^2 T_d (the ramp's variance (k r t)^2 equals
+    q t at t = T_d).
+    """
+    sf_a = 0.0 if scale_factors_estimated else spec.accel_scale_factor**2
+    sf_g = 0.0 if scale_factors_estimated else spec.gyro_scale_factor**2
+    var_a = (sf_a + 2.0 * spec.accel_misalignment_rad**2) * dyn.accel_rms_m_s2**2
+    var_g = (sf_g + 2.0 * spec.gyro_misalignment_rad**2) * dyn.rate_rms_rad_s**2
+    var_gg = 3.0 * spec.gyro_g_sensitivity_rad_s_per_m_s2**2 * dyn.accel_rms_m_s2**2
+    var_vre = (spec.accel_vibration_rectification_s2_m * dyn.vibration_ms_m2_s4) ** 2
+    t_d = dyn.corr_time_s
+    warm = WARMUP_WALK_FACTOR * spec.temp_warmup_rise_degc**2 / spec.temp_warmup_time_s
+    ramp = dyn.temp_rate_degc_s**2 * t_d
+    return UnmodelledNoise(
+        accel_white_psd=2.0 * var_a * t_d,
+        gyro_white_psd=2.0 * (var_g + var_gg) * t_d,
+        accel_bias_rw_psd=2.0 * var_vre / t_d
+        + spec.accel_bias_temp_coeff_m_s2_per_degc**2 * (warm + ramp),
+        gyro_bias_rw_psd=spec.gyro_bias_temp_coeff_rad_s_per_degc**2 * (warm + ramp),
+        accel_sf_var=var_a, gyro_sf_var=var_g, gyro_g_var=var_gg, accel_vre_var=var_vre)
