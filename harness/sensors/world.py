@@ -31,6 +31,12 @@ pseudoranges are made from differs from them by:
 - multipath: per antenna environment (airborne / ground / urban), sigma(elevation) and
   correlation time the receiver is not told (:data:`MULTIPATH_ENVIRONMENTS`).
 
+Range rates carry none of these. The real errors are smooth (broadcast clock-drift and
+orbit-velocity errors are of the order of a millimetre per second); a first-order GM has a
+white, unphysical derivative (its 1 s differences are sigma sqrt(2 dt / tau), 2.4 cm/s for
+the clock), so it is not differentiated into the range rate. The fixes of
+``fix_source = "model"`` (truth plus configured noise) do not see the world either.
+
 Every draw comes from the generator passed in, in a fixed order.
 """
 from __future__ import annotations
