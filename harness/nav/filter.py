@@ -39,7 +39,7 @@ from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLa
 from harness.nav.integrity import InnovationLog
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
-from harness.sensors.imu import gm_adev_peak_ratio
+from harness.sensors.presets import bias_model
 
 
 @dataclass(frozen=True)
@@ -116,11 +116,11 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
     P[lay.VEL, lay.VEL] = np.eye(3) * unc.vel_m_s**2
     P[lay.ATT, lay.ATT] = C_en @ np.diag([unc.tilt_rad**2, unc.tilt_rad**2,
                                           unc.heading_rad**2]) @ C_en.T
-    peak = gm_adev_peak_ratio()  # GM sigma = bias-instability floor / peak ratio
-    P[lay.BA, lay.BA] = np.eye(3) * max(spec.accel_bias_m_s2**2 + (
-        spec.accel_bias_instability_m_s2 / peak)**2, ACCEL_BIAS_FLOOR_M_S2**2)
-    P[lay.BG, lay.BG] = np.eye(3) * max(spec.gyro_bias_rad_s**2 + (
-        spec.gyro_bias_instability_rad_s / peak)**2, GYRO_BIAS_FLOOR_RAD_S**2)
+    # turn-on + in-run bias, from the same spec -> process map the emulator uses
+    P[lay.BA, lay.BA] = np.eye(3) * max(bias_model(spec, "accel").p0_var,
+                                        ACCEL_BIAS_FLOOR_M_S2**2)
+    P[lay.BG, lay.BG] = np.eye(3) * max(bias_model(spec, "gyro").p0_var,
+                                        GYRO_BIAS_FLOOR_RAD_S**2)
     if unc.levelled_C_nb is not None:
         A = C_en @ _levelling_tilt(np.asarray(unc.levelled_C_nb))
         Pb = P[lay.BA, lay.BA]

@@ -10,8 +10,8 @@ of the emulators, presets or flight code (which legitimately change the numbers)
 touch this test: the sensor inputs (IMU, fixes, raw measurements, the IMU class spec and
 the GNSS config as emulated at b5cff46, and the first truth rows) are stored in
 tests/nav/data/reference/ (``--freeze`` rewrites them), and the two model functions the
-filter imports from the sensor side, ``imu_noise``'s bias PSD and the Gauss-Markov
-Allan-peak ratio, are pinned to their b5cff46 definitions during the runs.
+filter imports from the sensor side, ``imu_noise``'s bias PSD and the P0 bias sigma
+(``bias_model``), are pinned to their b5cff46 definitions during the runs.
 
 The runs: level_short (60 s cruise, calm air) with the tactical IMU for free, loose (15 and
 21 states, truth and gnss init), tight; and a short ground-hold-then-takeoff profile with
@@ -121,15 +121,25 @@ def _imu_noise_b5cff46(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0):
                    spec.gyro_rrw_rad_s_rt_s))
 
 
+def _bias_model_b5cff46(spec, sensor: str):
+    """The filter's P0 bias sigma as of b5cff46: turn-on bias and the Gauss-Markov sigma
+    BI / peak ratio (the later ``presets.bias_model`` maps the spec differently)."""
+    if sensor == "accel":
+        on, bi = spec.accel_bias_m_s2, spec.accel_bias_instability_m_s2
+    else:
+        on, bi = spec.gyro_bias_rad_s, spec.gyro_bias_instability_rad_s
+    return SimpleNamespace(p0_var=on**2 + (bi / GM_PEAK_RATIO_B5CFF46) ** 2)
+
+
 @contextmanager
 def _pinned_models():
-    saved = nav_filter.imu_noise, nav_filter.gm_adev_peak_ratio
+    saved = nav_filter.imu_noise, nav_filter.bias_model
     nav_filter.imu_noise = _imu_noise_b5cff46
-    nav_filter.gm_adev_peak_ratio = lambda: GM_PEAK_RATIO_B5CFF46
+    nav_filter.bias_model = _bias_model_b5cff46
     try:
         yield
     finally:
-        nav_filter.imu_noise, nav_filter.gm_adev_peak_ratio = saved
+        nav_filter.imu_noise, nav_filter.bias_model = saved
 
 
 def _inputs_key(profile: str, imu: str) -> str:
