@@ -213,16 +213,22 @@ def test_same_seed_same_solution():
 
 
 def test_spoofed_fixes_are_rejected_and_reported():
-    """30 s of fixes pulled 300 m east: the gate rejects them, the run of rejections is
-    reported, the filter recovers afterwards, nothing crashes."""
+    """30 s of fixes pulled 300 m east: the gate rejects their positions, and after
+    max_rejected_run (3) epochs of it the position covariance is widened (a persistent
+    disagreement is taken as the INS being wrong: integrity never locks out the GNSS), the
+    same again when the fixes jump back; both runs are reported, the filter recovers
+    afterwards, nothing crashes."""
     s = emulate_sensors(truth(), AC, "tactical", GNSS, 4, 100.0)
     g = s.gnss.copy()
     sl = (g.index >= 200.0) & (g.index < 230.0)
     g.loc[sl, "lon_rad"] += 300.0 / (6.4e6 * np.cos(g.lat_rad[sl]))
     res = navigate("loose", truth(), dataclasses.replace(s, gnss=g), AC)
     e = nav_errors(res.nav, truth())
-    assert res.info["gnss"]["rejected"] >= 30
-    assert res.info["divergence"]["rejected_runs"], res.info["divergence"]
+    n_run = FilterOptions().max_rejected_run
+    assert res.info["gnss"]["rejected"] >= 2 * n_run * 3  # 3 position rows per epoch
+    runs = res.info["divergence"]["rejected_runs"]
+    assert [r["kind"] for r in runs] == ["pos", "pos"], runs
+    assert 200.0 < runs[0]["t_s"] <= 200.0 + n_run and 230.0 < runs[1]["t_s"] <= 230.0 + n_run
     assert res.info["divergence"]["diverged"]
     assert _rms(e.h_m[e.index > 300.0]) < 2.0  # recovered
 
