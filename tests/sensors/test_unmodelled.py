@@ -149,7 +149,7 @@ def test_optional_keys_parse_with_units_and_default_off():
     spec = load_imu_spec("tactical")
     assert spec.gyro_bias_temp_coeff_rad_s_per_degc == 0.0
     assert spec.accel_vibration_rectification_s2_m == 0.0
-    table = {k: v for k, v in _table("tactical").items()}
+    table = {k: v for k, v in _table("tactical").items() if k != "temp_warmup_time_s"}
     table.update(accel_vibration_rectification_ug_g2=50.0, gyro_bias_temp_coeff_deg_h_per_degc=0.1,
                  temp_warmup_rise_degc=8.0, temp_warmup_time_min=5.0)
     s2 = spec_from_table(table, "x.toml")
