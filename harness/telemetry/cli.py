@@ -42,7 +42,12 @@ def register(sub) -> None:
     p.add_argument("--speed", default="1",
                    help="run time per wall time: 1 (real time), 10, ... or max")
     p.add_argument("--duration-s", type=float, help="stream only the first N s of the run")
-    p.add_argument("--tlog", help="record every frame sent to this .tlog file")
+    p.add_argument("--tlog", help="record every frame sent to this .tlog file (an existing "
+                                  "file is refused unless --force or --append)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing --tlog file")
+    p.add_argument("--append", action="store_true",
+                   help="append to an existing --tlog file")
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or a "
                                               "passphrase); unsigned input is then ignored")
     p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
@@ -59,6 +64,7 @@ class _Plan:
     duration_s: float | None
     rates: dict
     key: bytes | None
+    tlog_mode: str = "new"
 
 
 def _plan(args) -> _Plan:
@@ -76,7 +82,22 @@ def _plan(args) -> _Plan:
         raise ValueError(f"--duration-s {args.duration_s!r}: expected a number of seconds > 0")
     links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
     key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
-    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key)
+    tlog_mode = _tlog_mode(args)
+    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode)
+
+
+def _tlog_mode(args) -> str:
+    """'new', 'overwrite' (--force) or 'append' (--append); the target checked now, before
+    anything is flown or sent."""
+    from harness.telemetry.tlog import check_tlog_target
+
+    if args.force and args.append:
+        raise ValueError("harness stream: --force (overwrite the tlog) or --append (add to "
+                         "it), not both")
+    mode = "overwrite" if args.force else "append" if args.append else "new"
+    if args.tlog:
+        check_tlog_target(args.tlog, mode)
+    return mode
 
 
 def _profile_inputs(args):
@@ -136,7 +157,7 @@ def _open_vehicle(args, plan: _Plan, info):
     from harness.telemetry.gcs import Responder
     from harness.telemetry.link import Link
     from harness.telemetry.params import ParamTable
-    from harness.telemetry.streams import StreamSet
+    from harness.telemetry.streams import LinkStreams, StreamSet
     from harness.telemetry.tlog import TlogWriter
     from harness.telemetry.vehicle import Vehicle
 
@@ -144,15 +165,20 @@ def _open_vehicle(args, plan: _Plan, info):
     try:
         for spec in plan.links:
             links.append(Link(spec, args.bind))
-        tlog = TlogWriter(args.tlog) if args.tlog else None
+        tlog = TlogWriter(args.tlog, mode=plan.tlog_mode) if args.tlog else None
     except ValueError:
         for lk in links:
             lk.close()
         raise
     vehicle = Vehicle(links, tlog, plan.key)
-    streams = StreamSet(plan.rates, comm_errors=vehicle.comm_errors)
-    params = ParamTable(info, streams, plan.speed, plan.duration_s)
-    vehicle.responder = Responder(params, streams)
+    def make():
+        return StreamSet(plan.rates, comm_errors=vehicle.comm_errors,
+                         gnss_rate_hz=info.gnss_rate_hz if info else 0.0,
+                         nav_rate_hz=info.imu_rate_hz if info else 0.0)
+    streams = LinkStreams(links, make)
+    vehicle.link_streams = streams
+    params = ParamTable(info, streams.of(None), plan.speed, plan.duration_s)
+    vehicle.responder = Responder(params, streams.of(None))
     for lk in links:
         if lk.spec.kind == "udpin":
             print(f"listening on udpin:{lk.local_address[0]}:{lk.local_address[1]}",
@@ -161,14 +187,13 @@ def _open_vehicle(args, plan: _Plan, info):
 
 
 def cmd_stream(args) -> int:
-    from harness.telemetry.timeline import check_run_folder, load_run_folder
+    from harness.telemetry.timeline import load_run_folder, read_run_info
     from harness.telemetry.vehicle import Beacon
 
     plan = _plan(args)
     inputs = _profile_inputs(args) if args.profile else None
-    if args.from_dir:
-        check_run_folder(args.from_dir)
-    vehicle, streams, params = _open_vehicle(args, plan, inputs[3] if inputs else None)
+    info = inputs[3] if inputs else read_run_info(args.from_dir)
+    vehicle, streams, params = _open_vehicle(args, plan, info)
     report, code, bar = None, 0, None
     try:
         with Beacon(vehicle):

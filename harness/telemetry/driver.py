@@ -9,7 +9,7 @@ import numpy as np
 
 from harness.telemetry import messages as m
 from harness.telemetry.schedule import EPS_S, Pacer
-from harness.telemetry.streams import StreamSet
+from harness.telemetry.streams import LinkStreams
 from harness.telemetry.timeline import Timeline
 from harness.telemetry.vehicle import Vehicle
 
@@ -26,14 +26,14 @@ class PlayReport:
     events: int
 
 
-def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
+def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
          duration_s: float | None = None, progress=None) -> PlayReport:
     """Stream ``timeline`` from its start for ``duration_s`` of run time (all of it by
-    default). ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
+    default), each link at its own rates. ``progress``: an object with ``update(dt_s)``
+    (tqdm) or None."""
     t0 = timeline.t_start
     t_end = timeline.t_end if duration_s is None else min(timeline.t_end, t0 + duration_s)
     streams.attach(timeline)
-    sched = streams.schedule
     k_fix = int(_first_at_or_after(timeline.t_deliver, t0))
     n_fix = timeline.t_deliver.size
     if vehicle.responder is not None:
@@ -52,7 +52,7 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
     t_prev, events, wall_first, wall_last = t0, 0, None, None
     while True:
         t_fix = timeline.t_deliver[k_fix] if k_fix < n_fix else math.inf
-        t = min(sched.next_due(), t_fix)
+        t = min(streams.next_due(), t_fix)
         if t > t_end + EPS_S:
             break
         pacer.wait_until(t)
@@ -61,11 +61,13 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
         vehicle.set_time(t)
         epoch = timeline.epoch(t)
         streams.set_epoch(epoch)
-        for name in sched.pop_due(t):
-            vehicle.send(streams.build(name, epoch))
+        for name, links in streams.pop_due(t):
+            vehicle.send(streams.of(links[0] if links else None).build(name, epoch),
+                         links=links)
         while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
-            if streams.gps_on_fix and not streams.gps_disabled:
-                vehicle.send(m.gps_raw_int(timeline.fix(k_fix)))
+            links = streams.gps_on_fix_links()
+            if links:
+                vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
             k_fix += 1
         vehicle.poll(0.0)
         events += 1

@@ -6,7 +6,12 @@ value comes back), COMMAND_LONG and COMMAND_INT (SET/GET_MESSAGE_INTERVAL,
 REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION are ACCEPTED; anything
 else is UNSUPPORTED), the mission protocol (always an empty mission, uploads denied),
 MAVLink FTP (no files: every open/list is NAK'ed, so a ground station falls back to the
-parameter protocol at once), TIMESYNC. REQUEST_DATA_STREAM (deprecated) is ignored.
+parameter protocol at once), TIMESYNC, PING. REQUEST_DATA_STREAM (deprecated) is ignored.
+
+Stream rates are per link: ``handle(msg, streams)`` is given the rate table of the link the
+request came on; a rate change is answered with the ACK and the changed RATE_* parameter's
+PARAM_VALUE (unsolicited, as the parameter protocol asks of a vehicle whose parameter
+changed), on that link only: the other stations' rates did not change.
 """
 from __future__ import annotations
 
@@ -22,7 +27,7 @@ from harness.telemetry.streams import BY_ID, StreamSet
 
 SUPPORTED_COMMANDS = (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_CMD_GET_MESSAGE_INTERVAL,
                       mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                      mav.MAV_CMD_GET_HOME_POSITION)
+                      mav.MAV_CMD_GET_HOME_POSITION, mav.MAV_CMD_DO_SET_MISSION_CURRENT)
 MESSAGE_INTERVAL_ID = 244
 AUTOPILOT_VERSION_ID = 148
 # MAVLink FTP (https://mavlink.io/en/services/ftp.html): header <HBBBBBBI, payload 251 bytes
@@ -48,13 +53,16 @@ class Responder:
         self.params, self.streams = params, streams
         self.sysid, self.compid = sysid, compid
         self.t_now = 0.0  # run time of the vehicle, for interval anchors
+        self._cur = streams  # the rate table of the link being answered
 
     def for_us(self, msg) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, self.compid)
 
-    def handle(self, msg) -> Reply:
+    def handle(self, msg, streams: StreamSet | None = None) -> Reply:
+        """The reply to ``msg``; ``streams``: the rate table of the link it came on."""
+        self._cur = streams or self.streams
         kind = msg.get_type()
         fn = getattr(self, "_" + kind.lower(), None)
         if fn is None:
@@ -73,7 +81,7 @@ class Responder:
             i = self.params.index(_text(msg.param_id))
         if i < 0:
             return Reply(handled=False)  # unknown parameter: no answer (MAVLink param protocol)
-        return Reply([self.params.value_message(i)])
+        return Reply([self.params.value_message(i, self._cur)])
 
     def _param_set(self, msg) -> Reply:
         name = _text(msg.param_id)
@@ -81,7 +89,7 @@ class Responder:
         if i < 0:
             return Reply(handled=False)
         return Reply([m.statustext(f"{name} is read-only", mav.MAV_SEVERITY_WARNING),
-                      self.params.value_message(i)])
+                      self.params.value_message(i, self._cur)])
 
     # ------------------------------------------------------------ commands
     def _command_long(self, msg) -> Reply:
@@ -100,8 +108,9 @@ class Responder:
         if command not in SUPPORTED_COMMANDS:
             return Reply([self._ack(msg, command, mav.MAV_RESULT_UNSUPPORTED)])
         if command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self.streams.set_interval(int(p[0]), float(p[1]), self.t_now)
-            return Reply([self._ack(msg, command, result)])
+            return self._set_interval(msg, command, int(p[0]), float(p[1]))
+        if command == mav.MAV_CMD_DO_SET_MISSION_CURRENT:  # no mission item to make current
+            return Reply([self._ack(msg, command, mav.MAV_RESULT_FAILED), m.mission_current()])
         if command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
             return self._with_ack(msg, command, self._interval_message(int(p[0])))
         if command == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
@@ -110,6 +119,14 @@ class Responder:
             return self._with_ack(msg, command, self._one("HOME_POSITION"))
         return self._request_message(msg, command, int(p[0]), p[1])
 
+    def _set_interval(self, msg, command: int, msg_id: int, interval_us: float) -> Reply:
+        result = self._cur.set_interval(msg_id, interval_us, self.t_now)
+        out = [self._ack(msg, command, result)]
+        if result == mav.MAV_RESULT_ACCEPTED:
+            out.append(self.params.value_message(self.params.rate_index(BY_ID[msg_id].name),
+                                                 self._cur))
+        return Reply(out)
+
     def _with_ack(self, msg, command: int, out) -> Reply:
         if out is None:
             return Reply([self._ack(msg, command, mav.MAV_RESULT_TEMPORARILY_REJECTED)])
@@ -117,10 +134,10 @@ class Responder:
 
     def _interval_message(self, msg_id: int):
         return mav.MAVLink_message_interval_message(msg_id & 0xFFFF,
-                                                    self.streams.get_interval_us(msg_id))
+                                                    self._cur.get_interval_us(msg_id))
 
     def _one(self, name: str):
-        return self.streams.build(name) if self.streams.epoch is not None else None
+        return self._cur.build(name) if self._cur.epoch is not None else None
 
     def _request_message(self, msg, command: int, msg_id: int, param2: float) -> Reply:
         """MAV_CMD_REQUEST_MESSAGE: param1 = message id, sent once after the ACK."""
@@ -131,7 +148,7 @@ class Responder:
         d = BY_ID.get(msg_id)
         if d is None:
             return Reply([self._ack(msg, command, mav.MAV_RESULT_DENIED)])
-        if d.name == "HEARTBEAT" and self.streams.epoch is None:
+        if d.name == "HEARTBEAT" and self._cur.epoch is None:
             return self._with_ack(msg, command, m.heartbeat(False))
         return self._with_ack(msg, command, self._one(d.name))
 
@@ -155,6 +172,12 @@ class Responder:
     def _mission_clear_all(self, msg) -> Reply:
         return self._mission_ack(msg, mav.MAV_MISSION_ACCEPTED, msg.mission_type)
 
+    def _mission_set_current(self, msg) -> Reply:
+        """No item to make current: MISSION_CURRENT (0 of 0, no mission) as the protocol
+        asks after every MISSION_SET_CURRENT, and a warning naming the refused item."""
+        return Reply([m.statustext(f"no mission item {msg.seq}: the mission is empty",
+                                   mav.MAV_SEVERITY_WARNING), m.mission_current()])
+
     # ------------------------------------------------------------ FTP (no files), TIMESYNC
     def _file_transfer_protocol(self, msg) -> Reply:
         seq, session, opcode, _size, _req, _burst, _pad, _offset = FTP_HDR.unpack(
@@ -174,6 +197,14 @@ class Responder:
         if msg.tc1 != 0:
             return Reply(handled=False)  # an answer to someone's request, not a request
         return Reply([mav.MAVLink_timesync_message(time.monotonic_ns(), msg.ts1)])
+
+    def _ping(self, msg) -> Reply:
+        """A PING request (target 0/0) comes back with its time and sequence, addressed to
+        the sender; a PING addressed to someone is an answer, not a request."""
+        if msg.target_system != 0 or msg.target_component != 0:
+            return Reply(handled=False)
+        return Reply([mav.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),
+                                               msg.get_srcComponent())])
 
     def _heartbeat(self, msg) -> Reply:
         return Reply()  # a ground station's presence; nothing to answer

@@ -138,6 +138,19 @@ def autopilot_version() -> mav.MAVLink_message:
                                                  0, 0, 0, [0] * 18)
 
 
+def extended_sys_state(truth: Row) -> mav.MAVLink_message:
+    """Landed state from the truth's weight on wheels (``on_ground``): ON_GROUND before the
+    takeoff and after the landing, IN_AIR otherwise; not a VTOL (state undefined)."""
+    landed = (mav.MAV_LANDED_STATE_ON_GROUND if truth["on_ground"]
+              else mav.MAV_LANDED_STATE_IN_AIR)
+    return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
+def mission_current() -> mav.MAVLink_message:
+    """The (always empty) mission: item 0 of 0, no mission loaded."""
+    return mav.MAVLink_mission_current_message(0, 0, mav.MISSION_STATE_NO_MISSION, 0)
+
+
 def statustext(text: str, severity: int = mav.MAV_SEVERITY_INFO) -> mav.MAVLink_message:
     return mav.MAVLink_statustext_message(severity, text[:50].encode("ascii", "replace"))
 

@@ -29,8 +29,12 @@ REAL = mav.MAV_PARAM_TYPE_REAL32
 class ParamDef:
     name: str  # at most 16 characters
     ptype: int
-    value: Callable[[], float]
+    value: Callable[..., float]  # fixed: value(); rates: value(stream_set)
     doc: str
+
+    @property
+    def is_rate(self) -> bool:
+        return self.name.startswith("RATE_")
 
 
 def _index(name: str, table: tuple[str, ...]) -> int:
@@ -59,7 +63,8 @@ class ParamTable:
             ParamDef("HRN_DURATION_S", REAL, lambda: duration_s or 0.0,
                      "streamed duration limit, s (0 = whole run)"),
         ]
-        rates = [ParamDef(d.param, REAL, (lambda n=d.name: streams.rate_hz(n)),
+        self.streams = streams  # the default rate table (a link's own is passed per call)
+        rates = [ParamDef(d.param, REAL, (lambda s, n=d.name: s.rate_hz(n)),
                           f"{d.name} rate, Hz of run time (0 = off)") for d in STREAMS]
         self.defs = tuple(fixed + rates)
         self._by_name = {p.name: i for i, p in enumerate(self.defs)}
@@ -80,7 +85,14 @@ class ParamTable:
     def index(self, name: str) -> int:
         return self._by_name.get(name.strip("\x00").strip(), -1)
 
-    def value_message(self, i: int) -> mav.MAVLink_message:
+    def value_message(self, i: int, streams: StreamSet | None = None) -> mav.MAVLink_message:
+        """PARAM_VALUE of parameter ``i``; RATE_* read from ``streams`` (a link's own rate
+        table) or the default one."""
         p = self.defs[i]
-        return mav.MAVLink_param_value_message(p.name.encode("ascii"), float(p.value()),
+        v = p.value(streams or self.streams) if p.is_rate else p.value()
+        return mav.MAVLink_param_value_message(p.name.encode("ascii"), float(v),
                                                p.ptype, len(self.defs), i)
+
+    def rate_index(self, stream_name: str) -> int:
+        """Index of the RATE_* parameter of a stream."""
+        return self.index(next(d.param for d in STREAMS if d.name == stream_name))

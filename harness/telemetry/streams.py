@@ -5,6 +5,14 @@ Rates are in run time (at ``--speed 10`` a 20 Hz stream goes out 200 times per w
 second) and at most the navigation rate (a faster request is served at the navigation
 rate). GPS_RAW_INT goes out by default at each GNSS fix delivery (the receiver's rate);
 given an interval, it repeats the latest delivered fix at that interval.
+
+Rates are **per link**: each ground station link has its own :class:`StreamSet`, so one
+station's SET_MESSAGE_INTERVAL changes what that station receives and nothing else
+(:class:`LinkStreams`). HEARTBEAT cannot be disabled or slowed below 1 Hz of run time (a
+ground station drops a vehicle whose heartbeat stops): such a request is DENIED and such a
+``--rate`` is bad input. The navigation rate (the cap) and the GNSS rate are known from the
+run's settings before the run is computed, so what a station is told during boot is what is
+applied afterwards.
 """
 from __future__ import annotations
 
@@ -55,10 +63,14 @@ STREAMS: tuple[StreamDef, ...] = (
               lambda e, s: m.estimator_status(e.t_s, e.filter)),
     StreamDef("EKF_STATUS_REPORT", 193, 1.0, "RATE_EKF_STATUS",
               lambda e, s: m.ekf_status_report(e.filter)),
+    StreamDef("EXTENDED_SYS_STATE", 245, 1.0, "RATE_EXT_STATE",
+              lambda e, s: m.extended_sys_state(e.truth)),
 )
 BY_NAME = {d.name: d for d in STREAMS}
 BY_ID = {d.msg_id: d for d in STREAMS}
 GPS = "GPS_RAW_INT"
+HEARTBEAT = "HEARTBEAT"
+HEARTBEAT_MIN_HZ = 1.0  # MAVLink's nominal heartbeat; never slower, never off
 
 
 def parse_rates(items: list[str]) -> dict[str, float]:
@@ -77,6 +89,10 @@ def parse_rates(items: list[str]) -> dict[str, float]:
             hz = math.nan
         if not (math.isfinite(hz) and hz >= 0):
             raise ValueError(f"--rate {item!r}: expected NAME=HZ with HZ >= 0 (0 = off)")
+        if name == HEARTBEAT and hz < HEARTBEAT_MIN_HZ:
+            raise ValueError(f"--rate {item!r}: HEARTBEAT cannot be disabled or slower than "
+                             f"{HEARTBEAT_MIN_HZ:g} Hz (ground stations drop a silent vehicle);"
+                             f" expected HEARTBEAT=HZ with HZ >= {HEARTBEAT_MIN_HZ:g}")
         out[name] = hz
     return out
 
@@ -85,16 +101,23 @@ class StreamSet:
     """Live stream rates and the builders; the epoch the vehicle is at (for requests)."""
 
     def __init__(self, rates_hz: dict[str, float] | None = None,
-                 comm_errors: Callable[[], int] = lambda: 0):
+                 comm_errors: Callable[[], int] = lambda: 0, gnss_rate_hz: float = 0.0,
+                 nav_rate_hz: float = 0.0):
+        """``gnss_rate_hz`` / ``nav_rate_hz``: the run's GNSS fix rate (what RATE_GPS_RAW
+        reads while sent at each fix) and navigation rate (the cap on every stream), known
+        from the run's settings before it is computed (0 = unknown until attach)."""
         rates = {d.name: d.default_hz for d in STREAMS}
         rates.update(rates_hz or {})
         self.configured_hz = dict(rates)
         self.comm_errors = comm_errors
         self.gps_on_fix = rates[GPS] == 0.0
         self.gps_disabled = False
+        self.gnss_rate_hz = float(gnss_rate_hz)
         self.timeline: Timeline | None = None
         self.epoch: Epoch | None = None
-        self.min_interval_s = 0.0
+        self.min_interval_s = 1.0 / nav_rate_hz if nav_rate_hz > 0 else 0.0
+        rates = {n: (min(hz, nav_rate_hz) if nav_rate_hz > 0 and hz > 0 else hz)
+                 for n, hz in rates.items()}
         self.schedule = RateSchedule({n: self._interval(hz) for n, hz in rates.items()
                                       if n != GPS or not self.gps_on_fix})
         if self.gps_on_fix:
@@ -108,6 +131,7 @@ class StreamSet:
         """Bind to a timeline: rates above its navigation rate are capped to it."""
         self.timeline = timeline
         self.min_interval_s = timeline.nav_period_s
+        self.gnss_rate_hz = self.gnss_rate_hz or timeline.info.gnss_rate_hz
         for name in self.schedule.names():
             iv = self.schedule.interval(name)
             if iv is not None and iv < self.min_interval_s:
@@ -124,17 +148,21 @@ class StreamSet:
         return BY_NAME[name].build(e, self)
 
     def rate_hz(self, name: str) -> float:
-        """Current rate (Hz; GPS_RAW_INT at each fix: the GNSS rate; -1 when unknown)."""
+        """Current rate (Hz; GPS_RAW_INT at each fix: the GNSS rate, 0 while unknown)."""
         if name == GPS and self.gps_on_fix and not self.gps_disabled:
-            return self.timeline.info.gnss_rate_hz if self.timeline else -1.0
+            return self.gnss_rate_hz
         iv = self.schedule.interval(name)
         return 0.0 if iv is None else 1.0 / iv
 
     # ------------------------------------------------------------ ground-station requests
     def set_interval(self, msg_id: int, interval_us: float, t_now: float) -> int:
-        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default, > 0 sets."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default, > 0 sets.
+        HEARTBEAT: off or slower than 1 Hz is DENIED."""
         d = BY_ID.get(int(msg_id))
         if d is None or not math.isfinite(interval_us) or interval_us < -1:
+            return mav.MAV_RESULT_DENIED
+        if d.name == HEARTBEAT and (interval_us == -1
+                                    or interval_us > 1e6 / HEARTBEAT_MIN_HZ + 0.5):
             return mav.MAV_RESULT_DENIED
         if interval_us == -1:
             self.schedule.set_interval(d.name, None, t_now)
@@ -163,3 +191,50 @@ class StreamSet:
             return 0
         hz = self.rate_hz(d.name)
         return -1 if hz <= 0 else int(round(1e6 / hz))
+
+
+class LinkStreams:
+    """One :class:`StreamSet` per ground-station link (keyed by the link object), built
+    alike from the configured rates; the stream events of all links merged, each stream
+    frame built once and sent to the links it is due on."""
+
+    def __init__(self, links, make: Callable[[], StreamSet]):
+        self._by_link = {id(lk): make() for lk in links}
+        self._links = {id(lk): lk for lk in links}
+        self._spare = make()  # for a vehicle with no link (a tlog only)
+
+    def of(self, link) -> StreamSet:
+        return self._by_link.get(id(link), self._spare) if link is not None else self._spare
+
+    def sets(self) -> list[StreamSet]:
+        return list(self._by_link.values()) or [self._spare]
+
+    def attach(self, timeline: Timeline) -> None:
+        for s in self.sets():
+            s.attach(timeline)
+
+    def set_epoch(self, epoch: Epoch) -> None:
+        for s in self.sets():
+            s.set_epoch(epoch)
+
+    def next_due(self) -> float:
+        return min(s.schedule.next_due() for s in self.sets())
+
+    def pop_due(self, t: float) -> list[tuple[str, list]]:
+        """(stream name, links it is due on) in table order; each schedule advances. With
+        no link at all, the spare set's due streams with an empty link list (tlog only)."""
+        due: dict[str, list] = {}
+        if not self._by_link:
+            return [(n, []) for n in self._spare.schedule.pop_due(t)]
+        for key, s in self._by_link.items():
+            for name in s.schedule.pop_due(t):
+                due.setdefault(name, []).append(self._links[key])
+        return [(d.name, due[d.name]) for d in STREAMS if d.name in due]
+
+    def gps_on_fix_links(self) -> list:
+        """Links that get GPS_RAW_INT at each fix delivery."""
+        if not self._by_link:
+            s = self._spare
+            return [None] if s.gps_on_fix and not s.gps_disabled else []
+        return [self._links[k] for k, s in self._by_link.items()
+                if s.gps_on_fix and not s.gps_disabled]

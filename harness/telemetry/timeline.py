@@ -32,7 +32,7 @@ TRUTH_NEEDS = ("lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s", "rol
                "pitch_rad", "yaw_rad", "q_nb_w", "q_nb_x", "q_nb_y", "q_nb_z",
                "w_ib_b_x_rad_s", "w_ib_b_y_rad_s", "w_ib_b_z_rad_s", "f_ib_b_x_m_s2",
                "f_ib_b_y_m_s2", "f_ib_b_z_m_s2", "cas_m_s", "p_static_pa", "alt_pressure_m",
-               "throttle_cmd_norm")
+               "throttle_cmd_norm", "on_ground")
 IMU_NEEDS = ("w_ib_b_x_rad_s", "w_ib_b_y_rad_s", "w_ib_b_z_rad_s", "f_ib_b_x_m_s2",
              "f_ib_b_y_m_s2", "f_ib_b_z_m_s2", "gyro_saturated", "accel_saturated")
 GNSS_NEEDS = ("t_deliver_s", "lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s",
@@ -234,10 +234,10 @@ def check_run_folder(path: str | Path) -> Path:
     return folder
 
 
-def load_run_folder(path: str | Path) -> Timeline:
-    """A finished run folder (``harness fly PROFILE --scheme ... --out DIR``) as a Timeline.
-    Needs truth/imu/gnss/nav.parquet and config.toml; sigma/innovations.parquet and
-    metrics.json are used when present."""
+def read_run_info(path: str | Path) -> RunInfo:
+    """The run's settings from a run folder's config.toml (and metrics.json), without
+    reading its tables: known at once, so that rates and parameters are right during
+    boot."""
     folder = check_run_folder(path)
     try:
         with open(folder / "config.toml", "rb") as fh:
@@ -248,7 +248,7 @@ def load_run_folder(path: str | Path) -> Timeline:
     if (folder / "metrics.json").is_file():
         metrics = json.loads((folder / "metrics.json").read_text())
     sensors = cfg.get("sensors", {})
-    info = RunInfo(
+    return RunInfo(
         profile=str(cfg.get("profile", {}).get("name", metrics.get("profile", "?"))),
         aircraft=str(cfg.get("aircraft", {}).get("name", metrics.get("aircraft", "?"))),
         imu=str(metrics.get("imu", sensors.get("imu_spec", {}).get("name", "?"))),
@@ -257,6 +257,14 @@ def load_run_folder(path: str | Path) -> Timeline:
         imu_rate_hz=float(sensors.get("imu_rate_hz", 0.0)),
         gnss_rate_hz=float(sensors.get("gnss", {}).get("rate_hz", 0.0)),
         truth_rate_hz=float(cfg.get("truth_rate_hz", 0.0)))
+
+
+def load_run_folder(path: str | Path) -> Timeline:
+    """A finished run folder (``harness fly PROFILE --scheme ... --out DIR``) as a Timeline.
+    Needs truth/imu/gnss/nav.parquet and config.toml; sigma/innovations.parquet and
+    metrics.json are used when present."""
+    folder = check_run_folder(path)
+    info = read_run_info(folder)
 
     def opt(name):
         p = folder / name

@@ -7,6 +7,10 @@ A tlog is appended live, so it is written in place rather than through
 file, the buffer is flushed and fsync'ed at least every second of wall time and on close.
 A crash can therefore lose at most the last second and leave a truncated final record, which
 pymavlink's readers skip (tested).
+
+An existing file is never replaced silently: mode ``"new"`` (the default) refuses it,
+``"overwrite"`` (``--force``) replaces it, ``"append"`` (``--append``) adds records after
+the old ones (a tlog is a plain sequence of records, so the result reads as one log).
 """
 from __future__ import annotations
 
@@ -17,17 +21,32 @@ from collections.abc import Callable
 from pathlib import Path
 
 _STAMP = struct.Struct(">Q")
+MODES = {"new": "xb", "overwrite": "wb", "append": "ab"}
+
+
+def check_tlog_target(path: str | Path, mode: str = "new") -> Path:
+    """The path if a tlog may be written there in ``mode``; else a ValueError naming it."""
+    p = Path(path)
+    if mode not in MODES:
+        raise ValueError(f"tlog mode {mode!r}: expected one of {', '.join(MODES)}")
+    if p.is_dir():
+        raise ValueError(f"--tlog {p}: is a folder; give a file name")
+    if mode == "new" and p.exists():
+        raise ValueError(f"--tlog {p}: the file exists; pass --force to overwrite it or "
+                         f"--append to add to it")
+    return p
 
 
 class TlogWriter:
     def __init__(self, path: str | Path, flush_interval_s: float = 1.0,
-                 clock: Callable[[], float] = time.monotonic):
-        self.path = Path(path)
-        if self.path.is_dir():
-            raise ValueError(f"--tlog {self.path}: is a folder; give a file name")
+                 clock: Callable[[], float] = time.monotonic, mode: str = "new"):
+        self.path = check_tlog_target(path, mode)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "wb", buffering=64 * 1024)
+            self._fh = open(self.path, MODES[mode], buffering=64 * 1024)
+        except FileExistsError:  # created since the check: still refused
+            check_tlog_target(path, mode)
+            raise
         except OSError as exc:
             raise ValueError(f"--tlog {self.path}: cannot open for writing ({exc})") from exc
         self.flush_interval_s, self.clock = flush_interval_s, clock

@@ -49,6 +49,7 @@ class Vehicle:
             s.timestamp = int((wall_clock() - SIGNING_EPOCH_UNIX_S) * 1e5)
             s.allow_unsigned_callback = None  # reject every unsigned frame
         self.responder: Responder | None = None
+        self.link_streams = None  # LinkStreams: each link's own rate table
         self.sent = Counter()  # message type -> frames
         self.received = Counter()  # message type -> frames (valid, accepted)
         self.rejected = Counter()  # reason -> datagrams/frames dropped
@@ -81,16 +82,19 @@ class Vehicle:
         self.mav.seq = (self.mav.seq + 1) % 256
         return frame
 
-    def send(self, msg, link: Link | None = None) -> bytes | None:
-        """Pack once, write to the tlog, send to one link or all. Returns the frame."""
+    def send(self, msg, link: Link | None = None, links: list | None = None) -> bytes | None:
+        """Pack once, write to the tlog, send to one link, the given ``links`` or all.
+        Returns the frame."""
         if msg is None:
             return None
         frame = self.pack(msg)
         self.sent[msg.get_type()] += 1
         if self.tlog is not None:
             self.tlog.write(self.stamp_usec(), frame)
-        for lk in ([link] if link is not None else self.links):
-            lk.send(frame)
+        targets = [link] if link is not None else self.links if links is None else links
+        for lk in targets:
+            if lk is not None:
+                lk.send(frame)
         return frame
 
     def total_sent(self) -> int:
@@ -163,10 +167,14 @@ class Vehicle:
         after.update(before)
         after.update(keep)
 
+    def streams_of(self, link: Link | None):
+        """The rate table of ``link`` (None without per-link tables)."""
+        return self.link_streams.of(link) if self.link_streams is not None else None
+
     def _dispatch(self, msg, link: Link) -> None:
         if self.responder is None:
             return
-        reply = self.responder.handle(msg)
+        reply = self.responder.handle(msg, self.streams_of(link))
         if not reply.handled:
             self.rejected["ignored"] += 1
         if reply.param_list:
@@ -187,8 +195,9 @@ class Vehicle:
         for key in list(self._param_pending):
             todo = self._param_pending[key]
             while todo and budget > 0:
-                self.send(self.responder.params.value_message(todo.pop(0)),
-                          self._param_links[key])
+                link = self._param_links[key]
+                self.send(self.responder.params.value_message(todo.pop(0),
+                                                              self.streams_of(link)), link)
                 budget -= 1
             if not todo:
                 del self._param_pending[key], self._param_links[key]

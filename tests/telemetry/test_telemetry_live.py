@@ -53,7 +53,7 @@ def test_pacing_60_s_at_speed_1(live):
 def test_mavproxy_detects_downloads_parameters_and_sees_position(live):
     out = live["mavproxy"]
     assert "Detected vehicle 1:1" in out, out[-3000:]
-    assert "Received 22 parameters" in out, out[-3000:]
+    assert "Received 23 parameters" in out, out[-3000:]
     parm = (live["state"] / "mav.parm").read_text()
     values = dict(line.split()[:2] for line in parm.splitlines() if line.strip())
     assert float(values["HRN_SEED"]) == 1 and float(values["HRN_IMU_CLASS"]) == 4
@@ -74,4 +74,4 @@ def test_tlog_and_receiver_hold_every_frame(live):
     assert to_gs["datagrams"] == len(gs.msgs) and not gs.bad
     assert s["send_errors"] == 0
     assert s["received"].get("PARAM_REQUEST_LIST", 0) >= 1  # MAVProxy's, answered
-    assert s["sent"]["PARAM_VALUE"] >= 22
+    assert s["sent"]["PARAM_VALUE"] >= 23

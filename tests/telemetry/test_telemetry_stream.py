@@ -220,3 +220,28 @@ def test_non_loopback_destination_needs_bind(capsys, run_dir):
     # nothing is sent: the check happens before the socket exists
     assert main(["stream", "--from", str(run_dir), "--to", "udpout:192.0.2.1:14550"]) == 2
     assert "--bind" in capsys.readouterr().err
+
+
+def test_tlog_onto_an_existing_file_exits_2_unless_force_or_append(run_dir, tmp_path, capsys):
+    """Issue 15: the check happens before anything is flown or sent (exit 2 naming the
+    file); --force replaces the file, --append adds to it, both together is bad input."""
+    from test_telemetry_tlog import frames, write
+
+    old = write(tmp_path / "old.tlog", frames(2))
+    precious = old.read_bytes()
+    port = str(free_udp_port())
+    base = ["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{port}", "--speed",
+            "max", "--duration-s", "2", "--quiet", "--tlog", str(old)]
+    assert main(base) == 2
+    err = capsys.readouterr().err
+    assert str(old) in err and "--force" in err and "--append" in err
+    assert old.read_bytes() == precious
+    assert main(base + ["--force", "--append"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(base + ["--append"]) == 0
+    assert old.read_bytes().startswith(precious)
+    n_appended = len(read_tlog(old)) - 2
+    assert n_appended > 0
+    assert main(base + ["--force"]) == 0
+    assert not old.read_bytes().startswith(precious)
+    assert len(read_tlog(old)) == n_appended  # the same 2 s stream, alone in the file

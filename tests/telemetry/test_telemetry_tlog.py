@@ -96,3 +96,23 @@ def test_a_truncated_last_record_does_not_break_readers(tmp_path):
 def test_bad_path_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="--tlog .*folder"):
         TlogWriter(tmp_path)
+
+
+def test_an_existing_tlog_is_refused_unless_overwrite_or_append(tmp_path):
+    """Issue 15: --tlog onto an existing file overwrote it silently. The writer refuses an
+    existing file by default (naming it), replaces it with mode 'overwrite' and adds to it
+    with mode 'append' (the old records stay, readable, in front)."""
+    fr = frames(4)
+    p = write(tmp_path / "old.tlog", fr[:2])
+    before = p.read_bytes()
+    with pytest.raises(ValueError, match=r"--tlog .*old\.tlog.*exists.*--force.*--append"):
+        TlogWriter(p)
+    assert p.read_bytes() == before  # untouched
+    with TlogWriter(p, mode="append") as w:
+        w.write(1_800_000_000_000_000, fr[2])
+    assert p.read_bytes()[:len(before)] == before and len(read_tlog(p)) == 3
+    with TlogWriter(p, mode="overwrite") as w:
+        w.write(1_800_000_000_000_000, fr[3])
+    assert len(read_tlog(p)) == 1
+    with pytest.raises(ValueError, match="mode"):
+        TlogWriter(tmp_path / "x.tlog", mode="truncate")

@@ -44,11 +44,11 @@ def test_parameters_are_listed_read_and_read_only(session):
     gs.send(mav.MAVLink_param_request_list_message(1, 1))
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and len({p.param_index for p in
-                                                gs.of("PARAM_VALUE")}) < 22:
+                                                gs.of("PARAM_VALUE")}) < 23:
         time.sleep(0.02)
     values = {p.param_id: p for p in gs.of("PARAM_VALUE")}
-    assert {p.param_index for p in values.values()} == set(range(22))
-    assert all(p.param_count == 22 for p in values.values())
+    assert {p.param_index for p in values.values()} == set(range(23))
+    assert all(p.param_count == 23 for p in values.values())
     assert values["HRN_SEED"].param_value == 1.0
     assert values["HRN_IMU_CLASS"].param_value == 4.0  # tactical
     assert values["HRN_SCHEME"].param_value == 0.0  # free
@@ -182,7 +182,7 @@ def test_robust_to_closed_ports_garbage_truncation_and_floods(run_dir, tmp_path)
     assert rej.get("garbage", 0) >= 2 and rej.get("bad_crc", 0) >= 1
     assert rej.get("truncated", 0) >= 1
     assert s["received"]["PARAM_REQUEST_LIST"] > 100  # the flood was read...
-    assert s["sent"]["PARAM_VALUE"] < 22 * 200  # ...but collapsed, not answered 3000 times
+    assert s["sent"]["PARAM_VALUE"] < 23 * 200  # ...but collapsed, not answered 3000 times
 
 
 def test_udpin_answers_the_station_that_calls(run_dir, tmp_path):
