@@ -41,6 +41,13 @@ def register(sub) -> None:
     p.add_argument("--bind", help="local address of udpout sockets (default 127.0.0.1)")
     p.add_argument("--speed", default="1",
                    help="run time per wall time: 1 (real time), 10, ... or max")
+    p.add_argument("--link-budget", default=None, metavar="BYTES_PER_S|BAUDbaud",
+                   help="most bytes/s sent on any link (default 30000, what MAVProxy keeps "
+                        "up with; e.g. 57600baud for a serial radio); the stream plays "
+                        "slower than --speed when the link cannot carry it")
+    p.add_argument("--unthrottled", action="store_true",
+                   help="no link budget: send as fast as --speed asks (--speed max: as fast "
+                        "as the machine can; a ground station may drop frames)")
     p.add_argument("--duration-s", type=float, help="stream only the first N s of the run")
     p.add_argument("--tlog", help="record every frame sent to this .tlog file (an existing "
                                   "file is refused unless --force or --append)")
@@ -65,6 +72,7 @@ class _Plan:
     rates: dict
     key: bytes | None
     tlog_mode: str = "new"
+    budget_b_s: float | None = None  # None: unthrottled
 
 
 def _plan(args) -> _Plan:
@@ -83,7 +91,20 @@ def _plan(args) -> _Plan:
     links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
     key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
     tlog_mode = _tlog_mode(args)
-    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode)
+    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode,
+                 _budget(args))
+
+
+def _budget(args) -> float | None:
+    from harness.telemetry.schedule import DEFAULT_LINK_BUDGET_B_S, parse_link_budget
+
+    if args.unthrottled:
+        if args.link_budget is not None:
+            raise ValueError("harness stream: --link-budget or --unthrottled, not both")
+        return None
+    if args.link_budget is None:
+        return DEFAULT_LINK_BUDGET_B_S
+    return parse_link_budget(args.link_budget)
 
 
 def _tlog_mode(args) -> str:
@@ -219,9 +240,10 @@ def cmd_stream(args) -> int:
 
 def _play(timeline, vehicle, streams, plan, bar):
     from harness.telemetry.driver import play
-    from harness.telemetry.schedule import Pacer
+    from harness.telemetry.schedule import LinkBudget, Pacer
 
-    return play(timeline, vehicle, streams, Pacer(plan.speed), plan.duration_s, bar)
+    budget = LinkBudget(plan.budget_b_s) if plan.budget_b_s is not None else None
+    return play(timeline, vehicle, streams, Pacer(plan.speed), plan.duration_s, bar, budget)
 
 
 def _progress(timeline, plan, quiet):
@@ -247,13 +269,15 @@ def summary_dict(vehicle, report, plan) -> dict:
            "rejected": dict(sorted(vehicle.rejected.items())),
            "replies_dropped": vehicle.replies_dropped, "signing": vehicle.signing,
            "speed": plan.speed if plan.speed is not None else "max",
+           "link_budget_b_s": plan.budget_b_s,
+           "link_bytes": [lk.stats.bytes_out for lk in vehicle.links],
            "tlog": str(vehicle.tlog.path) if vehicle.tlog else None,
            "tlog_records": vehicle.tlog.count if vehicle.tlog else 0}
     if report is not None:
         out.update(run_start_s=report.t_start_s, run_end_s=report.t_end_s,
                    run_s=report.t_end_s - report.t_start_s, wall_s=report.wall_s,
                    max_late_s=report.max_late_s, mean_late_s=report.mean_late_s,
-                   events=report.events)
+                   events=report.events, budget_wait_s=report.budget_wait_s)
     return out
 
 
@@ -261,8 +285,12 @@ def _summary(args, vehicle, report, plan) -> None:
     s = summary_dict(vehicle, report, plan)
     if report is not None:
         speed = "max" if plan.speed is None else f"{plan.speed:g}x"
+        budget = ("unthrottled" if plan.budget_b_s is None
+                  else f"link budget {plan.budget_b_s:.0f} B/s, waited "
+                       f"{s['budget_wait_s']:.2f} s for it")
         print(f"streamed {s['run_s']:.2f} s of run time in {s['wall_s']:.2f} s wall "
-              f"(speed {speed}, latest {s['max_late_s'] * 1e3:.1f} ms behind schedule)")
+              f"(speed {speed}, {budget}; latest {s['max_late_s'] * 1e3:.1f} ms behind "
+              f"schedule)")
     print(f"sent {s['sent_total']} frames: "
           + ", ".join(f"{k} {v}" for k, v in s["sent"].items()))
     for lk in s["links"]:

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.telemetry import messages as m
-from harness.telemetry.schedule import EPS_S, Pacer
+from harness.telemetry.schedule import EPS_S, LinkBudget, Pacer
 from harness.telemetry.streams import LinkStreams
 from harness.telemetry.timeline import Timeline
 from harness.telemetry.vehicle import Vehicle
@@ -24,13 +24,16 @@ class PlayReport:
     max_late_s: float
     mean_late_s: float
     events: int
+    budget_wait_s: float = 0.0  # wall time spent waiting for the link budget
 
 
 def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
-         duration_s: float | None = None, progress=None) -> PlayReport:
+         duration_s: float | None = None, progress=None,
+         budget: LinkBudget | None = None) -> PlayReport:
     """Stream ``timeline`` from its start for ``duration_s`` of run time (all of it by
-    default), each link at its own rates. ``progress``: an object with ``update(dt_s)``
-    (tqdm) or None."""
+    default), each link at its own rates, no link above ``budget`` (bytes/s) if given: the
+    stream then plays slower than ``pacer``'s speed when the link cannot carry it.
+    ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
     t0 = timeline.t_start
     t_end = timeline.t_end if duration_s is None else min(timeline.t_end, t0 + duration_s)
     streams.attach(timeline)
@@ -49,6 +52,8 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
 
     pacer.wait = wait
     pacer.start(t0)
+    if budget is not None:
+        budget.start(vehicle.max_link_bytes())
     t_prev, events, wall_first, wall_last = t0, 0, None, None
     while True:
         t_fix = timeline.t_deliver[k_fix] if k_fix < n_fix else math.inf
@@ -70,6 +75,8 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
                 vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
             k_fix += 1
         vehicle.poll(0.0)
+        if budget is not None:
+            budget.wait(vehicle.max_link_bytes(), wait)
         events += 1
         if progress is not None:
             progress.update(t - t_prev)
@@ -77,7 +84,8 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
     vehicle.flush_replies()
     n = max(pacer.n, 1)
     return PlayReport(t0, t_prev, (wall_last - wall_first) if wall_first is not None else 0.0,
-                      pacer.max_late_s, pacer.sum_late_s / n, events)
+                      pacer.max_late_s, pacer.sum_late_s / n, events,
+                      budget.waited_s if budget is not None else 0.0)
 
 
 def _first_at_or_after(values, t: float) -> int:

@@ -15,6 +15,63 @@ from collections.abc import Callable, Iterable
 EPS_S = 1e-9
 
 
+#: the default link budget, bytes/s per link. Measured with MAVProxy 1.8 (`watch
+#: GLOBAL_POSITION_INT`) on a 2-core machine at load 6: it lost 71% of the positions at
+#: `--speed max` unthrottled (~230 kB/s), half at 146 kB/s, 3-13% at 50-73 kB/s and none
+#: at 30 kB/s (twice). 30 kB/s is ~4x real time for the default streams (7.3 kB/s).
+DEFAULT_LINK_BUDGET_B_S = 30_000.0
+RADIO_BITS_PER_BYTE = 10  # a serial radio sends 8N1: start + 8 data + stop bits per byte
+
+
+def parse_link_budget(text: str) -> float:
+    """'50000' -> 50000 bytes/s per link; '57600baud' -> a serial radio at that baud rate
+    (8N1: baud / 10 bytes/s). Use ``--unthrottled`` for no budget."""
+    s = str(text).strip().lower()
+    baud = s.endswith("baud")
+    try:
+        v = float(s[:-4] if baud else s)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise ValueError(f"--link-budget {text!r}: expected bytes per second > 0 (e.g. "
+                         f"50000) or a radio's baud rate (e.g. 57600baud)")
+    return v / RADIO_BITS_PER_BYTE if baud else v
+
+
+class LinkBudget:
+    """At most ``bytes_per_s`` on any link, averaged from the start: the next event may go
+    out once ``wall0 + bytes_sent / bytes_per_s`` is reached (an absolute deadline again,
+    so slow sends never accumulate into a lower rate). One event's frames go out together,
+    so a link runs ahead of the budget by at most one event's bytes."""
+
+    def __init__(self, bytes_per_s: float, clock: Callable[[], float] = time.monotonic):
+        if not (math.isfinite(bytes_per_s) and bytes_per_s > 0):
+            raise ValueError(f"link budget must be > 0 bytes/s, got {bytes_per_s!r}")
+        self.bytes_per_s, self.clock = float(bytes_per_s), clock
+        self._wall0 = None
+        self._bytes0 = 0
+        self.waited_s = 0.0
+
+    def start(self, bytes_sent: int = 0) -> None:
+        self._wall0, self._bytes0 = self.clock(), bytes_sent
+
+    def ready_at(self, bytes_sent: int) -> float:
+        if self._wall0 is None:
+            raise RuntimeError("LinkBudget.start() first")
+        return self._wall0 + (bytes_sent - self._bytes0) / self.bytes_per_s
+
+    def wait(self, bytes_sent: int, wait: Callable[[float], object]) -> None:
+        """Return once the link may send again (calling ``wait(remaining_s)``)."""
+        target = self.ready_at(bytes_sent)
+        t_in = self.clock()
+        while True:
+            remaining = target - self.clock()
+            if remaining <= 0:
+                break
+            wait(remaining)
+        self.waited_s += max(self.clock() - t_in, 0.0)
+
+
 def parse_speed(text: str) -> float | None:
     """'1', '10', '2.5' -> that factor of real time; 'max' -> None (as fast as possible)."""
     s = str(text).strip().lower()

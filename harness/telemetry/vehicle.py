@@ -97,6 +97,10 @@ class Vehicle:
                 lk.send(frame)
         return frame
 
+    def max_link_bytes(self) -> int:
+        """Bytes sent so far on the busiest link (0 without links)."""
+        return max((lk.stats.bytes_out for lk in self.links), default=0)
+
     def total_sent(self) -> int:
         return sum(self.sent.values())
 

@@ -32,7 +32,7 @@ def replay(run_dir, tmp_path_factory):
     gs = GroundStation()
     try:
         rc = StreamThread(["stream", "--from", str(run_dir), "--to",
-                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--quiet",
+                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--unthrottled", "--quiet",
                            "--tlog", str(tmp / "run.tlog"), "--summary",
                            str(tmp / "summary.json")]).join()
         gs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms == 60000, 5.0)
@@ -166,7 +166,7 @@ def test_filter_run_folder_streams_sigma_and_ratios(run_dir, tmp_path):
     (folder / "metrics.json").write_text(json.dumps(metrics))
     port = free_udp_port()  # nobody listens: the tlog still gets everything
     rc = main(["stream", "--from", str(folder), "--to", f"udpout:127.0.0.1:{port}",
-               "--speed", "max", "--quiet", "--tlog", str(tmp_path / "l.tlog")])
+               "--speed", "max", "--unthrottled", "--quiet", "--tlog", str(tmp_path / "l.tlog")])
     assert rc == 0
     msgs = read_tlog(tmp_path / "l.tlog")
     est = [x for x in msgs if x.get_type() == "ESTIMATOR_STATUS"]

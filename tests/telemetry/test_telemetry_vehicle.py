@@ -30,7 +30,7 @@ def session(run_dir, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--duration-s", "45",
+                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled", "--duration-s", "45",
                        "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
                        str(tmp / "s.json")])
     assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
@@ -150,7 +150,7 @@ def test_robust_to_closed_ports_garbage_truncation_and_floods(run_dir, tmp_path)
     gs = GroundStation()
     closed = free_udp_port()
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{closed}",
-                       "--to", f"udpout:127.0.0.1:{gs.port}", "--speed", "10",
+                       "--to", f"udpout:127.0.0.1:{gs.port}", "--speed", "10", "--unthrottled",
                        "--duration-s", "20", "--quiet", "--tlog", str(tmp_path / "r.tlog"),
                        "--summary", str(tmp_path / "s.json")])
     try:
@@ -191,7 +191,7 @@ def test_udpin_answers_the_station_that_calls(run_dir, tmp_path):
     port = free_udp_port()
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpin:127.0.0.1:{port}",
-                       "--speed", "10", "--duration-s", "10", "--quiet", "--tlog",
+                       "--speed", "10", "--unthrottled", "--duration-s", "10", "--quiet", "--tlog",
                        str(tmp_path / "u.tlog"), "--summary", str(tmp_path / "s.json")])
     try:
         time.sleep(0.5)
