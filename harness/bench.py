@@ -9,6 +9,10 @@ Stages (full / --quick):
     end_to_end  fly + sense + loose + smooth + score
     campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
                 local process pool (flying included)
+    stream      `harness stream PROFILE --speed max` (free, tactical) from launch to a
+                ground station on loopback: ``stream_first_position_s`` = launch to the
+                first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
+                process's peak resident set; ``wall_s`` = launch to exit (5 s streamed)
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -32,7 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
-STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign")
+STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign",
+          "stream")
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -226,9 +231,62 @@ def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
             "peak_rss_workers_mb": round(kids, 1)}
 
 
+STREAM_SECONDS = 5.0
+
+
+def _stream_once(profile_path: str) -> tuple[float, float, float]:
+    """(launch to first GLOBAL_POSITION_INT, launch to exit, peak RSS MB) of one stream."""
+    import os
+    import socket
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    cmd = [sys.executable, "-m", "harness.cli", "stream", profile_path, "--speed", "max",
+           "--duration-s", str(STREAM_SECONDS), "--quiet", "--to",
+           f"udpout:127.0.0.1:{sock.getsockname()[1]}"]
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    first = None
+    try:
+        while first is None and proc.poll() is None:
+            try:
+                data = sock.recv(65535)
+            except socket.timeout:
+                continue
+            msgs = parser.parse_buffer(data) or []
+            if any(m.get_type() == "GLOBAL_POSITION_INT" for m in msgs):
+                first = time.perf_counter() - t0
+        _, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+    finally:
+        sock.close()
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0 or first is None:
+        raise RuntimeError(f"harness stream exit {proc.returncode}: "
+                           f"{proc.stderr.read().decode()[-300:]}")
+    return first, wall, usage.ru_maxrss / 1024
+
+
+def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
+    path = str(ctx.profile.path)
+    if not ctx.quick:  # warm-up (file cache, numba cache); --quick streams the short one
+        _stream_once(str(ctx.short.path))
+    runs = [_stream_once(path) for _ in range(repeat)]
+    return {"sim_s": STREAM_SECONDS, "wall_s": statistics.median(r[1] for r in runs),
+            "profile": ctx.profile.name,
+            "stream_first_position_s": round(statistics.median(r[0] for r in runs), 3),
+            "stream_peak_rss_mb": round(max(r[2] for r in runs), 1)}
+
+
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
                 "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
-                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign}
+                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign,
+                "stream": _stage_stream}
 
 
 def main(argv=None) -> int:

@@ -154,23 +154,27 @@ class _FlightFailed(Exception):
 
 
 def _compute(args, inputs):
-    """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline."""
+    """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline. The
+    stream needs no scoring, so none is computed (run_navigation would score the run)."""
     from harness.flight.fly import FlightFailure, fly
     from harness.flight.jsbsim_model import TrimError
-    from harness.pipeline import run_navigation
-    from harness.telemetry.timeline import timeline_from_run
+    from harness.nav.navigate import navigate
+    from harness.pipeline import emulate_sensors
+    from harness.telemetry.timeline import Timeline
 
     profile, aircraft, gnss, info = inputs
     try:
-        flight = fly(profile, aircraft, truth_rate_hz=info.truth_rate_hz, seed=info.seed,
-                     progress=not args.quiet)
+        truth = fly(profile, aircraft, truth_rate_hz=info.truth_rate_hz, seed=info.seed,
+                    progress=not args.quiet).truth
     except TrimError as exc:
         raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
     except FlightFailure as exc:
         raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
-    run = run_navigation(flight.truth, aircraft, args.imu, info.scheme, info.seed, gnss,
-                         imu_rate_hz=info.imu_rate_hz)
-    return timeline_from_run(flight.truth, run, info)
+    sensors = emulate_sensors(truth, aircraft, args.imu, gnss, info.seed,
+                              imu_rate_hz=info.imu_rate_hz)
+    res = navigate(info.scheme, truth, sensors, aircraft)
+    return Timeline(res.nav, truth, sensors.imu, sensors.gnss, info, sigma=res.sigma,
+                    innovations=res.innovations)
 
 
 def _open_vehicle(args, plan: _Plan, info):
