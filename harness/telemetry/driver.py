@@ -63,17 +63,7 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
         pacer.wait_until(t)
         wall_last = pacer.clock()
         wall_first = wall_last if wall_first is None else wall_first
-        vehicle.set_time(t)
-        epoch = timeline.epoch(t)
-        streams.set_epoch(epoch)
-        for name, links in streams.pop_due(t):
-            vehicle.send(streams.of(links[0] if links else None).build(name, epoch),
-                         links=links)
-        while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
-            links = streams.gps_on_fix_links()
-            if links:
-                vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
-            k_fix += 1
+        k_fix = _send_event(t, timeline, vehicle, streams, k_fix)
         vehicle.poll(0.0)
         if budget is not None:
             budget.wait(vehicle.max_link_bytes(), wait)
@@ -86,6 +76,25 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
     return PlayReport(t0, t_prev, (wall_last - wall_first) if wall_first is not None else 0.0,
                       pacer.max_late_s, pacer.sum_late_s / n, events,
                       budget.waited_s if budget is not None else 0.0)
+
+
+def _send_event(t: float, timeline: Timeline, vehicle: Vehicle, streams: LinkStreams,
+                k_fix: int) -> int:
+    """Send what is due at ``t``: each stream built once, to the links it is due on; the
+    fixes delivered by ``t`` to the links that take GPS_RAW_INT at each fix. Returns the
+    index of the next fix to deliver."""
+    vehicle.set_time(t)
+    epoch = timeline.epoch(t)
+    streams.set_epoch(epoch)
+    for name, links in streams.pop_due(t):
+        vehicle.send(streams.of(links[0] if links else None).build(name, epoch), links=links)
+    n_fix = timeline.t_deliver.size
+    while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
+        links = streams.gps_on_fix_links()
+        if links:
+            vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
+        k_fix += 1
+    return k_fix
 
 
 def _first_at_or_after(values, t: float) -> int:

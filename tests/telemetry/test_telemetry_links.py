@@ -126,7 +126,8 @@ def test_one_station_cannot_silence_another(run_dir):
     (DENIED); B still gets both at their rates, and only A hears of its change."""
     a, b = GroundStation(sysid=255), GroundStation(sysid=254)
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{a.port}",
-                       "--to", f"udpout:127.0.0.1:{b.port}", "--speed", "5", "--unthrottled", "--duration-s",
+                       "--to", f"udpout:127.0.0.1:{b.port}", "--speed", "5", "--unthrottled",
+                       "--duration-s",
                        "30", "--quiet"])
     try:
         assert a.wait_for(lambda x: x.get_type() == "ATTITUDE", 15.0) is not None

@@ -41,7 +41,8 @@ def test_signed_stream_and_forged_commands(run_dir, tmp_path):
     (tmp_path / "key").write_text(PASSPHRASE)
     gs = GroundStation(key=KEY)
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{gs.port}",
-                       "--speed", "10", "--unthrottled", "--duration-s", "20", "--quiet", "--signing-key-file",
+                       "--speed", "10", "--unthrottled", "--duration-s", "20", "--quiet",
+                       "--signing-key-file",
                        str(tmp_path / "key"), "--summary", str(tmp_path / "s.json")])
     try:
         assert gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 10.0) is not None

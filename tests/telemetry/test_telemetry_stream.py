@@ -21,7 +21,8 @@ from harness.telemetry.tlog import read_tlog
 
 TYPES = ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION",
          "GLOBAL_POSITION_INT", "VFR_HUD", "GPS_RAW_INT", "HIGHRES_IMU", "SCALED_PRESSURE",
-         "HOME_POSITION", "SIM_STATE", "ESTIMATOR_STATUS", "EKF_STATUS_REPORT")
+         "HOME_POSITION", "SIM_STATE", "ESTIMATOR_STATUS", "EKF_STATUS_REPORT",
+         "EXTENDED_SYS_STATE")
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 
 
@@ -32,7 +33,8 @@ def replay(run_dir, tmp_path_factory):
     gs = GroundStation()
     try:
         rc = StreamThread(["stream", "--from", str(run_dir), "--to",
-                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--unthrottled", "--quiet",
+                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--unthrottled",
+                           "--quiet",
                            "--tlog", str(tmp / "run.tlog"), "--summary",
                            str(tmp / "summary.json")]).join()
         gs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms == 60000, 5.0)
@@ -67,6 +69,9 @@ def test_every_message_type_decodes_and_counts_match(replay):
     assert sent["HIGHRES_IMU"] == 3001 and sent["GLOBAL_POSITION_INT"] == 601
     assert sent["SIM_STATE"] == 601 and sent["VFR_HUD"] == 241
     assert sent["SYS_STATUS"] == 61 and sent["HEARTBEAT"] >= 62  # + the boot heartbeat(s)
+    assert sent["EXTENDED_SYS_STATE"] == 61
+    landed = {m.landed_state for _, m in gs.msgs if m.get_type() == "EXTENDED_SYS_STATE"}
+    assert landed == {mav.MAV_LANDED_STATE_IN_AIR}  # level_short: airborne throughout
     assert sent["GPS_RAW_INT"] == 60  # fixes delivered (t_s + 0.1 s latency) by 60 s
     assert summary["run_s"] == pytest.approx(60.0)
     assert summary["wall_s"] == pytest.approx(3.0, abs=0.3)

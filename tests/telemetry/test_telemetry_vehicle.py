@@ -30,7 +30,8 @@ def session(run_dir, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled", "--duration-s", "45",
+                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled",
+                       "--duration-s", "45",
                        "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
                        str(tmp / "s.json")])
     assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
