@@ -12,7 +12,7 @@ Stages (full / --quick):
     stream      `harness stream PROFILE --speed max` (free, tactical) from launch to a
                 ground station on loopback: ``stream_first_position_s`` = launch to the
                 first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
-                process's peak resident set; ``wall_s`` = launch to exit (5 s streamed)
+                process's peak resident set; ``wall_s`` = launch to exit (2 s streamed)
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -231,7 +231,7 @@ def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
             "peak_rss_workers_mb": round(kids, 1)}
 
 
-STREAM_SECONDS = 5.0
+STREAM_SECONDS = 2.0
 
 
 def _stream_once(profile_path: str) -> tuple[float, float, float]:
