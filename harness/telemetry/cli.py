@@ -41,8 +41,20 @@ def register(sub) -> None:
     p.add_argument("--bind", help="local address of udpout sockets (default 127.0.0.1)")
     p.add_argument("--speed", default="1",
                    help="run time per wall time: 1 (real time), 10, ... or max")
+    p.add_argument("--link-budget", default=None, metavar="BYTES_PER_S|BAUDbaud",
+                   help="most bytes/s sent on any link (default 30000, what MAVProxy keeps "
+                        "up with; e.g. 57600baud for a serial radio); the stream plays "
+                        "slower than --speed when the link cannot carry it")
+    p.add_argument("--unthrottled", action="store_true",
+                   help="no link budget: send as fast as --speed asks (--speed max: as fast "
+                        "as the machine can; a ground station may drop frames)")
     p.add_argument("--duration-s", type=float, help="stream only the first N s of the run")
-    p.add_argument("--tlog", help="record every frame sent to this .tlog file")
+    p.add_argument("--tlog", help="record every frame sent to this .tlog file (an existing "
+                                  "file is refused unless --force or --append)")
+    p.add_argument("--force", action="store_true",
+                   help="overwrite an existing --tlog file")
+    p.add_argument("--append", action="store_true",
+                   help="append to an existing --tlog file")
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or a "
                                               "passphrase); unsigned input is then ignored")
     p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
@@ -59,6 +71,8 @@ class _Plan:
     duration_s: float | None
     rates: dict
     key: bytes | None
+    tlog_mode: str = "new"
+    budget_b_s: float | None = None  # None: unthrottled
 
 
 def _plan(args) -> _Plan:
@@ -76,7 +90,35 @@ def _plan(args) -> _Plan:
         raise ValueError(f"--duration-s {args.duration_s!r}: expected a number of seconds > 0")
     links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
     key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
-    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key)
+    tlog_mode = _tlog_mode(args)
+    return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode,
+                 _budget(args))
+
+
+def _budget(args) -> float | None:
+    from harness.telemetry.schedule import DEFAULT_LINK_BUDGET_B_S, parse_link_budget
+
+    if args.unthrottled:
+        if args.link_budget is not None:
+            raise ValueError("harness stream: --link-budget or --unthrottled, not both")
+        return None
+    if args.link_budget is None:
+        return DEFAULT_LINK_BUDGET_B_S
+    return parse_link_budget(args.link_budget)
+
+
+def _tlog_mode(args) -> str:
+    """'new', 'overwrite' (--force) or 'append' (--append); the target checked now, before
+    anything is flown or sent."""
+    from harness.telemetry.tlog import check_tlog_target
+
+    if args.force and args.append:
+        raise ValueError("harness stream: --force (overwrite the tlog) or --append (add to "
+                         "it), not both")
+    mode = "overwrite" if args.force else "append" if args.append else "new"
+    if args.tlog:
+        check_tlog_target(args.tlog, mode)
+    return mode
 
 
 def _profile_inputs(args):
@@ -112,23 +154,27 @@ class _FlightFailed(Exception):
 
 
 def _compute(args, inputs):
-    """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline."""
+    """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline. The
+    stream needs no scoring, so none is computed (run_navigation would score the run)."""
     from harness.flight.fly import FlightFailure, fly
     from harness.flight.jsbsim_model import TrimError
-    from harness.pipeline import run_navigation
-    from harness.telemetry.timeline import timeline_from_run
+    from harness.nav.navigate import navigate
+    from harness.pipeline import emulate_sensors
+    from harness.telemetry.timeline import Timeline
 
     profile, aircraft, gnss, info = inputs
     try:
-        flight = fly(profile, aircraft, truth_rate_hz=info.truth_rate_hz, seed=info.seed,
-                     progress=not args.quiet)
+        truth = fly(profile, aircraft, truth_rate_hz=info.truth_rate_hz, seed=info.seed,
+                    progress=not args.quiet).truth
     except TrimError as exc:
         raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
     except FlightFailure as exc:
         raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
-    run = run_navigation(flight.truth, aircraft, args.imu, info.scheme, info.seed, gnss,
-                         imu_rate_hz=info.imu_rate_hz)
-    return timeline_from_run(flight.truth, run, info)
+    sensors = emulate_sensors(truth, aircraft, args.imu, gnss, info.seed,
+                              imu_rate_hz=info.imu_rate_hz)
+    res = navigate(info.scheme, truth, sensors, aircraft)
+    return Timeline(res.nav, truth, sensors.imu, sensors.gnss, info, sigma=res.sigma,
+                    innovations=res.innovations)
 
 
 def _open_vehicle(args, plan: _Plan, info):
@@ -136,7 +182,7 @@ def _open_vehicle(args, plan: _Plan, info):
     from harness.telemetry.gcs import Responder
     from harness.telemetry.link import Link
     from harness.telemetry.params import ParamTable
-    from harness.telemetry.streams import StreamSet
+    from harness.telemetry.streams import LinkStreams, StreamSet
     from harness.telemetry.tlog import TlogWriter
     from harness.telemetry.vehicle import Vehicle
 
@@ -144,15 +190,20 @@ def _open_vehicle(args, plan: _Plan, info):
     try:
         for spec in plan.links:
             links.append(Link(spec, args.bind))
-        tlog = TlogWriter(args.tlog) if args.tlog else None
+        tlog = TlogWriter(args.tlog, mode=plan.tlog_mode) if args.tlog else None
     except ValueError:
         for lk in links:
             lk.close()
         raise
     vehicle = Vehicle(links, tlog, plan.key)
-    streams = StreamSet(plan.rates, comm_errors=vehicle.comm_errors)
-    params = ParamTable(info, streams, plan.speed, plan.duration_s)
-    vehicle.responder = Responder(params, streams)
+    def make():
+        return StreamSet(plan.rates, comm_errors=vehicle.comm_errors,
+                         gnss_rate_hz=info.gnss_rate_hz if info else 0.0,
+                         nav_rate_hz=info.imu_rate_hz if info else 0.0)
+    streams = LinkStreams(links, make)
+    vehicle.link_streams = streams
+    params = ParamTable(info, streams.of(None), plan.speed, plan.duration_s)
+    vehicle.responder = Responder(params, streams.of(None))
     for lk in links:
         if lk.spec.kind == "udpin":
             print(f"listening on udpin:{lk.local_address[0]}:{lk.local_address[1]}",
@@ -161,14 +212,13 @@ def _open_vehicle(args, plan: _Plan, info):
 
 
 def cmd_stream(args) -> int:
-    from harness.telemetry.timeline import check_run_folder, load_run_folder
+    from harness.telemetry.timeline import load_run_folder, read_run_info
     from harness.telemetry.vehicle import Beacon
 
     plan = _plan(args)
     inputs = _profile_inputs(args) if args.profile else None
-    if args.from_dir:
-        check_run_folder(args.from_dir)
-    vehicle, streams, params = _open_vehicle(args, plan, inputs[3] if inputs else None)
+    info = inputs[3] if inputs else read_run_info(args.from_dir)
+    vehicle, streams, params = _open_vehicle(args, plan, info)
     report, code, bar = None, 0, None
     try:
         with Beacon(vehicle):
@@ -194,9 +244,10 @@ def cmd_stream(args) -> int:
 
 def _play(timeline, vehicle, streams, plan, bar):
     from harness.telemetry.driver import play
-    from harness.telemetry.schedule import Pacer
+    from harness.telemetry.schedule import LinkBudget, Pacer
 
-    return play(timeline, vehicle, streams, Pacer(plan.speed), plan.duration_s, bar)
+    budget = LinkBudget(plan.budget_b_s) if plan.budget_b_s is not None else None
+    return play(timeline, vehicle, streams, Pacer(plan.speed), plan.duration_s, bar, budget)
 
 
 def _progress(timeline, plan, quiet):
@@ -222,13 +273,15 @@ def summary_dict(vehicle, report, plan) -> dict:
            "rejected": dict(sorted(vehicle.rejected.items())),
            "replies_dropped": vehicle.replies_dropped, "signing": vehicle.signing,
            "speed": plan.speed if plan.speed is not None else "max",
+           "link_budget_b_s": plan.budget_b_s,
+           "link_bytes": [lk.stats.bytes_out for lk in vehicle.links],
            "tlog": str(vehicle.tlog.path) if vehicle.tlog else None,
            "tlog_records": vehicle.tlog.count if vehicle.tlog else 0}
     if report is not None:
         out.update(run_start_s=report.t_start_s, run_end_s=report.t_end_s,
                    run_s=report.t_end_s - report.t_start_s, wall_s=report.wall_s,
                    max_late_s=report.max_late_s, mean_late_s=report.mean_late_s,
-                   events=report.events)
+                   events=report.events, budget_wait_s=report.budget_wait_s)
     return out
 
 
@@ -236,8 +289,12 @@ def _summary(args, vehicle, report, plan) -> None:
     s = summary_dict(vehicle, report, plan)
     if report is not None:
         speed = "max" if plan.speed is None else f"{plan.speed:g}x"
+        budget = ("unthrottled" if plan.budget_b_s is None
+                  else f"link budget {plan.budget_b_s:.0f} B/s, waited "
+                       f"{s['budget_wait_s']:.2f} s for it")
         print(f"streamed {s['run_s']:.2f} s of run time in {s['wall_s']:.2f} s wall "
-              f"(speed {speed}, latest {s['max_late_s'] * 1e3:.1f} ms behind schedule)")
+              f"(speed {speed}, {budget}; latest {s['max_late_s'] * 1e3:.1f} ms behind "
+              f"schedule)")
     print(f"sent {s['sent_total']} frames: "
           + ", ".join(f"{k} {v}" for k, v in s["sent"].items()))
     for lk in s["links"]:

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness.telemetry import messages as m
-from harness.telemetry.schedule import EPS_S, Pacer
-from harness.telemetry.streams import StreamSet
+from harness.telemetry.schedule import EPS_S, LinkBudget, Pacer
+from harness.telemetry.streams import LinkStreams
 from harness.telemetry.timeline import Timeline
 from harness.telemetry.vehicle import Vehicle
 
@@ -24,16 +24,19 @@ class PlayReport:
     max_late_s: float
     mean_late_s: float
     events: int
+    budget_wait_s: float = 0.0  # wall time spent waiting for the link budget
 
 
-def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
-         duration_s: float | None = None, progress=None) -> PlayReport:
+def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
+         duration_s: float | None = None, progress=None,
+         budget: LinkBudget | None = None) -> PlayReport:
     """Stream ``timeline`` from its start for ``duration_s`` of run time (all of it by
-    default). ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
+    default), each link at its own rates, no link above ``budget`` (bytes/s) if given: the
+    stream then plays slower than ``pacer``'s speed when the link cannot carry it.
+    ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
     t0 = timeline.t_start
     t_end = timeline.t_end if duration_s is None else min(timeline.t_end, t0 + duration_s)
     streams.attach(timeline)
-    sched = streams.schedule
     k_fix = int(_first_at_or_after(timeline.t_deliver, t0))
     n_fix = timeline.t_deliver.size
     if vehicle.responder is not None:
@@ -49,25 +52,21 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
 
     pacer.wait = wait
     pacer.start(t0)
+    if budget is not None:
+        budget.start(vehicle.max_link_bytes())
     t_prev, events, wall_first, wall_last = t0, 0, None, None
     while True:
         t_fix = timeline.t_deliver[k_fix] if k_fix < n_fix else math.inf
-        t = min(sched.next_due(), t_fix)
+        t = min(streams.next_due(), t_fix)
         if t > t_end + EPS_S:
             break
         pacer.wait_until(t)
         wall_last = pacer.clock()
         wall_first = wall_last if wall_first is None else wall_first
-        vehicle.set_time(t)
-        epoch = timeline.epoch(t)
-        streams.set_epoch(epoch)
-        for name in sched.pop_due(t):
-            vehicle.send(streams.build(name, epoch))
-        while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
-            if streams.gps_on_fix and not streams.gps_disabled:
-                vehicle.send(m.gps_raw_int(timeline.fix(k_fix)))
-            k_fix += 1
+        k_fix = _send_event(t, timeline, vehicle, streams, k_fix)
         vehicle.poll(0.0)
+        if budget is not None:
+            budget.wait(vehicle.max_link_bytes(), wait)
         events += 1
         if progress is not None:
             progress.update(t - t_prev)
@@ -75,7 +74,27 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: StreamSet, pacer: Pacer,
     vehicle.flush_replies()
     n = max(pacer.n, 1)
     return PlayReport(t0, t_prev, (wall_last - wall_first) if wall_first is not None else 0.0,
-                      pacer.max_late_s, pacer.sum_late_s / n, events)
+                      pacer.max_late_s, pacer.sum_late_s / n, events,
+                      budget.waited_s if budget is not None else 0.0)
+
+
+def _send_event(t: float, timeline: Timeline, vehicle: Vehicle, streams: LinkStreams,
+                k_fix: int) -> int:
+    """Send what is due at ``t``: each stream built once, to the links it is due on; the
+    fixes delivered by ``t`` to the links that take GPS_RAW_INT at each fix. Returns the
+    index of the next fix to deliver."""
+    vehicle.set_time(t)
+    epoch = timeline.epoch(t)
+    streams.set_epoch(epoch)
+    for name, links in streams.pop_due(t):
+        vehicle.send(streams.of(links[0] if links else None).build(name, epoch), links=links)
+    n_fix = timeline.t_deliver.size
+    while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
+        links = streams.gps_on_fix_links()
+        if links:
+            vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
+        k_fix += 1
+    return k_fix
 
 
 def _first_at_or_after(values, t: float) -> int:

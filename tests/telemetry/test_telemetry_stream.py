@@ -21,7 +21,8 @@ from harness.telemetry.tlog import read_tlog
 
 TYPES = ("HEARTBEAT", "SYS_STATUS", "SYSTEM_TIME", "ATTITUDE", "ATTITUDE_QUATERNION",
          "GLOBAL_POSITION_INT", "VFR_HUD", "GPS_RAW_INT", "HIGHRES_IMU", "SCALED_PRESSURE",
-         "HOME_POSITION", "SIM_STATE", "ESTIMATOR_STATUS", "EKF_STATUS_REPORT")
+         "HOME_POSITION", "SIM_STATE", "ESTIMATOR_STATUS", "EKF_STATUS_REPORT",
+         "EXTENDED_SYS_STATE")
 MAVLOGDUMP = Path(sys.executable).parent / "mavlogdump.py"
 
 
@@ -32,7 +33,8 @@ def replay(run_dir, tmp_path_factory):
     gs = GroundStation()
     try:
         rc = StreamThread(["stream", "--from", str(run_dir), "--to",
-                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--quiet",
+                           f"udpout:127.0.0.1:{gs.port}", "--speed", "20", "--unthrottled",
+                           "--quiet",
                            "--tlog", str(tmp / "run.tlog"), "--summary",
                            str(tmp / "summary.json")]).join()
         gs.wait_for(lambda m: m.get_type() == "ATTITUDE" and m.time_boot_ms == 60000, 5.0)
@@ -67,6 +69,9 @@ def test_every_message_type_decodes_and_counts_match(replay):
     assert sent["HIGHRES_IMU"] == 3001 and sent["GLOBAL_POSITION_INT"] == 601
     assert sent["SIM_STATE"] == 601 and sent["VFR_HUD"] == 241
     assert sent["SYS_STATUS"] == 61 and sent["HEARTBEAT"] >= 62  # + the boot heartbeat(s)
+    assert sent["EXTENDED_SYS_STATE"] == 61
+    landed = {m.landed_state for _, m in gs.msgs if m.get_type() == "EXTENDED_SYS_STATE"}
+    assert landed == {mav.MAV_LANDED_STATE_IN_AIR}  # level_short: airborne throughout
     assert sent["GPS_RAW_INT"] == 60  # fixes delivered (t_s + 0.1 s latency) by 60 s
     assert summary["run_s"] == pytest.approx(60.0)
     assert summary["wall_s"] == pytest.approx(3.0, abs=0.3)
@@ -166,7 +171,7 @@ def test_filter_run_folder_streams_sigma_and_ratios(run_dir, tmp_path):
     (folder / "metrics.json").write_text(json.dumps(metrics))
     port = free_udp_port()  # nobody listens: the tlog still gets everything
     rc = main(["stream", "--from", str(folder), "--to", f"udpout:127.0.0.1:{port}",
-               "--speed", "max", "--quiet", "--tlog", str(tmp_path / "l.tlog")])
+               "--speed", "max", "--unthrottled", "--quiet", "--tlog", str(tmp_path / "l.tlog")])
     assert rc == 0
     msgs = read_tlog(tmp_path / "l.tlog")
     est = [x for x in msgs if x.get_type() == "ESTIMATOR_STATUS"]
@@ -220,3 +225,28 @@ def test_non_loopback_destination_needs_bind(capsys, run_dir):
     # nothing is sent: the check happens before the socket exists
     assert main(["stream", "--from", str(run_dir), "--to", "udpout:192.0.2.1:14550"]) == 2
     assert "--bind" in capsys.readouterr().err
+
+
+def test_tlog_onto_an_existing_file_exits_2_unless_force_or_append(run_dir, tmp_path, capsys):
+    """Issue 15: the check happens before anything is flown or sent (exit 2 naming the
+    file); --force replaces the file, --append adds to it, both together is bad input."""
+    from test_telemetry_tlog import frames, write
+
+    old = write(tmp_path / "old.tlog", frames(2))
+    precious = old.read_bytes()
+    port = str(free_udp_port())
+    base = ["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{port}", "--speed",
+            "max", "--duration-s", "2", "--quiet", "--tlog", str(old)]
+    assert main(base) == 2
+    err = capsys.readouterr().err
+    assert str(old) in err and "--force" in err and "--append" in err
+    assert old.read_bytes() == precious
+    assert main(base + ["--force", "--append"]) == 2
+    assert "not both" in capsys.readouterr().err
+    assert main(base + ["--append"]) == 0
+    assert old.read_bytes().startswith(precious)
+    n_appended = len(read_tlog(old)) - 2
+    assert n_appended > 0
+    assert main(base + ["--force"]) == 0
+    assert not old.read_bytes().startswith(precious)
+    assert len(read_tlog(old)) == n_appended  # the same 2 s stream, alone in the file

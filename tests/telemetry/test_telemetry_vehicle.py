@@ -30,7 +30,8 @@ def session(run_dir, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--duration-s", "45",
+                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled",
+                       "--duration-s", "45",
                        "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
                        str(tmp / "s.json")])
     assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
@@ -44,11 +45,11 @@ def test_parameters_are_listed_read_and_read_only(session):
     gs.send(mav.MAVLink_param_request_list_message(1, 1))
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and len({p.param_index for p in
-                                                gs.of("PARAM_VALUE")}) < 22:
+                                                gs.of("PARAM_VALUE")}) < 23:
         time.sleep(0.02)
     values = {p.param_id: p for p in gs.of("PARAM_VALUE")}
-    assert {p.param_index for p in values.values()} == set(range(22))
-    assert all(p.param_count == 22 for p in values.values())
+    assert {p.param_index for p in values.values()} == set(range(23))
+    assert all(p.param_count == 23 for p in values.values())
     assert values["HRN_SEED"].param_value == 1.0
     assert values["HRN_IMU_CLASS"].param_value == 4.0  # tactical
     assert values["HRN_SCHEME"].param_value == 0.0  # free
@@ -150,7 +151,7 @@ def test_robust_to_closed_ports_garbage_truncation_and_floods(run_dir, tmp_path)
     gs = GroundStation()
     closed = free_udp_port()
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpout:127.0.0.1:{closed}",
-                       "--to", f"udpout:127.0.0.1:{gs.port}", "--speed", "10",
+                       "--to", f"udpout:127.0.0.1:{gs.port}", "--speed", "10", "--unthrottled",
                        "--duration-s", "20", "--quiet", "--tlog", str(tmp_path / "r.tlog"),
                        "--summary", str(tmp_path / "s.json")])
     try:
@@ -182,7 +183,7 @@ def test_robust_to_closed_ports_garbage_truncation_and_floods(run_dir, tmp_path)
     assert rej.get("garbage", 0) >= 2 and rej.get("bad_crc", 0) >= 1
     assert rej.get("truncated", 0) >= 1
     assert s["received"]["PARAM_REQUEST_LIST"] > 100  # the flood was read...
-    assert s["sent"]["PARAM_VALUE"] < 22 * 200  # ...but collapsed, not answered 3000 times
+    assert s["sent"]["PARAM_VALUE"] < 23 * 200  # ...but collapsed, not answered 3000 times
 
 
 def test_udpin_answers_the_station_that_calls(run_dir, tmp_path):
@@ -191,7 +192,7 @@ def test_udpin_answers_the_station_that_calls(run_dir, tmp_path):
     port = free_udp_port()
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to", f"udpin:127.0.0.1:{port}",
-                       "--speed", "10", "--duration-s", "10", "--quiet", "--tlog",
+                       "--speed", "10", "--unthrottled", "--duration-s", "10", "--quiet", "--tlog",
                        str(tmp_path / "u.tlog"), "--summary", str(tmp_path / "s.json")])
     try:
         time.sleep(0.5)
