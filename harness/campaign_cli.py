@@ -5,6 +5,8 @@ import signal
 import sys
 from pathlib import Path
 
+from harness.campaign.executors import DEFAULT_TIMEOUT_S
+from harness.cliargs import AT_LEAST_ONE, number
 from harness.config import REPO_ROOT
 
 DEFAULT_MATRIX = REPO_ROOT / "trajectories" / "nightly.toml"
@@ -32,7 +34,8 @@ def register(sub) -> None:
                        "pin campaigns")
     h.add_argument("metric", nargs="?", help="dotted metric name, e.g. position.rms_h_m or "
                    "drift.time_to_100m_s (without it: list the campaigns)")
-    h.add_argument("--last", type=int, default=30, help="number of campaigns (default 30)")
+    h.add_argument("--last", type=number(int, AT_LEAST_ONE), default=30,
+                   help="number of campaigns (default 30)")
     h.add_argument("--db", default=DEFAULT_DB, help=f"history database (default {DEFAULT_DB})")
     h.add_argument("--name", help="only campaigns of this matrix name")
     h.add_argument("--group", help="only groups containing this text (e.g. free/tactical)")
@@ -43,8 +46,8 @@ def register(sub) -> None:
     b = sub.add_parser("bench", help="time every pipeline stage (one JSON line per stage)")
     b.add_argument("--quick", action="store_true", help="short simulations (smoke test)")
     b.add_argument("--stage", action="append", help="only this stage (repeatable)")
-    b.add_argument("--repeat", type=int, help="timed repetitions per stage (default 3; "
-                   "quick 1)")
+    b.add_argument("--repeat", type=number(int, AT_LEAST_ONE),
+                   help="timed repetitions per stage (default 3; quick 1)")
     b.set_defaults(func=cmd_bench)
 
 
@@ -53,7 +56,12 @@ def _common(p) -> None:
     p.add_argument("--no-history", action="store_true", help="do not record in the database")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run on this Dask distributed scheduler instead of local processes")
-    p.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    p.add_argument("--workers", type=number(int, AT_LEAST_ONE),
+                   help="local worker processes (default: all cores)")
+    p.add_argument("--run-timeout-s", type=number(float), default=DEFAULT_TIMEOUT_S,
+                   help="local pool: wall-clock limit of each run and flight; an overdue "
+                   f"worker is killed and its run recorded as failed (default "
+                   f"{DEFAULT_TIMEOUT_S:g} s)")
     p.add_argument("--retry-failed", action="store_true",
                    help="run failed runs again when resuming (finished ok runs are kept)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,7 +105,7 @@ def cmd_campaign(args) -> int:
     out = Path(args.out or f"runs/campaign-{matrix.name}")
     o = _interruptible(args, "campaign", out, lambda h: run_campaign(
         matrix, out, history=h, scheduler=args.scheduler, workers=args.workers,
-        progress=not args.quiet, retry_failed=args.retry_failed))
+        progress=not args.quiet, retry_failed=args.retry_failed, timeout_s=args.run_timeout_s))
     if o is None:
         return 130
     _print_summary(summarize(o.records))
@@ -126,7 +134,8 @@ def cmd_nightly(args) -> int:
     out = Path(args.out or f"reports/{today()}")
     res = _interruptible(args, "nightly", out / "campaign", lambda h: run_nightly(
         matrix, out, h, scheduler=args.scheduler, workers=args.workers,
-        baseline=args.baseline, progress=not args.quiet, retry_failed=args.retry_failed))
+        baseline=args.baseline, progress=not args.quiet, retry_failed=args.retry_failed,
+        timeout_s=args.run_timeout_s))
     if res is None:
         return 130
     o = res.outcome
@@ -143,10 +152,10 @@ def cmd_history(args) -> int:
     from harness.campaign.work import utc_now
     from harness.history import History
 
-    if not Path(args.db).is_file():
+    if args.pin is not None and not Path(args.db).is_file():
         raise ValueError(f"--db {args.db}: no history database there yet (a campaign or "
                          "`harness nightly` creates it)")
-    with History(args.db) as h:
+    with History(args.db, read_only=args.pin is None) as h:
         if args.pin is not None:
             name = h.pin_baseline(args.pin, utc_now())
             print(f"campaign {args.pin} is now the pinned baseline of {name!r}")

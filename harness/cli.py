@@ -27,11 +27,8 @@ def _resolved_config(profile, aircraft, seed: int, rate: float) -> dict:
 
 
 def cmd_fly(args) -> int:
-    from analysis.plots import truth_figure
-    from harness.config import load_aircraft, load_profile
-    from harness.flight.fly import FlightFailure, fly
-    from harness.flight.jsbsim_model import TrimError
-    from harness.io import write_figure, write_json, write_parquet, write_toml
+    from harness.config import check_envelope, load_aircraft, load_profile
+    from harness.io import RunFolder
 
     if not (args.truth_only or args.sensors_only or args.scheme):
         print("harness fly: choose --truth-only, --sensors-only or --scheme free|loose|tight",
@@ -43,19 +40,43 @@ def cmd_fly(args) -> int:
         check_scheme(args.scheme)
         _filter_options(args)  # fail on bad filter options before flying
         args.sensors_only = True
+    # Every input is checked here, before anything flies or is written.
     profile = load_profile(args.profile)
     aircraft = load_aircraft(args.aircraft or profile.aircraft)
+    check_envelope(profile, aircraft)
     seed = int(args.seed if args.seed is not None else profile.settings["seed"])
-    rate = float(args.truth_rate_hz or profile.settings["truth_rate"])
-    out = Path(args.out or f"runs/{profile.name}-{aircraft.name}")
-    out.mkdir(parents=True, exist_ok=True)
-    config = _resolved_config(profile, aircraft, seed, rate)
+    rate = float(args.truth_rate_hz if args.truth_rate_hz is not None
+                 else profile.settings["truth_rate"])
     gnss_cfg = None
     if args.sensors_only:
-        gnss_cfg = _gnss_config(profile, args)
         from harness.sensors.presets import load_imu_spec
 
-        load_imu_spec(args.imu)  # fail on a bad class before flying
+        gnss_cfg = _gnss_config(profile, args)
+        load_imu_spec(args.imu)
+        check_imu_rate(args.imu_rate_hz, rate, "--imu-rate-hz")
+        check_windows(gnss_cfg, _longest_flight_s(profile, aircraft), "could last")
+    out = Path(args.out or f"runs/{profile.name}-{aircraft.name}")
+    folder = RunFolder(out, force=args.force)
+    try:
+        code, message = _fly_into(folder.path, profile, aircraft, seed, rate, gnss_cfg, args)
+    except BaseException:
+        folder.discard()  # the target keeps whatever it held before
+        raise
+    folder.commit()
+    print(message.format(out=out), file=sys.stderr if code else sys.stdout)
+    return code
+
+
+def _fly_into(out: Path, profile, aircraft, seed: int, rate: float, gnss_cfg, args):
+    """Fly and write the whole run into ``out`` (the staging folder); (exit code, message
+    with ``{out}`` for the final folder). A trim or flight failure keeps what was produced
+    and adds failure.json."""
+    from analysis.plots import truth_figure
+    from harness.flight.fly import FlightFailure, fly
+    from harness.flight.jsbsim_model import TrimError
+    from harness.io import write_figure, write_json, write_parquet, write_toml
+
+    config = _resolved_config(profile, aircraft, seed, rate)
     write_toml(config, out / "config.toml")
     t0 = time.perf_counter()
     failure = None
@@ -63,8 +84,7 @@ def cmd_fly(args) -> int:
         result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet)
     except TrimError as exc:
         write_json({"status": "failed", "reason": str(exc), "stage": "trim"}, out / "failure.json")
-        print(f"harness fly: {exc}", file=sys.stderr)
-        return 3
+        return 3, f"harness fly: {exc}"
     except FlightFailure as exc:
         failure, result = exc, exc.partial
     truth = result.truth
@@ -75,20 +95,46 @@ def cmd_fly(args) -> int:
     write_figure(fig, out / "truth.png")
     sim_s = float(truth.index[-1]) if len(truth) else 0.0
     wall = time.perf_counter() - t0
-    if args.sensors_only and failure is None:
-        sensors = _write_sensors(truth, aircraft, args, gnss_cfg, seed, out, config)
-        if args.scheme:
-            _run_scheme(truth, sensors, aircraft, args, out, seed, profile)
     if failure is not None:
         write_json({"status": "failed", "reason": failure.reason, "stage": "flight",
                     "flown_s": sim_s}, out / "failure.json")
-        print(f"harness fly: FAILED after {sim_s:.1f} s: {failure.reason}\n"
-              f"  the truth flown so far is in {out}/truth.parquet", file=sys.stderr)
-        return 4
-    (out / "failure.json").unlink(missing_ok=True)
-    print(f"flew {profile.name} on {aircraft.name}: {sim_s:.0f} s simulated in {wall:.1f} s "
-          f"({sim_s / max(wall, 1e-9):.0f}x real time) -> {out}")
-    return 0
+        return 4, (f"harness fly: FAILED after {sim_s:.1f} s: {failure.reason}\n"
+                   "  the truth flown so far is in {out}/truth.parquet")
+    if args.sensors_only:
+        check_windows(gnss_cfg, sim_s, "lasted")
+        sensors = _write_sensors(truth, aircraft, args, gnss_cfg, seed, out, config)
+        if args.scheme:
+            _run_scheme(truth, sensors, aircraft, args, out, seed, profile)
+    return 0, (f"flew {profile.name} on {aircraft.name}: {sim_s:.0f} s simulated in "
+               f"{wall:.1f} s ({sim_s / max(wall, 1e-9):.0f}x real time) -> {{out}}")
+
+
+def check_imu_rate(imu_rate_hz: float, truth_rate_hz: float, flag: str) -> None:
+    """The IMU rate must be an integer divisor of the truth rate (it decimates the truth)."""
+    ratio = truth_rate_hz / imu_rate_hz
+    if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ValueError(f"{flag} {imu_rate_hz:g}: the IMU rate must divide the truth rate "
+                         f"{truth_rate_hz:g} Hz (e.g. {truth_rate_hz:g}, "
+                         f"{truth_rate_hz / 2:g} or {truth_rate_hz / 4:g} Hz)")
+
+
+def _longest_flight_s(profile, aircraft) -> float:
+    """The longest the profile can fly: every maneuver at its time limit."""
+    from harness.flight.fly import build_maneuvers
+
+    return sum(m.time_limit_s() for m in build_maneuvers(profile, aircraft))
+
+
+def check_windows(gnss_cfg, end_s: float, verb: str) -> None:
+    """GNSS outage / jamming / partial windows must start inside the flight."""
+    for what, flag, windows in (("outage", "--gnss-outage", gnss_cfg.outages),
+                                ("jamming", "--gnss-jamming", gnss_cfg.jamming),
+                                ("partial", "--gnss-partial", gnss_cfg.partial)):
+        for w in windows:
+            if w[0] >= end_s:
+                raise ValueError(f"{flag} (or [gnss] {what}) {':'.join(f'{x:g}' for x in w)}: "
+                                 f"starts at {w[0]:g} s, after the end of the flight (which "
+                                 f"{verb} {end_s:.0f} s); allowed start: 0 to {end_s:.0f} s")
 
 
 def _gnss_config(profile, args):
@@ -107,7 +153,7 @@ def _gnss_config(profile, args):
     jamming = cfg.jamming + tuple(parse_jamming(x) for x in args.gnss_jamming)
     partial = cfg.partial + tuple(parse_partial(x) for x in getattr(args, "gnss_partial", []))
     kw = {"outages": outages, "jamming": jamming, "partial": partial}
-    if getattr(args, "gnss_rate_hz", None):
+    if getattr(args, "gnss_rate_hz", None) is not None:
         kw["rate_hz"] = args.gnss_rate_hz
     return replace(cfg, **kw)
 
@@ -196,37 +242,56 @@ def _run_scheme(truth, sensors, aircraft, args, out, seed, profile) -> None:
 
 
 def cmd_compare(args) -> int:
-    from analysis.compare_report import growth_figure, html_page, markdown
-    from harness.compare import CLASSES, RunSpec, run_matrix, summarize
-    from harness.config import load_aircraft, load_profile
-    from harness.flight.fly import FlightFailure, fly
-    from harness.io import write_figure, write_json, write_parquet, write_text
+    from harness.compare import CLASSES
+    from harness.config import check_envelope, load_aircraft, load_profile
+    from harness.io import RunFolder
+    from harness.nav.schemes import check_scheme
+    from harness.sensors.gnss_config import gnss_config_to_table
     from harness.sensors.presets import load_imu_spec
 
     profile = load_profile(args.profile)
     aircraft = load_aircraft(args.aircraft or profile.aircraft)
+    check_envelope(profile, aircraft)
     imus = list(CLASSES) if args.imu == "all" else [x.strip() for x in args.imu.split(",")]
     for imu in imus:
         load_imu_spec(imu)
-    from harness.nav.schemes import check_scheme
-    from harness.sensors.gnss_config import gnss_config_to_table
-
     schemes = [check_scheme(x.strip()) for x in args.scheme.split(",")]
-    gnss_table = gnss_config_to_table(_gnss_config(profile, args))
-    if args.runs < 1:
-        raise ValueError("--runs must be >= 1")
+    gnss_cfg = _gnss_config(profile, args)
+    check_imu_rate(args.imu_rate_hz, float(profile.settings["truth_rate"]), "--imu-rate-hz")
+    check_windows(gnss_cfg, _longest_flight_s(profile, aircraft), "could last")
     out = Path(args.out or f"runs/compare-{profile.name}-{aircraft.name}")
-    out.mkdir(parents=True, exist_ok=True)
+    folder = RunFolder(out, force=args.force)
+    try:
+        code = _compare_into(folder.path, out, profile, aircraft, imus, schemes,
+                             gnss_config_to_table(gnss_cfg), args)
+    except BaseException:
+        folder.discard()
+        raise
+    folder.commit()
+    if code == 0 or code == 1:
+        print(f"report: {out / 'compare.html'}")
+    return code
+
+
+def _compare_into(stage: Path, out: Path, profile, aircraft, imus, schemes, gnss_table,
+                  args) -> int:
+    from analysis.compare_report import growth_figure, html_page, markdown
+    from harness.compare import RunSpec, run_matrix, summarize
+    from harness.flight.fly import FlightFailure, fly
+    from harness.io import write_figure, write_json, write_parquet, write_text
+
     seed0 = int(profile.settings["seed"] if args.seed is None else args.seed)
     try:
         res = fly(profile, aircraft, seed=seed0, progress=not args.quiet)
     except FlightFailure as exc:
+        write_json({"status": "failed", "reason": exc.reason, "stage": "flight"},
+                   stage / "failure.json")
         print(f"harness compare: the flight failed: {exc.reason}", file=sys.stderr)
         return 4
-    write_parquet(res.truth, out / "truth.parquet")
+    write_parquet(res.truth, stage / "truth.parquet")
     specs = [RunSpec(imu, seed0 + k, sch) for sch in schemes for imu in imus
              for k in range(args.runs)]
-    results = run_matrix(str(out / "truth.parquet"), aircraft.name, gnss_table, specs,
+    results = run_matrix(str(stage / "truth.parquet"), aircraft.name, gnss_table, specs,
                          workers=args.workers, progress=not args.quiet,
                          imu_rate_hz=args.imu_rate_hz)
     summary = summarize(results)
@@ -236,14 +301,12 @@ def cmd_compare(args) -> int:
             "duration_s": float(res.truth.index[-1])}
     write_json({"meta": meta, "summary": summary,
                 "runs": [{k: v for k, v in r.items() if k != "curve"} for r in results]},
-               out / "compare.json")
-    write_text(markdown(summary, meta, failed), out / "compare.md")
+               stage / "compare.json")
+    write_text(markdown(summary, meta, failed), stage / "compare.md")
     fig = growth_figure(results, f"{profile.name} on {aircraft.name}: horizontal error")
-    write_figure(fig, out / "error_growth.png")
-    page = html_page(summary, meta, failed, fig)
-    write_text(page, out / "compare.html")
+    write_figure(fig, stage / "error_growth.png")
+    write_text(html_page(summary, meta, failed, fig), stage / "compare.html")
     print(markdown(summary, meta, failed))
-    print(f"report: {out / 'compare.html'}")
     return 1 if failed and len(failed) == len(results) else 0
 
 
@@ -274,6 +337,11 @@ def cmd_list(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from harness.cliargs import AT_LEAST_ONE, number
+    from harness.config import SEED_RANGE, TRUTH_RATE_HZ
+    from harness.units import Range
+
+    IMU_RATE_HZ, GNSS_RATE_HZ = Range(1.0, 2000.0), Range(1.0, 20.0)
     ap = argparse.ArgumentParser(prog="harness", description="Flight-test navigation harness")
     ap.add_argument("--version", action="version", version=f"harness {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -286,9 +354,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fly, then emulate the IMU and GNSS and write imu/gnss/gnss_raw.parquet")
     fly.add_argument("--imu", default="tactical",
                      help="IMU class or preset name, or a TOML path (see `harness list imu`)")
-    fly.add_argument("--imu-rate-hz", type=float, default=200.0,
+    fly.add_argument("--imu-rate-hz", type=number(float, IMU_RATE_HZ, "Hz"), default=200.0,
                      help="IMU output rate, an integer divisor of the truth rate")
-    fly.add_argument("--gnss-rate-hz", type=float, help="GNSS fix rate, 1 to 20 Hz")
+    fly.add_argument("--gnss-rate-hz", type=number(float, GNSS_RATE_HZ, "Hz"),
+                     help="GNSS fix rate, 1 to 20 Hz")
     fly.add_argument("--gnss-outage", action="append", default=[], metavar="START:DURATION",
                      help="GNSS outage from START s for DURATION s; repeatable")
     fly.add_argument("--gnss-jamming", action="append", default=[],
@@ -315,8 +384,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="roll,pitch,yaw initial attitude error")
     fly.add_argument("--gravity", default="jsbsim", choices=("jsbsim", "j2"),
                      help="strapdown gravity model (jsbsim: the one the truth was flown in)")
-    fly.add_argument("--seed", type=int, help="run seed (default: the profile's)")
-    fly.add_argument("--truth-rate-hz", type=float, help="truth sample rate (default 200)")
+    fly.add_argument("--seed", type=number(int, SEED_RANGE),
+                     help="run seed (default: the profile's)")
+    fly.add_argument("--truth-rate-hz", type=number(float, TRUTH_RATE_HZ, "Hz"),
+                     help="truth sample rate, 10 to 2000 Hz (default: the profile's, 200)")
+    fly.add_argument("--force", action="store_true",
+                     help="replace a non-empty --out folder (its old files are removed)")
     fly.add_argument("--quiet", action="store_true", help="no progress bar")
     fly.set_defaults(func=cmd_fly)
     cmp_ = sub.add_parser("compare", help="fly once, compare IMU classes over seeds")
@@ -331,11 +404,17 @@ def build_parser() -> argparse.ArgumentParser:
                       help="only the N highest satellites in the window; repeatable")
     cmp_.add_argument("--gnss-jamming", action="append", default=[],
                       metavar="START:DURATION:DROP_DB", help="jammed window; repeatable")
-    cmp_.add_argument("--imu-rate-hz", type=float, default=100.0, help="IMU rate (default 100)")
-    cmp_.add_argument("--runs", type=int, default=3, help="seeds per class")
-    cmp_.add_argument("--seed", type=int, help="first seed (default: the profile's)")
-    cmp_.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
+    cmp_.add_argument("--imu-rate-hz", type=number(float, IMU_RATE_HZ, "Hz"), default=100.0,
+                      help="IMU rate (default 100)")
+    cmp_.add_argument("--runs", type=number(int, AT_LEAST_ONE), default=3,
+                      help="seeds per class")
+    cmp_.add_argument("--seed", type=number(int, SEED_RANGE),
+                      help="first seed (default: the profile's)")
+    cmp_.add_argument("--workers", type=number(int, AT_LEAST_ONE),
+                      help="parallel processes (default: all cores)")
     cmp_.add_argument("--out", help="output folder")
+    cmp_.add_argument("--force", action="store_true",
+                      help="replace a non-empty --out folder (its old files are removed)")
     cmp_.add_argument("--quiet", action="store_true")
     cmp_.set_defaults(func=cmd_compare)
     ls = sub.add_parser("list", help="list aircraft, profiles, maneuvers or IMU classes")
@@ -349,18 +428,61 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: exit codes of `harness` (README "Exit codes")
+EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_TRIM, EXIT_FLIGHT = 0, 1, 2, 3, 4
+EXIT_FILE_SYSTEM, EXIT_DATABASE, EXIT_INTERRUPTED = 5, 6, 130
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one sub-command; every expected failure ends as one line on stderr and a
+    documented exit code, never a traceback (earlier files are left as they were)."""
+    import sqlite3
+
+    from harness.history import HistoryError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except ValueError as exc:
         print(f"harness: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except BrokenPipeError:  # e.g. `harness history ... | head`: the reader left
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        return EXIT_OK
+    except OSError as exc:
+        print(f"harness: error: {describe_os_error(exc)}", file=sys.stderr)
+        return EXIT_FILE_SYSTEM
+    except HistoryError as exc:
+        print(f"harness: error: {exc}", file=sys.stderr)
+        return EXIT_DATABASE
+    except sqlite3.Error as exc:
+        print(f"harness: error: history database: {exc}", file=sys.stderr)
+        return EXIT_DATABASE
+    except KeyboardInterrupt:
+        print(f"harness {args.command}: interrupted; nothing of this run was kept (earlier "
+              "files are as they were)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def describe_os_error(exc: OSError) -> str:
+    """One line for a file-system error: what, where, and what to do."""
+    import errno
+
+    where = exc.filename if exc.filename is not None else ""
+    where = f"{where} -> {exc.filename2}" if exc.filename2 is not None else where
+    hint = {errno.ENOSPC: "the disk is full; free space or write elsewhere with --out",
+            errno.EDQUOT: "the disk quota is exceeded; free space or write elsewhere",
+            errno.EROFS: "the file system is read-only; write elsewhere with --out",
+            errno.EACCES: "permission denied; write elsewhere with --out",
+            errno.EPERM: "operation not permitted; write elsewhere with --out",
+            errno.ENOTDIR: "a part of the path is a file, not a folder",
+            errno.EISDIR: "a folder is in the way of a file",
+            errno.ENOENT: "no such file or folder"}.get(exc.errno, "")
+    text = exc.strerror or str(exc)
+    return f"{where}: {text}" + (f" ({hint})" if hint else "") if where else \
+        text + (f" ({hint})" if hint else "")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from harness.units import Param, parse_params
+from harness.conventions import DEG_TO_RAD
+from harness.units import NON_NEGATIVE, POSITIVE, Param, Range, parse_params
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 AIRCRAFT_DIR = REPO_ROOT / "aircraft"
@@ -62,26 +63,30 @@ AIRCRAFT_SENSORS = [
     Param("gnss_antenna_b", "vector_length", required=True,
           doc="GNSS antenna location from the CG in body axes"),
 ]
+_ACUTE = Range(0.0, 90 * DEG_TO_RAD, lo_open=True, hi_open=True)
 AIRCRAFT_ENVELOPE = [
-    Param("cruise_cas", "speed", required=True),
-    Param("stall_cas", "speed", required=True, doc="clean stall speed (CAS)"),
-    Param("rotate_cas", "speed", required=True, doc="rotation speed on takeoff"),
-    Param("climb_cas", "speed", required=True, doc="climb-out speed"),
-    Param("max_bank", "angle", required=True),
-    Param("ceiling", "length", required=True),
+    Param("cruise_cas", "speed", required=True, range=POSITIVE),
+    Param("max_cas", "speed", range=POSITIVE,
+          doc="never-exceed / maximum operating airspeed (default: 1.3 x cruise)"),
+    Param("stall_cas", "speed", required=True, doc="clean stall speed (CAS)", range=POSITIVE),
+    Param("rotate_cas", "speed", required=True, doc="rotation speed on takeoff", range=POSITIVE),
+    Param("climb_cas", "speed", required=True, doc="climb-out speed", range=POSITIVE),
+    Param("max_bank", "angle", required=True, range=_ACUTE),
+    Param("ceiling", "length", required=True, range=POSITIVE),
     Param("alpha_max", "angle", required=True, doc="angle of attack beyond which the flight "
-          "is declared stalled"),
-    Param("nz_max", "load_factor", required=True),
+          "is declared stalled", range=_ACUTE),
+    Param("nz_max", "load_factor", required=True, range=POSITIVE),
     Param("nz_min", "load_factor", required=True),
-    Param("max_climb_rate", "speed", required=True),
-    Param("max_beta", "angle", required=True, doc="largest sideslip the rudder can hold"),
+    Param("max_climb_rate", "speed", required=True, range=POSITIVE),
+    Param("max_beta", "angle", required=True, doc="largest sideslip the rudder can hold",
+          range=_ACUTE),
 ]
 AIRCRAFT_START = [
     Param("alt", "length", required=True, doc="default start altitude (ellipsoid)"),
     Param("cas", "speed", required=True, doc="default start airspeed"),
     Param("ground_cg_height", "length", required=True,
           doc="CG height above the runway with the aircraft at rest on its gear"),
-    Param("takeoff_flaps", "norm", default=0.0),
+    Param("takeoff_flaps", "norm", default=0.0, range=Range(0.0, 1.0)),
     Param("takeoff_pitch", "angle", required=True, doc="pitch attitude held after rotation"),
     Param("retractable_gear", "flag", default=False),
 ]
@@ -165,25 +170,43 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
 
 
 # ------------------------------------------------------------------------------- profiles
+#: Truth sample rates a run may ask for. Below 10 Hz the truth cannot carry a 10 Hz GNSS or
+#: a 10 Hz autopilot; 2 kHz is the fastest IMU rate of the presets' class (navigation grade
+#: units output at most 2 kHz), and a faster truth only costs time (1 MHz runs for hours).
+TRUTH_RATE_HZ = Range(10.0, 2000.0)
+#: Autopilot loop rate: the gains are tuned at 50 Hz; under 10 Hz the discrete loops lag
+#: by more than the short-period time constant, over 1 kHz buys nothing.
+CONTROL_RATE_HZ = Range(10.0, 1000.0)
+SEED_RANGE = Range(0, 2**63 - 1)  # numpy SeedSequence entropy: a non-negative integer
 PROFILE_SETTINGS = [
-    Param("truth_rate", "frequency", default=200.0, doc="truth sample rate"),
-    Param("sim_substeps", "count", default=1, doc="JSBSim steps per truth sample"),
-    Param("control_rate", "frequency", default=50.0, doc="autopilot rate"),
-    Param("seed", "count", default=1, doc="environment (turbulence) seed"),
+    Param("truth_rate", "frequency", default=200.0, doc="truth sample rate",
+          range=TRUTH_RATE_HZ),
+    Param("sim_substeps", "count", default=1, doc="JSBSim steps per truth sample",
+          range=Range(1, 100)),
+    Param("control_rate", "frequency", default=50.0, doc="autopilot rate",
+          range=CONTROL_RATE_HZ),
+    Param("seed", "count", default=1, doc="environment (turbulence) seed", range=SEED_RANGE),
 ]
+#: Heights above the ellipsoid a start may have: the lowest dry land is ~430 m below sea
+#: level and the geoid departs from the ellipsoid by at most ~110 m; the top is set by the
+#: aircraft's ceiling (checked with the aircraft, see check_envelope).
+START_ALT_M = Range(-600.0, 30_000.0)
 PROFILE_START = [
     Param("mode", "text", required=True, choices=("runway", "airborne")),
-    Param("lat", "angle", required=True), Param("lon", "angle", required=True),
-    Param("alt", "length", doc="airborne: altitude (ellipsoid); runway: runway elevation"),
-    Param("heading", "angle", required=True), Param("cas", "speed", doc="airborne airspeed"),
+    Param("lat", "angle", required=True, range=Range(-90 * DEG_TO_RAD, 90 * DEG_TO_RAD)),
+    Param("lon", "angle", required=True, range=Range(-180 * DEG_TO_RAD, 360 * DEG_TO_RAD)),
+    Param("alt", "length", doc="airborne: altitude (ellipsoid); runway: runway elevation",
+          range=START_ALT_M),
+    Param("heading", "angle", required=True, range=Range(-360 * DEG_TO_RAD, 360 * DEG_TO_RAD)),
+    Param("cas", "speed", doc="airborne airspeed", range=POSITIVE),
 ]
 TURBULENCE_SEVERITY = {"none": 0, "light": 3, "moderate": 4, "severe": 6}
 PROFILE_ENVIRONMENT = [
     Param("wind_ned", "vector_speed", doc="steady wind blowing towards N, E, D"),
-    Param("wind_speed", "speed", doc="steady wind speed (with wind_from)"),
+    Param("wind_speed", "speed", doc="steady wind speed (with wind_from)", range=NON_NEGATIVE),
     Param("wind_from", "angle", doc="direction the wind blows from (true)"),
     Param("turbulence", "text", default="none", choices=tuple(TURBULENCE_SEVERITY)),
-    Param("turbulence_wind", "speed", default=15 * 0.514444,
+    Param("turbulence_wind", "speed", default=15 * 0.514444, range=NON_NEGATIVE,
           doc="Milspec wind speed at 20 ft AGL setting the turbulence intensity"),
 ]
 
@@ -240,8 +263,6 @@ def load_profile(name_or_path: str) -> Profile:
             raise ValueError(f"{where}: key '{key}' is required and must be a string")
     settings = parse_params(_table(data, "settings", where, required=False), PROFILE_SETTINGS,
                             f"{where} [settings]")
-    if settings["truth_rate"] <= 0 or settings["sim_substeps"] < 1:
-        raise ValueError(f"{where} [settings]: truth_rate_hz must be > 0 and sim_substeps >= 1")
     start = parse_params(_table(data, "start", where), PROFILE_START, f"{where} [start]")
     if start["mode"] == "runway" and start["alt"] is None:
         start["alt"] = 0.0
@@ -278,3 +299,51 @@ def load_profile(name_or_path: str) -> Profile:
     return Profile(name=data["name"], description=data["description"], path=str(path),
                    aircraft=data["aircraft"], settings=settings, start=start,
                    environment=env, maneuvers=tuple(specs), gnss=dict(gnss), raw=data)
+
+
+# ------------------------------------------------------------------------------- envelope
+def check_envelope(profile: Profile, aircraft: AircraftConfig) -> None:
+    """Refuse (ValueError) a profile that asks ``aircraft`` for more than its envelope: an
+    airspeed outside stall..max_cas, an altitude above the ceiling, a bank beyond max_bank,
+    a sideslip beyond max_beta or a load factor outside nz_min..nz_max. Called before
+    anything flies, so an impossible request is bad input, not a trim or flight failure."""
+    from harness.conventions import M_S_TO_KT
+
+    env, name = aircraft.envelope, f"{aircraft.name} ({aircraft.path})"
+    vmax = env["max_cas"] if env.get("max_cas") is not None else 1.3 * env["cruise_cas"]
+
+    def speed(v, what):
+        if v is not None and not env["stall_cas"] <= v <= vmax:
+            raise ValueError(f"{what} = {v * M_S_TO_KT:.1f} kt is outside the envelope of "
+                             f"{name}: allowed {env['stall_cas'] * M_S_TO_KT:.1f} (stall_cas) "
+                             f"to {vmax * M_S_TO_KT:.1f} kt (max_cas)")
+
+    def alt(v, what):
+        if v is not None and v > env["ceiling"]:
+            raise ValueError(f"{what} = {v:.0f} m is above the ceiling of {name}: allowed up "
+                             f"to {env['ceiling']:.0f} m")
+
+    def limit(v, lim, what, key):
+        if v is not None and abs(v) > lim:
+            raise ValueError(f"{what} = {v / DEG_TO_RAD:.1f} deg is beyond {key} of {name}: "
+                             f"allowed -{lim / DEG_TO_RAD:.1f} to {lim / DEG_TO_RAD:.1f} deg")
+
+    where = f"{profile.path} [start]"
+    if profile.start["mode"] == "airborne":
+        speed(profile.start["cas"], f"{where}: cas")
+    alt(profile.start["alt"], f"{where}: alt")
+    for m in profile.maneuvers:
+        p = m.params
+        for k in ("cas", "rotate_cas", "climb_cas"):
+            speed(p.get(k), f"{m.where}: {k}")
+        alt(p.get("alt"), f"{m.where}: alt")
+        for pt in p.get("points") or []:
+            alt(pt[2], f"{m.where}: points altitude")
+        limit(p.get("bank"), env["max_bank"], f"{m.where}: bank", "max_bank")
+        limit(p.get("beta"), env["max_beta"], f"{m.where}: beta", "max_beta")
+        for k in ("nz_max", "nz_min", "nz_start", "nz_end"):
+            v = p.get(k)
+            if v is not None and not env["nz_min"] <= v <= env["nz_max"]:
+                raise ValueError(f"{m.where}: {k} = {v:g} g is outside the load factor "
+                                 f"envelope of {name}: allowed {env['nz_min']:g} to "
+                                 f"{env['nz_max']:g} g")

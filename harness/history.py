@@ -77,16 +77,49 @@ _MIGRATIONS = {1: _SCHEMA_V1}  # version -> script from version - 1
 _KEY = ("profile", "aircraft", "env_seed", "imu", "scheme", "seed", "outage")
 
 
-class History:
-    """A connection to the history database (use as a context manager or call close())."""
+class HistoryError(Exception):
+    """The history database cannot be used (not a database, locked, unreadable); the
+    message names the file and what to do. `harness` exits with code 6."""
 
-    def __init__(self, path: str | Path = DEFAULT_DB):
+
+#: seconds a read-only call waits for a writer's lock before giving up
+READ_TIMEOUT_S = 5.0
+
+
+class History:
+    """A connection to the history database (use as a context manager or call close()).
+
+    ``read_only`` opens an existing database without ever creating, migrating or writing
+    it (a missing or 0-byte file is an error, not a new database)."""
+
+    def __init__(self, path: str | Path = DEFAULT_DB, read_only: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.db = sqlite3.connect(self.path, timeout=30.0)
-        self.db.row_factory = sqlite3.Row
-        self.db.execute("PRAGMA foreign_keys = ON")
-        self._migrate()
+        self.read_only = read_only
+        self._check_file()
+        try:
+            if read_only:
+                self.db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True,
+                                          timeout=READ_TIMEOUT_S)
+            else:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self.db = sqlite3.connect(self.path, timeout=30.0)
+            self.db.row_factory = sqlite3.Row
+            self.db.execute("PRAGMA foreign_keys = ON")
+            self._migrate()
+        except sqlite3.Error as exc:
+            raise HistoryError(describe_db_error(self.path, exc)) from None
+
+    def _check_file(self) -> None:
+        p = self.path
+        if p.is_dir():
+            raise HistoryError(f"--db {p}: is a directory, not a history database; give the "
+                               "path of a .sqlite file")
+        if self.read_only and not p.is_file():
+            raise HistoryError(f"--db {p}: no history database there yet (a campaign or "
+                               "`harness nightly` creates it)")
+        if self.read_only and p.stat().st_size == 0:
+            raise HistoryError(f"--db {p}: the file is empty (0 bytes), not a history database; "
+                               "a campaign or `harness nightly` with this --db starts a new one")
 
     def __enter__(self) -> "History":
         return self
@@ -104,9 +137,18 @@ class History:
     def _migrate(self) -> None:
         v = self.version
         if v > SCHEMA_VERSION:
-            raise ValueError(f"{self.path}: history schema version {v} is newer than this "
-                             f"harness supports ({SCHEMA_VERSION}); upgrade the harness or use "
-                             "another --db")
+            raise HistoryError(f"{self.path}: history schema version {v} is newer than this "
+                               f"harness supports ({SCHEMA_VERSION}); upgrade the harness or "
+                               "use another --db")
+        if v == 0 and self.db.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
+            raise HistoryError(f"--db {self.path}: an SQLite database, but not a harness "
+                               "history (it has other tables); give another --db")
+        if self.read_only:
+            if v < SCHEMA_VERSION:
+                raise HistoryError(f"--db {self.path}: history schema version {v} is older "
+                                   f"than this harness ({SCHEMA_VERSION}); any campaign run "
+                                   "with this --db migrates it")
+            return
         for target in range(v + 1, SCHEMA_VERSION + 1):
             with self.db:
                 self.db.executescript("BEGIN;" + _MIGRATIONS[target]
@@ -177,8 +219,8 @@ class History:
     def pin_baseline(self, campaign_id: int, pinned_utc: str) -> str:
         row = self.campaign(campaign_id)
         if row is None:
-            raise ValueError(f"{self.path}: no campaign with id {campaign_id}; see "
-                             "`harness history --list`")
+            raise ValueError(f"{self.path}: no campaign with id {campaign_id}; `harness "
+                             "history` (without a metric) lists the campaigns")
         with self.db:
             self.db.execute("INSERT OR REPLACE INTO baselines VALUES (?, ?, ?)",
                             (row["name"], campaign_id, pinned_utc))
@@ -247,3 +289,19 @@ class History:
 
     def metric_names(self) -> list[str]:
         return [r[0] for r in self.db.execute("SELECT DISTINCT name FROM metrics ORDER BY name")]
+
+
+def describe_db_error(path: Path, exc: sqlite3.Error) -> str:
+    """One line for an SQLite error on the history file ``path``."""
+    text = str(exc)
+    if isinstance(exc, sqlite3.DatabaseError) and "not a database" in text:
+        return (f"--db {path}: not an SQLite history database (corrupt or another kind of "
+                "file); move it away or give another --db")
+    if "locked" in text or "busy" in text:
+        return (f"--db {path}: the database is locked by another process (a campaign or "
+                "nightly still writing?); try again when it has finished")
+    if "readonly" in text or "read-only" in text:
+        return f"--db {path}: the database is read-only ({text}); give a writable --db"
+    if "unable to open" in text:
+        return f"--db {path}: cannot open the database ({text}); check the path and permissions"
+    return f"--db {path}: history database error: {text}"

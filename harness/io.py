@@ -77,3 +77,66 @@ def _tomlable(x):
     if hasattr(x, "item"):
         return x.item()
     return x
+
+
+# ------------------------------------------------------------------------------ run folders
+_RENAME_EXCHANGE = 2  # linux/fs.h: swap two paths atomically (renameat2, Linux >= 3.15)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the directory entries ``a`` and ``b`` in one atomic step; False where the
+    platform or file system cannot (the caller then falls back to two renames)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    at_fdcwd = -100
+    rc = fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE)
+    return rc == 0
+
+
+class RunFolder:
+    """A run folder built beside its target and swapped into place at the end.
+
+    ``path`` is a fresh hidden folder next to ``target`` (same file system, so the final
+    rename is atomic); every file of the run goes there. :meth:`commit` replaces the target
+    with it (the old content is removed only after the swap); :meth:`discard` throws it away
+    and leaves the target as it was. A non-empty target is refused unless ``force``, so one
+    run's files are never mixed with another's.
+    """
+
+    def __init__(self, target: str | Path, force: bool = False, flag: str = "--out"):
+        self.target = Path(target)
+        if self.target.exists() and not self.target.is_dir():
+            raise ValueError(f"{flag} {self.target}: is a file, not a folder; give a folder")
+        if self.target.is_dir() and any(self.target.iterdir()) and not force:
+            raise ValueError(f"{flag} {self.target}: the folder is not empty (an earlier run?); "
+                             "choose another folder or add --force to replace it")
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self.path = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", suffix=".tmp",
+                                          dir=self.target.parent))
+        os.chmod(self.path, 0o755)  # mkdtemp makes 0700; run folders are meant to be shared
+
+    def commit(self) -> Path:
+        import shutil
+
+        if not self.target.exists():
+            os.rename(self.path, self.target)
+            return self.target
+        if not _exchange(self.path, self.target):
+            old = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.", suffix=".old",
+                                        dir=self.target.parent))
+            os.rename(self.target, old / "run")
+            os.rename(self.path, self.target)
+            self.path = old
+        shutil.rmtree(self.path, ignore_errors=True)  # now the previous run
+        return self.target
+
+    def discard(self) -> None:
+        import shutil
+
+        shutil.rmtree(self.path, ignore_errors=True)

@@ -6,6 +6,7 @@ factors are kept in g (a dimensionless ratio) and control inputs in normalised u
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,54 @@ UNITS: dict[str, dict[str, float]] = {
 
 
 @dataclass(frozen=True)
+class Range:
+    """Allowed values of a number, in SI: ``lo``/``hi`` (None = unbounded), each bound
+    inclusive unless ``lo_open``/``hi_open``."""
+
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def contains(self, x: float) -> bool:
+        if self.lo is not None and (x <= self.lo if self.lo_open else x < self.lo):
+            return False
+        return not (self.hi is not None and (x >= self.hi if self.hi_open else x > self.hi))
+
+    def text(self, factor: float = 1.0, unit: str = "") -> str:
+        """The range in the user's unit, e.g. '> 0 s' or '-90 to 90 deg'."""
+        u = f" {unit}" if unit else ""
+        lo = None if self.lo is None else self.lo / factor
+        hi = None if self.hi is None else self.hi / factor
+        if lo is not None and hi is not None and not (self.lo_open or self.hi_open):
+            return f"{lo:g} to {hi:g}{u}"
+        parts = []
+        if lo is not None:
+            parts.append(f"{'>' if self.lo_open else '>='} {lo:g}{u}")
+        if hi is not None:
+            parts.append(f"{'<' if self.hi_open else '<='} {hi:g}{u}")
+        return " and ".join(parts) or "any finite number"
+
+
+POSITIVE = Range(0.0, None, lo_open=True)
+NON_NEGATIVE = Range(0.0, None)
+#: the range of a parameter that declares none: durations and rates are > 0, normalised
+#: control inputs within +-1 (full deflection)
+KIND_RANGE = {"time": POSITIVE, "frequency": POSITIVE, "norm": Range(-1.0, 1.0)}
+
+
+def check_range(value: float, rng: Range, what: str, factor: float = 1.0,
+                unit: str = "") -> float:
+    """``value`` (SI) if finite and inside ``rng``, else ValueError naming ``what`` (file
+    and key, or the flag), the value in the user's unit and the allowed range."""
+    if not math.isfinite(value) or not rng.contains(value):
+        shown = value / factor
+        raise ValueError(f"{what} = {shown:g}{' ' + unit if unit else ''} is out of range; "
+                         f"allowed: {rng.text(factor, unit)}")
+    return value
+
+
+@dataclass(frozen=True)
 class Param:
     """One declared parameter: base name, kind, default (None = required) and a description."""
 
@@ -39,6 +88,7 @@ class Param:
     doc: str = ""
     required: bool = False
     choices: tuple = ()
+    range: Range | None = None  # allowed values (SI); every number must be finite anyway
 
     def keys(self) -> list[str]:
         """All spellings the user may write for this parameter."""
@@ -64,6 +114,8 @@ def _check_value(p: Param, key: str, value: Any, where: str) -> Any:
     if p.kind == "count":
         if isinstance(value, bool) or not isinstance(value, int):
             raise ValueError(f"{where}: key '{key}' must be an integer, got {value!r}")
+        if p.range is not None:
+            check_range(float(value), p.range, f"{where}: key '{key}'")
         return value
     if p.kind == "points":
         ok = isinstance(value, list) and value and all(
@@ -74,16 +126,23 @@ def _check_value(p: Param, key: str, value: Any, where: str) -> Any:
             raise ValueError(
                 f"{where}: key '{key}' must be a list of [lat_deg, lon_deg, alt_m] triples, "
                 f"got {value!r}")
+        if not all(math.isfinite(x) for v in value for x in v):
+            raise ValueError(f"{where}: key '{key}' must hold finite numbers, got {value!r}")
         return [[float(x) for x in v] for v in value]
     factor = UNITS[p.kind][key[len(p.name) + 1:]]
     if p.kind.startswith("vector_"):
         if not (isinstance(value, list) and len(value) == 3 and all(
                 isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
             raise ValueError(f"{where}: key '{key}' must be a list of 3 numbers, got {value!r}")
+        if not all(math.isfinite(x) for x in value):
+            raise ValueError(f"{where}: key '{key}' must hold finite numbers, got {value!r}")
         return [float(x) * factor for x in value]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{where}: key '{key}' must be a number, got {value!r}")
-    return float(value) * factor
+    unit = key[len(p.name) + 1:]
+    rng = p.range or KIND_RANGE.get(p.kind, Range())
+    return check_range(float(value) * factor, rng, f"{where}: key '{key}'",
+                       factor, unit)
 
 
 def parse_params(table: dict, params: list[Param], where: str,

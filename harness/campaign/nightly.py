@@ -8,6 +8,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from harness.campaign import store
+from harness.campaign.executors import DEFAULT_TIMEOUT_S
 from harness.campaign.matrix import Matrix
 from harness.campaign.runner import CampaignOutcome, run_campaign
 from harness.campaign.summary import HEADLINE, regressions, summarize
@@ -27,13 +28,15 @@ def today() -> str:
 
 def run_nightly(matrix: Matrix, out_dir: str | Path, history, scheduler: str | None = None,
                 workers: int | None = None, baseline: str | None = None,
-                progress: bool = True, retry_failed: bool = False) -> NightlyResult:
+                progress: bool = True, retry_failed: bool = False,
+                timeout_s: float | None = DEFAULT_TIMEOUT_S) -> NightlyResult:
     """Campaign in ``out_dir/campaign``; report files in ``out_dir``."""
     from analysis.nightly_report import write_report
 
     out = Path(out_dir)
     outcome = run_campaign(matrix, out / "campaign", history=history, scheduler=scheduler,
-                           workers=workers, progress=progress, retry_failed=retry_failed)
+                           workers=workers, progress=progress, retry_failed=retry_failed,
+                           timeout_s=timeout_s)
     results = store.load_results(out / "campaign", [r.run_id for r in matrix.runs])
     report = build_report(matrix, outcome, [r["record"] for r in results], history, baseline)
     paths = write_report(out, report, results)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from harness.campaign import store
-from harness.campaign.executors import make_executor
+from harness.campaign.executors import DEFAULT_TIMEOUT_S, make_executor
 from harness.campaign.matrix import Matrix, RunSpec
 from harness.campaign.provenance import git_commit, package_versions
 from harness.campaign.work import FlightOutcome, utc_now
@@ -58,6 +58,7 @@ class _Campaign:
                 self.packages, executor.description, self.started, len(matrix.runs))
         self.n_ok = self.n_failed = self.n_skipped = 0
         self.records: dict[str, dict] = {}
+        self.outcomes: dict = {}  # flight id -> FlightOutcome (to run a lost run again)
         self.attempts = self._previous_attempts()
         self.bar = tqdm(total=len(matrix.runs), unit="run", disable=not progress,
                         desc=f"campaign {matrix.name}", dynamic_ncols=True)
@@ -141,17 +142,23 @@ class _Campaign:
 
 def run_campaign(matrix: Matrix, out_dir: str | Path, history=None, scheduler: str | None = None,
                  workers: int | None = None, progress: bool = True, retry_failed: bool = False,
-                 on_result: Callable[[dict], None] | None = None) -> CampaignOutcome:
+                 on_result: Callable[[dict], None] | None = None,
+                 timeout_s: float | None = DEFAULT_TIMEOUT_S) -> CampaignOutcome:
     """Run every run of ``matrix`` not already finished in ``out_dir``.
 
     ``history`` is an open :class:`harness.history.History` (or None). ``scheduler`` is a
     Dask scheduler address (else a local pool of ``workers`` processes). ``on_result`` is
     called with each new run record after it is saved. On KeyboardInterrupt the finished runs
-    stay, the campaign is marked "interrupted" and the interrupt propagates.
+    stay, the campaign is marked "interrupted" and the interrupt propagates. ``timeout_s``
+    limits each run's (and flight's) wall time on the local pool: an overdue worker is killed
+    and its run recorded as failed. A finished run whose files no longer read back (a corrupt
+    curve.parquet or metrics.json) is done again; stray temporary files of an earlier,
+    killed attempt are removed.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    ex = make_executor(scheduler, workers)
+    store.remove_stray_temporaries(out)
+    ex = make_executor(scheduler, workers, timeout_s)
     try:
         c = _Campaign(matrix, out, history, ex, progress, on_result)
     except BaseException:
@@ -162,6 +169,8 @@ def run_campaign(matrix: Matrix, out_dir: str | Path, history=None, scheduler: s
         todo: dict[str, list[RunSpec]] = {}
         for spec in matrix.runs:
             rec = store.read_record(out, spec.run_id)
+            if rec is not None and rec["status"] == "ok" and store.verify_run(out, rec):
+                rec = None  # its outputs are damaged: run it again
             if rec is not None and rec.get("config_hash") == spec.config_hash and (
                     rec["status"] == "ok" or not retry_failed):
                 c.skipped(rec, spec)
@@ -193,28 +202,30 @@ def _execute(matrix: Matrix, c: _Campaign, ex, todo: dict[str, list[RunSpec]]) -
         done, _ = ex.wait(list(futures), timeout=1.0)
         for fut in done:
             kind, spec = futures.pop(fut)
+            exc = fut.exception()
+            if exc is not None:  # the worker itself died (segfault, killed, timeout, lost)
+                task = spec.flight_id if kind == "flight" else spec.run_id
+                reason = ex.lost(exc, f"{kind}:{task}")
+                if reason is None:  # an innocent task of a broken pool: run it again
+                    futures[_resubmit(c, ex, kind, spec)] = (kind, spec)
+                    continue
             if kind == "flight":
-                outcome = _flight_result(fut, spec)
+                outcome = fut.result() if exc is None else FlightOutcome(
+                    spec.flight_id, spec.key(), "failed", reason, "worker", 0.0, 0.0)
                 c.flight(outcome)
                 _submit_runs(c, ex, futures, todo, outcome, left)
                 continue
-            try:
-                result = fut.result()
-            except Exception as exc:  # the worker itself died (segfault, killed, lost)
-                result = _failed_record(spec, f"worker lost: {type(exc).__name__}: {exc}",
-                                        "worker")
+            result = fut.result() if exc is None else _failed_record(spec, reason, "worker")
             c.finished(result, spec)
             left[spec.flight_id] -= 1
             if left[spec.flight_id] == 0:
                 ex.release(spec.flight_id)
 
 
-def _flight_result(fut, spec) -> FlightOutcome:
-    try:
-        return fut.result()
-    except Exception as exc:  # the worker died while flying
-        return FlightOutcome(spec.flight_id, spec.key(), "failed",
-                             f"worker lost: {type(exc).__name__}: {exc}", "worker", 0.0, 0.0)
+def _resubmit(c: _Campaign, ex, kind: str, spec):
+    if kind == "flight":
+        return ex.submit_flight(spec, str(store.truth_path(c.out, spec.flight_id)))
+    return ex.submit_run(spec, ex.truth_ref(spec.flight_id, c.outcomes[spec.flight_id]))
 
 
 def _submit_runs(c: _Campaign, ex, futures: dict, todo: dict, outcome: FlightOutcome,
@@ -226,6 +237,7 @@ def _submit_runs(c: _Campaign, ex, futures: dict, todo: dict, outcome: FlightOut
                                       outcome.stage or "flight"), spec)
         ex.release(outcome.flight_id)
         return
+    c.outcomes[outcome.flight_id] = outcome
     ref = ex.truth_ref(outcome.flight_id, outcome)
     for spec in specs:
         futures[ex.submit_run(spec, ref)] = ("run", spec)

@@ -60,6 +60,35 @@ def read_curve(out: Path, run_id: str) -> pd.DataFrame | None:
     return pd.read_parquet(p) if p.is_file() else None
 
 
+def verify_run(out: Path, rec: dict) -> str | None:
+    """None if the outputs of the finished ok run ``rec`` read back, else what is wrong
+    (a file a disk error, a crash of another tool or a user damaged after the fact)."""
+    d = run_dir(out, rec["run_id"])
+    try:
+        metrics = json.loads((d / "metrics.json").read_text())
+        if not isinstance(metrics, dict):
+            return "metrics.json is not a JSON object"
+        curve = d / "curve.parquet"
+        if curve.exists():
+            pd.read_parquet(curve)
+        elif rec.get("metrics") is not None:
+            return "curve.parquet is missing"
+    except (OSError, ValueError) as exc:  # pyarrow's ArrowInvalid is a ValueError
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def remove_stray_temporaries(out: Path) -> list[Path]:
+    """Delete the half-written temporary files (``.NAME.*.tmp`` of harness.io) a killed
+    attempt left anywhere in the campaign folder; returns what was removed."""
+    removed = []
+    for p in Path(out).rglob(".*.tmp"):
+        if p.is_file():
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
 def write_flight(out: Path, outcome) -> None:
     d = flight_dir(out, outcome.flight_id)
     write_text(outcome.log, d / "flight.log")
@@ -86,7 +115,15 @@ def load_results(out: Path, run_ids, with_curves: bool = True) -> list[dict]:
     results = []
     for rid in sorted(run_ids):
         rec = read_record(out, rid)
-        if rec is not None:
-            curve = read_curve(out, rid) if with_curves and rec["status"] == "ok" else None
-            results.append({"record": rec, "curve": curve})
+        if rec is None:
+            continue
+        curve = None
+        if rec["status"] == "ok":
+            bad = verify_run(out, rec)
+            if bad is not None:  # never crash a report on one damaged run: it failed
+                rec = {**rec, "status": "failed", "stage": "outputs", "metrics": None,
+                       "reason": f"outputs unreadable ({bad}); rerun the campaign to redo it"}
+            elif with_curves:
+                curve = read_curve(out, rid)
+        results.append({"record": rec, "curve": curve})
     return results

@@ -10,7 +10,10 @@ import math
 from typing import Any, ClassVar
 
 from harness.flight.autopilot import FlightState, Setpoint, wrap
-from harness.units import Param
+from harness.units import POSITIVE, Param, Range
+
+_BANK = Range(-math.radians(85.0), math.radians(85.0))  # beyond is a knife edge, not a turn
+_CYCLES = Range(1, 1000)
 
 DEG = math.pi / 180.0
 
@@ -108,7 +111,7 @@ class HoldGround(Maneuver):
 class Takeoff(Maneuver):
     NAME = "takeoff"
     DESCRIPTION = "takeoff roll, rotation and climb-out to a height above the runway"
-    PARAMS = [Param("climb_to_agl", "length", default=150.0),
+    PARAMS = [Param("climb_to_agl", "length", default=150.0, range=POSITIVE),
               Param("rotate_cas", "speed"), Param("climb_cas", "speed")]
     GROUND = True
 
@@ -157,7 +160,8 @@ class Climb(Maneuver):
     DESCRIPTION = "climb or descend to an altitude at a rate, heading and airspeed held"
     PARAMS = [Param("alt", "length", doc="target altitude (ellipsoid)"),
               Param("alt_change", "length", doc="or: change from the inherited altitude"),
-              Param("rate", "speed", doc="climb/descent rate magnitude (default: 70% of max)"),
+              Param("rate", "speed", doc="climb/descent rate magnitude (default: 70% of max)",
+                    range=POSITIVE),
               Param("heading", "angle"), Param("cas", "speed")]
 
     def start(self, s, ctx):
@@ -219,7 +223,7 @@ class Level(Maneuver):
 class Turn(Maneuver):
     NAME = "turn"
     DESCRIPTION = "level turn at a bank angle through a heading change (+ right, 360 allowed)"
-    PARAMS = [Param("bank", "angle", required=True),
+    PARAMS = [Param("bank", "angle", required=True, range=_BANK),
               Param("heading_change", "angle", required=True, doc="signed, + = right"),
               Param("alt", "length"), Param("cas", "speed")]
 
@@ -265,7 +269,8 @@ class Turn(Maneuver):
 class BankToBank(Maneuver):
     NAME = "bank_to_bank"
     DESCRIPTION = "rolls from one bank angle to the opposite, a number of cycles"
-    PARAMS = [Param("bank", "angle", required=True), Param("cycles", "count", default=2),
+    PARAMS = [Param("bank", "angle", required=True, range=_BANK),
+              Param("cycles", "count", default=2, range=_CYCLES),
               Param("hold", "time", default=3.0, doc="time held at each bank")]
 
     def start(self, s, ctx):
@@ -403,7 +408,7 @@ class RollerCoaster(Maneuver):
     DESCRIPTION = "pushover-pullup cycles between two load factors"
     PARAMS = [Param("nz_min", "load_factor", required=True),
               Param("nz_max", "load_factor", required=True),
-              Param("cycles", "count", default=2),
+              Param("cycles", "count", default=2, range=_CYCLES),
               Param("gamma_limit", "angle", default=10 * DEG, doc="flight-path angle at which "
                     "the load factor is reversed")]
 
@@ -541,7 +546,7 @@ class Waypoints(Maneuver):
     NAME = "waypoints"
     DESCRIPTION = "legs direct to a list of [lat_deg, lon_deg, alt_m] waypoints"
     PARAMS = [Param("points", "points", required=True),
-              Param("capture_radius", "length", default=300.0), Param("cas", "speed")]
+              Param("capture_radius", "length", default=300.0, range=POSITIVE), Param("cas", "speed")]
 
     def start(self, s, ctx):
         super().start(s, ctx)

@@ -1,0 +1,26 @@
+"""Range-checked number flags for the `harness` command line: a bad value is refused by
+argparse (exit 2) with the flag, the value and the allowed range in one line."""
+from __future__ import annotations
+
+import argparse
+
+from harness.units import POSITIVE, Range
+
+AT_LEAST_ONE = Range(1, None)
+
+
+def number(kind: type = float, rng: Range = POSITIVE, unit: str = ""):
+    """An argparse ``type=`` that parses ``kind`` (int or float) and checks ``rng``."""
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if v != v or v in (float("inf"), float("-inf")) or not rng.contains(v):
+            u = f" {unit}" if unit else ""
+            raise argparse.ArgumentTypeError(f"{text}{u} is out of range; allowed: "
+                                             f"{rng.text(1.0, unit)}")
+        return v
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
