@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import base64
-import html
 import io
 
 import numpy as np
@@ -74,7 +73,11 @@ def growth_figure(results: list[dict], title: str):
 
 
 def markdown(summary: dict, meta: dict, failed: list[dict]) -> str:
-    lines = [f"# IMU class comparison: {meta['profile']} on {meta['aircraft']}", "",
+    """compare.md; user text (profile, aircraft, class names, reasons) escaped so it shows
+    as text, never as markup or a broken table."""
+    from analysis.nightly_report import md_escape as e
+
+    lines = [f"# IMU class comparison: {e(meta['profile'])} on {e(meta['aircraft'])}", "",
              f"{meta['runs']} seed(s) per class; mean ± standard deviation over seeds. "
              "Free-inertial runs start from the true state; filter runs from the truth plus "
              "initial errors drawn from the filter's initial sigmas.", ""]
@@ -84,7 +87,7 @@ def markdown(summary: dict, meta: dict, failed: list[dict]) -> str:
                   "| class | " + " | ".join(h for _, h in cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for imu, row in _ordered(rows, meta):
-            lines.append(f"| {imu} | " + " | ".join(_fmt(row[k]) for k, _ in cols) + " |")
+            lines.append(f"| {e(imu)} | " + " | ".join(_fmt(row[k]) for k, _ in cols) + " |")
         lines.append("")
     heads = _outage_heads(summary)
     if heads:
@@ -92,48 +95,25 @@ def markdown(summary: dict, meta: dict, failed: list[dict]) -> str:
                   "| scheme | class | " + " | ".join(heads) + " |",
                   "|---|---|" + "---|" * len(heads)]
         for scheme, imu, vals in outage_rows(summary, meta):
-            lines.append(f"| {scheme} | {imu} | " + " | ".join(vals) + " |")
+            lines.append(f"| {e(scheme)} | {e(imu)} | " + " | ".join(vals) + " |")
         lines.append("")
     if failed:
         lines += ["## failed runs", ""] + [
-            f"- {f['imu']} / {f['scheme']} seed {f['seed']}: {f['reason']}" for f in failed]
+            f"- {e(f['imu'])} / {e(f['scheme'])} seed {f['seed']}: {e(f['reason'])}"
+            for f in failed]
     return "\n".join(lines) + "\n"
 
 
 def html_page(summary: dict, meta: dict, failed: list[dict], fig) -> str:
+    """compare.html from templates/compare.html.j2 (autoescaped), the figure embedded."""
+    from analysis.templating import render
+
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
-    img = base64.b64encode(buf.getvalue()).decode("ascii")
-    e = html.escape
-    parts = ["<!doctype html><html><head><meta charset='utf-8'>",
-             f"<title>{e(meta['profile'])} IMU comparison</title>",
-             "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse}"
-             "td,th{border:1px solid #999;padding:4px 8px;text-align:right}"
-             "th:first-child,td:first-child{text-align:left}</style></head><body>",
-             f"<h1>IMU class comparison: {e(meta['profile'])} on {e(meta['aircraft'])}</h1>",
-             f"<p>{int(meta['runs'])} seed(s) per class; mean ± standard deviation.</p>"]
-    for scheme, rows in summary.items():
-        cols = _cols(scheme)
-        parts.append(f"<h2>scheme: {e(scheme)}</h2><table><tr><th>class</th>"
-                     + "".join(f"<th>{e(h)}</th>" for _, h in cols) + "</tr>")
-        for imu, row in _ordered(rows, meta):
-            parts.append(f"<tr><td>{e(imu)}</td>"
-                         + "".join(f"<td>{e(_fmt(row[k]))}</td>" for k, _ in cols) + "</tr>")
-        parts.append("</table>")
-    heads = _outage_heads(summary)
-    if heads:
-        parts.append("<h2>GNSS outages and partial visibility: maximum horizontal drift inside each window [m]</h2>"
-                     "<table><tr><th>scheme</th><th>class</th>"
-                     + "".join(f"<th>{e(h)}</th>" for h in heads) + "</tr>")
-        for scheme, imu, vals in outage_rows(summary, meta):
-            parts.append(f"<tr><td>{e(scheme)}</td><td>{e(imu)}</td>"
-                         + "".join(f"<td>{e(v)}</td>" for v in vals) + "</tr>")
-        parts.append("</table>")
-    parts.append(f"<h2>Error growth</h2><img alt='error growth' src='data:image/png;base64,{img}'>")
-    if failed:
-        parts.append("<h2>Failed runs</h2><ul>" + "".join(
-            f"<li>{e(f['imu'])} / {e(f['scheme'])} seed {int(f['seed'])}: {e(f['reason'])}</li>"
-            for f in failed)
-            + "</ul>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
+    schemes = [{"scheme": scheme, "heads": [h for _, h in _cols(scheme)],
+                "rows": [(imu, [_fmt(row[k]) for k, _ in _cols(scheme)])
+                         for imu, row in _ordered(rows, meta)]}
+               for scheme, rows in summary.items()]
+    return render("compare.html.j2", meta=meta, schemes=schemes,
+                  outage_heads=_outage_heads(summary), outage_rows=outage_rows(summary, meta),
+                  image_b64=base64.b64encode(buf.getvalue()).decode("ascii"), failed=failed)

@@ -379,93 +379,54 @@ def _trend_md(trends: dict) -> list[str]:
 
 # ---------------------------------------------------------------------------- html
 def html_page(report: dict, figs: list[tuple[str, str]]) -> str:
-    meta, e = report["meta"], html.escape
-    c = meta["counts"]
-    p = ["<!doctype html><html lang='en'><head><meta charset='utf-8'>",
-         f"<title>{e(meta['name'])} nightly {e(meta['date'])}</title>",
-         f"<style>{_CSS}</style></head><body>",
-         f"<h1>Nightly accuracy report: {e(meta['name'])} ({e(meta['date'])})</h1>"]
-    if meta.get("description"):
-        p.append(f"<p>{e(meta['description'])}</p>")
-    if meta.get("notes"):
-        p.append(f"<p><b>Notes:</b> {e(meta['notes'])}</p>")
-    p.append(f"<p>Campaign {e(str(meta.get('campaign_id')))}: {c['ok']} ok, {c['failed']} "
-             f"failed, {c['skipped']} resumed of {c['runs']} runs; {_wall(meta)} on "
-             f"{e(meta['executor'])}; commit <code>{e(meta['git_commit'])}</code>. Monte Carlo "
-             "mean ± standard deviation over the seeds of each group.</p>")
-    reg = report["regressions"]
-    if reg:
-        p.append(f"<div class='bad' id='regressions'><b>{len(reg)} regression(s) beyond "
-                 "threshold</b><ul>" + "".join(
-                     f"<li>{e(r['group'])} <code>{e(r['metric'])}</code> vs {e(r['against'])}: "
-                     f"{e(_num(r['value']))} (was {e(_num(r['reference']))}, limit "
-                     f"{e(_num(r['limit']))}) {e(r['note'])}</li>" for r in reg) + "</ul></div>")
-    else:
-        p.append("<div class='good' id='regressions'>No regression beyond threshold.</div>")
+    """index.html from templates/nightly.html.j2 (autoescaped): the numbers are formatted
+    here, the markup lives in the template."""
+    from analysis.templating import render
+
+    meta, reg = report["meta"], report["regressions"]
+    bad = {r["group"] for r in reg}
+    tables = []
     for title, rows in _tables(report["groups"]):
         cols = _columns(rows)
-        p.append(f"<h2>{e(title)}</h2><table><tr><th>scheme</th><th>class</th><th>runs "
-                 "ok/failed</th>" + "".join(f"<th>{e(_title(m))}</th>" for m in cols) + "</tr>")
-        bad = {r["group"] for r in reg}
-        for g in rows:
-            label = "/".join(str(g[f]) for f in ("profile", "aircraft", "outage", "scheme", "imu"))
-            cls = " class='regressed'" if label in bad else ""
-            p.append(f"<tr{cls}><td>{e(g['scheme'])}</td><td class='l'>{e(g['imu'])}</td>"
-                     f"<td>{g['n_ok']}/{g['n_failed']}</td>" + "".join(
-                         f"<td>{e(fmt_stat(g['metrics'].get(m), m))}</td>" for m in cols) + "</tr>")
-        p.append("</table>")
-    p += _comparisons_html(report["comparisons"])
-    for cap, b64 in figs:
-        p.append(f"<h2>{e(cap)}</h2><img alt='{e(cap)}' src='data:image/png;base64,{b64}'>")
-    p += _trends_html(report.get("trends", {}))
-    if report["failed"]:
-        p.append("<h2>Failed runs</h2><ul>" + "".join(
-            f"<li><code>{e(f['run_id'])}</code>: {e(f['reason'])}</li>" for f in report["failed"])
-            + "</ul>")
-    pk = meta.get("packages", {})
-    p.append("<h2>Provenance</h2><pre>" + e("\n".join(f"{k} {v}" for k, v in pk.items()))
-             + "</pre></body></html>")
-    return "\n".join(p)
+        tables.append({"title": title, "heads": [_title(m) for m in cols], "rows": [
+            {"scheme": g["scheme"], "imu": g["imu"], "n_ok": g["n_ok"], "n_failed": g["n_failed"],
+             "regressed": "/".join(str(g[f]) for f in ("profile", "aircraft", "outage", "scheme",
+                                                        "imu")) in bad,
+             "cells": [fmt_stat(g["metrics"].get(m), m) for m in cols]} for g in rows]})
+    return render("nightly.html.j2", meta=meta, counts=meta["counts"], wall=_wall(meta),
+                  css=_CSS, regressions=[_row_text(r) for r in reg], tables=tables,
+                  comparisons=_comparisons(report["comparisons"]), figures=figs,
+                  trends=_trends(report.get("trends", {})), failed=report["failed"],
+                  packages="\n".join(f"{k} {v}" for k, v in meta.get("packages", {}).items()))
 
 
-def _comparisons_html(comparisons: dict) -> list[str]:
-    e, out = html.escape, []
+def _row_text(r: dict) -> dict:
+    """A regression row with its numbers formatted for the page."""
+    return {**r, **{k: _num(r[k]) for k in ("value", "reference", "change", "limit")}}
+
+
+def _comparisons(comparisons: dict) -> list[dict]:
+    out = []
     for name, comp in comparisons.items():
         camp = comp.get("campaign")
-        if camp is None:
-            out.append(f"<h2>Against the {e(name)}</h2><p>none available</p>")
-            continue
-        out.append(f"<h2>Against the {e(name)} ({e(camp.get('label', ''))})</h2>"
-                   "<table><tr><th>group</th><th>metric</th><th>now</th><th>then</th>"
-                   "<th>change</th><th>limit</th><th>regressed</th></tr>")
-        for r in comp["rows"]:
-            cls = " class='regressed'" if r["regressed"] else ""
-            out.append(f"<tr{cls}><td>{e(r['group'])}</td><td class='l'>{e(r['metric'])}</td>"
-                       f"<td>{_num(r['value'])}</td><td>{_num(r['reference'])}</td>"
-                       f"<td>{_num(r['change'])}</td><td>{_num(r['limit'])}</td>"
-                       f"<td class='l'>{'YES' if r['regressed'] else ''} {e(r['note'])}</td></tr>")
-        out.append("</table>")
+        out.append({"name": name, "label": None if camp is None else camp.get("label", ""),
+                    "rows": [_row_text(r) for r in comp["rows"]] if camp else []})
     return out
 
 
-def _trends_html(trends: dict) -> list[str]:
-    e, out = html.escape, []
+def _trends(trends: dict) -> list[dict]:
+    out = []
     for m, rows in trends.items():
         if not rows:
             continue
-        out.append(f"<details><summary><b>Trend: {e(_title(m))}</b> <code>{e(m)}</code> "
-                   f"({len({r['campaign_id'] for r in rows})} night(s))</summary>"
-                   "<table><tr><th>group</th><th>nights</th><th>trend</th><th>previous</th>"
-                   "<th>latest</th></tr>")
+        items = []
         for g, vals in _trend_rows(rows):
             have = [v for v in vals if v is not None]
-            prev = _num(have[-2]) if len(have) > 1 else ""
-            out.append(f"<tr><td>{e(g)}</td><td>{len(have)}</td><td class='l'>"
-                       f"{e(sparkline(vals))}</td><td>{prev}</td>"
-                       f"<td>{_num(have[-1]) if have else ''}</td></tr>")
-        out.append("</table></details>")
-    if out:
-        out.insert(0, "<h2>Trends over the last nights</h2>")
+            items.append({"group": g, "nights": len(have), "spark": sparkline(vals),
+                          "previous": _num(have[-2]) if len(have) > 1 else "",
+                          "latest": _num(have[-1]) if have else ""})
+        out.append({"title": _title(m), "metric": m,
+                    "nights": len({r["campaign_id"] for r in rows}), "rows": items})
     return out
 
 

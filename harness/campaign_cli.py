@@ -7,9 +7,9 @@ from pathlib import Path
 
 from harness.campaign.executors import DEFAULT_TIMEOUT_S
 from harness.cliargs import AT_LEAST_ONE, number
-from harness.config import REPO_ROOT
+from harness.config import PROFILE_DIR
 
-DEFAULT_MATRIX = REPO_ROOT / "trajectories" / "nightly.toml"
+DEFAULT_MATRIX = PROFILE_DIR / "nightly.toml"
 DEFAULT_DB = "runs/history.sqlite"
 
 

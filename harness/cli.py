@@ -344,6 +344,12 @@ def build_parser() -> argparse.ArgumentParser:
     IMU_RATE_HZ, GNSS_RATE_HZ = Range(1.0, 2000.0), Range(1.0, 20.0)
     ap = argparse.ArgumentParser(prog="harness", description="Flight-test navigation harness")
     ap.add_argument("--version", action="version", version=f"harness {__version__}")
+    ap.add_argument("--aircraft-dir", action="append", default=[], metavar="DIR",
+                    help="a folder of your own aircraft TOMLs, searched by name before the "
+                    "shipped ones (repeatable; give it before the sub-command)")
+    ap.add_argument("--profile-dir", action="append", default=[], metavar="DIR",
+                    help="a folder of your own profile TOMLs, searched by name before the "
+                    "shipped trajectories (repeatable; before the sub-command)")
     sub = ap.add_subparsers(dest="command", required=True)
     fly = sub.add_parser("fly", help="fly a profile with JSBSim and write its truth")
     fly.add_argument("profile", help="profile name (trajectories/NAME.toml) or path to a TOML")
@@ -442,6 +448,9 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        from harness.config import use_user_folders
+
+        use_user_folders(args.aircraft_dir, args.profile_dir)
         return args.func(args)
     except ValueError as exc:
         print(f"harness: error: {exc}", file=sys.stderr)

@@ -14,8 +14,30 @@ from harness.conventions import DEG_TO_RAD
 from harness.units import NON_NEGATIVE, POSITIVE, Param, Range, parse_params
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-AIRCRAFT_DIR = REPO_ROOT / "aircraft"
-PROFILE_DIR = REPO_ROOT / "trajectories"
+#: In an installed package the shipped aircraft/ and trajectories/ are package data under
+#: harness/shipped/ (copied there by the build, see setup.py); in a source checkout they are
+#: the repository's top-level folders.
+_SHIPPED = Path(__file__).resolve().parent / "shipped"
+AIRCRAFT_DIR = (_SHIPPED if (_SHIPPED / "aircraft").is_dir() else REPO_ROOT) / "aircraft"
+PROFILE_DIR = (_SHIPPED if (_SHIPPED / "trajectories").is_dir() else REPO_ROOT) / "trajectories"
+#: Folders searched before the shipped ones (``harness --aircraft-dir/--profile-dir``).
+_USER_DIRS: dict[str, list[Path]] = {"aircraft": [], "profile": []}
+
+
+def use_user_folders(aircraft: list[str] | tuple = (), profiles: list[str] | tuple = ()) -> None:
+    """Search these folders for aircraft / profile TOMLs by name, before the shipped ones
+    (set once by the command line's --aircraft-dir / --profile-dir)."""
+    for kind, dirs, flag in (("aircraft", aircraft, "--aircraft-dir"),
+                             ("profile", profiles, "--profile-dir")):
+        for d in dirs:
+            if not Path(d).is_dir():
+                raise ValueError(f"{flag} {d}: no such folder")
+        _USER_DIRS[kind] = [Path(d) for d in dirs]
+
+
+def search_folders(kind: str) -> list[Path]:
+    """Where ``kind`` ("aircraft" or "profile") TOMLs are looked up by name, first first."""
+    return _USER_DIRS[kind] + [AIRCRAFT_DIR if kind == "aircraft" else PROFILE_DIR]
 
 
 def _read_toml(path: Path) -> dict:
@@ -26,17 +48,24 @@ def _read_toml(path: Path) -> dict:
         raise ValueError(f"{path}: not valid TOML: {exc}") from exc
 
 
-def _resolve(name_or_path: str, folder: Path, what: str) -> Path:
+def _resolve(name_or_path: str, what: str) -> Path:
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.exists():
         if not p.is_file():
             raise ValueError(f"{what} file {p} does not exist")
         return p
-    candidate = folder / f"{name_or_path}.toml"
-    if not candidate.is_file():
-        names = ", ".join(sorted(x.stem for x in folder.glob("*.toml")))
-        raise ValueError(f"unknown {what} {name_or_path!r}; available: {names}")
-    return candidate
+    for folder in search_folders(what):
+        candidate = folder / f"{name_or_path}.toml"
+        if candidate.is_file():
+            return candidate
+    names = ", ".join(_names(what))
+    flag = "--aircraft-dir" if what == "aircraft" else "--profile-dir"
+    raise ValueError(f"unknown {what} {name_or_path!r}; available: {names} (add a folder of "
+                     f"your own with `harness {flag} DIR ...`)")
+
+
+def _names(what: str) -> list[str]:
+    return sorted({x.stem for folder in search_folders(what) for x in folder.glob("*.toml")})
 
 
 def _table(data: dict, key: str, where: str, required: bool = True) -> dict:
@@ -124,12 +153,12 @@ class AircraftConfig:
 
 
 def list_aircraft() -> list[str]:
-    return sorted(p.stem for p in AIRCRAFT_DIR.glob("*.toml"))
+    return _names("aircraft")
 
 
 def load_aircraft(name_or_path: str) -> AircraftConfig:
     """Load aircraft/NAME.toml (or a path) and validate every key."""
-    path = _resolve(name_or_path, AIRCRAFT_DIR, "aircraft")
+    path = _resolve(name_or_path, "aircraft")
     data = _read_toml(path)
     where = str(path)
     _check_top(data, {"name", "description", "jsbsim_model", "sensors", "envelope", "start",
@@ -177,7 +206,7 @@ TRUTH_RATE_HZ = Range(10.0, 2000.0)
 #: Autopilot loop rate: the gains are tuned at 50 Hz; under 10 Hz the discrete loops lag
 #: by more than the short-period time constant, over 1 kHz buys nothing.
 CONTROL_RATE_HZ = Range(10.0, 1000.0)
-SEED_RANGE = Range(0, 2**63 - 1)  # numpy SeedSequence entropy: a non-negative integer
+SEED_RANGE = Range(0, None)  # numpy SeedSequence entropy: a non-negative integer
 PROFILE_SETTINGS = [
     Param("truth_rate", "frequency", default=200.0, doc="truth sample rate",
           range=TRUTH_RATE_HZ),
@@ -246,14 +275,14 @@ class Profile:
 
 
 def list_profiles() -> list[str]:
-    return sorted(p.stem for p in PROFILE_DIR.glob("*.toml") if p.stem != "nightly")
+    return [n for n in _names("profile") if n != "nightly"]
 
 
 def load_profile(name_or_path: str) -> Profile:
     """Load trajectories/NAME.toml (or a path), validating every table and maneuver."""
     from harness.flight.maneuvers import MANEUVERS
 
-    path = _resolve(name_or_path, PROFILE_DIR, "profile")
+    path = _resolve(name_or_path, "profile")
     data = _read_toml(path)
     where = str(path)
     _check_top(data, {"name", "description", "aircraft", "settings", "start", "environment",

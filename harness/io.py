@@ -111,6 +111,9 @@ class RunFolder:
 
     def __init__(self, target: str | Path, force: bool = False, flag: str = "--out"):
         self.target = Path(target)
+        for up in self.target.parents:
+            if up.exists() and not up.is_dir():
+                raise ValueError(f"{flag} {self.target}: {up} is a file, not a folder")
         if self.target.exists() and not self.target.is_dir():
             raise ValueError(f"{flag} {self.target}: is a file, not a folder; give a folder")
         if self.target.is_dir() and any(self.target.iterdir()) and not force:

@@ -60,6 +60,7 @@ class Range:
         return " and ".join(parts) or "any finite number"
 
 
+_UNIT_TEXT = {"hz": "Hz", "m_s": "m/s", "km_h": "km/h", "norm": ""}
 POSITIVE = Range(0.0, None, lo_open=True)
 NON_NEGATIVE = Range(0.0, None)
 #: the range of a parameter that declares none: durations and rates are > 0, normalised
@@ -139,7 +140,7 @@ def _check_value(p: Param, key: str, value: Any, where: str) -> Any:
         return [float(x) * factor for x in value]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"{where}: key '{key}' must be a number, got {value!r}")
-    unit = key[len(p.name) + 1:]
+    unit = _UNIT_TEXT.get(key[len(p.name) + 1:], key[len(p.name) + 1:])
     rng = p.range or KIND_RANGE.get(p.kind, Range())
     return check_range(float(value) * factor, rng, f"{where}: key '{key}'",
                        factor, unit)

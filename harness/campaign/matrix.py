@@ -41,7 +41,15 @@ import tomllib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from harness.config import AircraftConfig, Profile, load_aircraft, load_profile
+from harness.config import (
+    TRUTH_RATE_HZ,
+    AircraftConfig,
+    Profile,
+    check_envelope,
+    load_aircraft,
+    load_profile,
+)
+from harness.units import check_range
 from harness.sensors.gnss_config import GnssConfig, gnss_config_from_table, gnss_config_to_table
 from harness.sensors.presets import ImuSpec, load_imu_spec
 
@@ -224,7 +232,12 @@ def _expand(axes: dict, where: str, base_dir: Path, scenarios: dict, cache: dict
     for prof in profiles:
         for ac_name in aircraft_names or [prof.aircraft]:
             ac = _aircraft(ac_name, f"{where}: aircraft", cache)
+            try:
+                check_envelope(prof, ac)
+            except ValueError as exc:
+                raise ValueError(f"{where}: profile {prof.name!r} on {ac.name}: {exc}") from None
             truth_rate = float(truth_rate_given or prof.settings["truth_rate"])
+            check_range(truth_rate, TRUTH_RATE_HZ, f"{where}: key 'truth_rate_hz'", unit="Hz")
             if abs(truth_rate / imu_rate - round(truth_rate / imu_rate)) > 1e-9:
                 raise ValueError(f"{where}: key 'imu_rate_hz' = {imu_rate:g} must divide the "
                                  f"truth rate {truth_rate:g} Hz of profile {prof.name!r}")
