@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from harness import cli
-from tests.hardening.conftest import LEVEL_SHORT, harness, leftovers, one_line_error
+from hardening.helpers import LEVEL_SHORT, harness, leftovers, one_line_error
 
 
 def _earlier_run(folder: Path) -> dict:
@@ -149,7 +149,7 @@ def test_a_locked_history_database_is_exit_6(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("command", ["campaign", "nightly"])
 def test_campaign_and_nightly_on_a_corrupt_database_are_exit_6(tmp_path, command):
-    from tests.hardening.conftest import ROOT
+    from hardening.helpers import ROOT
 
     db = tmp_path / "history.sqlite"
     _corrupt(db)
@@ -171,7 +171,7 @@ def test_pin_of_an_unknown_campaign_does_not_suggest_a_missing_flag(tmp_path):
 
 
 def test_every_exit_code_is_documented_in_the_readme():
-    from tests.hardening.conftest import ROOT
+    from hardening.helpers import ROOT
 
     text = (ROOT / "README.md").read_text()
     table = text[text.index("## Exit codes"):]

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from harness.config import check_envelope, load_aircraft, load_profile
-from tests.hardening.conftest import LEVEL_SHORT, harness, one_line_error, profile
+from harness.config import load_aircraft, load_profile
+from hardening.helpers import LEVEL_SHORT, harness, one_line_error, profile
 
 # (profile keyword arguments, key named in the message, allowed range in the message)
 BAD_PROFILES = [
@@ -66,7 +66,7 @@ BAD_FLAGS = [
 @pytest.mark.parametrize("argv,flag,allowed", BAD_FLAGS,
                          ids=[f"{b[0][0]}{b[1]}{i}" for i, b in enumerate(BAD_FLAGS)])
 def test_bad_flags_are_exit_2_before_anything_runs(tmp_path, argv, flag, allowed):
-    from tests.hardening.conftest import ROOT
+    from hardening.helpers import ROOT
 
     out = tmp_path / "out"
     extra = ["--out", out] if argv[0] in ("fly", "compare", "campaign", "nightly") else []
@@ -90,6 +90,8 @@ ENVELOPE = [
 
 @pytest.mark.parametrize("kw,what,limit", ENVELOPE, ids=[e[1] for e in ENVELOPE])
 def test_envelope_violations_are_bad_input_before_flying(tmp_path, kw, what, limit):
+    from harness.config import check_envelope
+
     path = profile(tmp_path, **kw)
     with pytest.raises(ValueError) as e:
         check_envelope(load_profile(str(path)), load_aircraft("c172x"))
@@ -110,7 +112,7 @@ def test_an_envelope_violation_is_exit_2_for_fly_and_campaign(tmp_path):
 
 
 def test_every_shipped_profile_is_inside_its_aircraft_envelope():
-    from harness.config import list_profiles
+    from harness.config import check_envelope, list_profiles
 
     for name in list_profiles():
         p = load_profile(name)

@@ -6,8 +6,7 @@ import json
 import pandas as pd
 import pytest
 
-from harness.io import RunFolder
-from tests.hardening.conftest import CRASH, LEVEL_SHORT, harness, leftovers, one_line_error
+from hardening.helpers import CRASH, LEVEL_SHORT, harness, leftovers, one_line_error
 
 STALE = ("sigma.parquet", "innovations.parquet", "nav_smoothed.parquet", "states.parquet",
          "metrics.json")
@@ -70,6 +69,8 @@ def test_bad_input_found_after_the_flight_leaves_the_earlier_run_as_it_was(tmp_p
 
 
 def test_run_folder_commit_swaps_and_discard_keeps(tmp_path):
+    from harness.io import RunFolder
+
     target = tmp_path / "t"
     target.mkdir()
     (target / "old.txt").write_text("old")
