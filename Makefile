@@ -16,8 +16,8 @@ $(STAMP): $(BIN)/python pyproject.toml
 	@touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/harness fly acceptance --truth-only --out runs/demo
-	$(BIN)/harness compare acceptance --imu all --scheme free,loose --runs 3 --gnss-outage 300:60 --out runs/demo/compare
+	$(BIN)/harness fly acceptance --truth-only --out runs/demo --force
+	$(BIN)/harness compare acceptance --imu all --scheme free,loose --runs 3 --gnss-outage 300:60 --out runs/demo/compare --force
 	@echo "truth: runs/demo/truth.parquet (plot runs/demo/truth.png)"
 	@echo "IMU class comparison (free-inertial and loosely coupled): runs/demo/compare/compare.html"
 
