@@ -470,8 +470,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"harness: error: history database: {exc}", file=sys.stderr)
         return EXIT_DATABASE
     except KeyboardInterrupt:
-        print(f"harness {args.command}: interrupted; nothing of this run was kept (earlier "
-              "files are as they were)", file=sys.stderr)
+        kept = (" (the --out folder is as it was before)" if args.command in ("fly", "compare")
+                else "")
+        print(f"harness {args.command}: interrupted{kept}", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
