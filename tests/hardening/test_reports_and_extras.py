@@ -59,3 +59,25 @@ def test_scheduler_without_dask_is_a_clear_message(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_dask)
     with pytest.raises(ValueError, match=r"\[cluster\]"):
         make_executor("tcp://127.0.0.1:1", None)
+
+
+def test_user_aircraft_and_profile_folders_come_first(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import harness.config as config
+    from harness import cli
+    from hardening.helpers import LEVEL_SHORT, ROOT
+
+    monkeypatch.setattr(config, "_USER_DIRS", {"aircraft": [], "profile": []})
+    planes, profiles = tmp_path / "planes", tmp_path / "profiles"
+    planes.mkdir()
+    profiles.mkdir()
+    shutil.copy2(ROOT / "aircraft" / "c172x.toml", planes / "my_plane.toml")
+    shutil.copy2(LEVEL_SHORT, profiles / "my_level.toml")
+    assert cli.main(["--aircraft-dir", str(planes), "--profile-dir", str(profiles), "list",
+                     "aircraft"]) == 0
+    assert "my_plane" in capsys.readouterr().out
+    assert config.load_profile("my_level").path == str(profiles / "my_level.toml")
+    assert "acceptance" in config.list_profiles()  # the shipped ones are still there
+    assert cli.main(["--profile-dir", str(tmp_path / "nope"), "list", "profiles"]) == 2
+    assert "--profile-dir" in capsys.readouterr().err
