@@ -18,6 +18,7 @@ from harness.campaign import work
 #: the default per-run (and per-flight) wall-clock limit of the local pool, seconds
 DEFAULT_TIMEOUT_S = 3600.0
 _MAX_REQUEUES = 3  # a task whose pool broke this often without being the culprit fails
+_MAX_QUEUED_REQUEUES = 100  # ... or this often before it even started (workers cannot start)
 
 
 class LocalExecutor:
@@ -42,6 +43,7 @@ class LocalExecutor:
         self._running: dict[str, tuple[int, float]] = {}  # task id -> (pid, start time)
         self._timed_out: dict[str, float] = {}
         self._requeues: dict[str, int] = {}
+        self._queued_requeues: dict[str, int] = {}
         self._procs: dict = {}  # every worker process seen, by pid (exit codes for blame)
         self.pool = self._new_pool()
         self.description = f"local process pool ({self.workers} workers)"
@@ -110,7 +112,12 @@ class LocalExecutor:
         if task_id in self._timed_out:
             return (f"timeout: still running after {self._timed_out[task_id]:.0f} s (limit "
                     f"{self.timeout_s:g} s, --run-timeout-s); the worker was killed")
-        pid = self._running.pop(task_id, (None, 0.0))[0]
+        if task_id not in self._running:  # still queued when the pool broke: innocent
+            self._queued_requeues[task_id] = self._queued_requeues.get(task_id, 0) + 1
+            if self._queued_requeues[task_id] > _MAX_QUEUED_REQUEUES:
+                return "worker lost: the pool kept breaking before this task could start"
+            return None
+        pid = self._running.pop(task_id)[0]
         self._procs.update(getattr(self.pool, "_processes", None) or {})
         code = _exit_code(self._procs, pid)
         if code is not None and code not in (0, -signal.SIGTERM):

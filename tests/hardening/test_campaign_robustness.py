@@ -56,6 +56,12 @@ def fake_run_crash(spec, truth_ref):
     return _fake_result(spec)
 
 
+def fake_run_crash_often(spec, truth_ref):
+    if "-s1-" not in spec.run_id:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _fake_result(spec)
+
+
 def fake_run_hang(spec, truth_ref):
     if VICTIM in spec.run_id:
         time.sleep(3600)
@@ -95,6 +101,19 @@ def test_a_crashed_worker_fails_its_run_only(campaign, monkeypatch):
     assert "worker lost" in next(iter(bad.values()))[1]
     assert "SIGKILL" in next(iter(bad.values()))[1]
     assert o.n_ok == 5
+
+
+def test_many_crashes_fail_only_the_crashing_runs(campaign, monkeypatch):
+    # 4 of the 6 runs crash: the pool breaks 4 times, and the 2 good runs, queued behind
+    # the crashes, are run again each time until they finish.
+    matrix, out = campaign
+    monkeypatch.setattr(work, "run_one", fake_run_crash_often)
+    o = run_campaign(matrix, out, workers=1, progress=False, timeout_s=None)
+    status = _by_status(o)
+    assert {k for k, v in status.items() if v[0] == "ok"} == {
+        r.run_id for r in matrix.runs if r.seed == 1}
+    assert all("worker lost" in v[1] for v in status.values() if v[0] != "ok")
+    assert o.status == "complete" and o.n_failed == 4
 
 
 def test_a_hung_run_times_out_and_the_others_finish(campaign, monkeypatch):
