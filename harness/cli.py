@@ -452,6 +452,9 @@ def main(argv: list[str] | None = None) -> int:
 
         use_user_folders(args.aircraft_dir, args.profile_dir)
         return args.func(args)
+    except HistoryError as exc:  # a ValueError too, but its own exit code
+        print(f"harness: error: {exc}", file=sys.stderr)
+        return EXIT_DATABASE
     except ValueError as exc:
         print(f"harness: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -463,9 +466,6 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"harness: error: {describe_os_error(exc)}", file=sys.stderr)
         return EXIT_FILE_SYSTEM
-    except HistoryError as exc:
-        print(f"harness: error: {exc}", file=sys.stderr)
-        return EXIT_DATABASE
     except sqlite3.Error as exc:
         print(f"harness: error: history database: {exc}", file=sys.stderr)
         return EXIT_DATABASE

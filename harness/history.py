@@ -77,9 +77,9 @@ _MIGRATIONS = {1: _SCHEMA_V1}  # version -> script from version - 1
 _KEY = ("profile", "aircraft", "env_seed", "imu", "scheme", "seed", "outage")
 
 
-class HistoryError(Exception):
-    """The history database cannot be used (not a database, locked, unreadable); the
-    message names the file and what to do. `harness` exits with code 6."""
+class HistoryError(ValueError):
+    """The history database cannot be used (not a database, locked, unreadable, a newer
+    schema); the message names the file and what to do. `harness` exits with code 6."""
 
 
 #: seconds a read-only call waits for a writer's lock before giving up

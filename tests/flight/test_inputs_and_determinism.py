@@ -196,16 +196,30 @@ def test_models_open_no_sockets_and_write_no_files(tmp_path, monkeypatch):
     assert list(work.iterdir()) == []
 
 
-def test_trim_failure_is_reported(tmp_path):
+def test_trim_failure_is_reported(tmp_path, monkeypatch, capsys):
+    import harness.flight.fly as fly_module
+    from harness.cli import main
     from harness.flight.jsbsim_model import TrimError
 
     p = _write(tmp_path, BASE + 'cas_kt = 20\n[[maneuver]]\ntype = "level"\nduration_s = 5\n')
-    with pytest.raises(TrimError, match="could not trim c172x"):
+    with pytest.raises(TrimError, match="could not trim c172x") as e:
         fly(load_profile(str(p)), load_aircraft("c172x"))
+    # The command line refuses 20 kt before flying (below the envelope's stall speed, issue
+    # 15), so a trim failure reaches it only from an in-envelope request JSBSim cannot trim.
     out = tmp_path / "run"
     r = subprocess.run(HARNESS + ["fly", str(p), "--truth-only", "--quiet", "--out", str(out)],
                        capture_output=True, text=True, cwd=tmp_path)
-    assert r.returncode == 3 and "trim" in r.stderr
+    assert r.returncode == 2 and "stall_cas" in r.stderr and not out.exists()
+    trim_error = e.value
+
+    def untrimmable(*a, **k):
+        raise trim_error
+
+    monkeypatch.setattr(fly_module, "fly", untrimmable)
+    ok = _write(tmp_path, BASE + 'cas_kt = 90\n[[maneuver]]\ntype = "level"\nduration_s = 5\n',
+                name="ok.toml")
+    assert main(["fly", str(ok), "--truth-only", "--quiet", "--out", str(out)]) == 3
+    assert "trim" in capsys.readouterr().err
     assert "trim" in (out / "failure.json").read_text()
 
 
