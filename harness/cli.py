@@ -63,7 +63,7 @@ def cmd_fly(args) -> int:
         folder.discard()  # the target keeps whatever it held before
         raise
     folder.commit()
-    print(message.format(out=out), file=sys.stderr if code else sys.stdout)
+    print(message.replace("{out}", str(out)), file=sys.stderr if code else sys.stdout)
     return code
 
 
@@ -262,7 +262,7 @@ def cmd_compare(args) -> int:
     out = Path(args.out or f"runs/compare-{profile.name}-{aircraft.name}")
     folder = RunFolder(out, force=args.force)
     try:
-        code = _compare_into(folder.path, out, profile, aircraft, imus, schemes,
+        code = _compare_into(folder.path, profile, aircraft, imus, schemes,
                              gnss_config_to_table(gnss_cfg), args)
     except BaseException:
         folder.discard()
@@ -273,16 +273,21 @@ def cmd_compare(args) -> int:
     return code
 
 
-def _compare_into(stage: Path, out: Path, profile, aircraft, imus, schemes, gnss_table,
-                  args) -> int:
+def _compare_into(stage: Path, profile, aircraft, imus, schemes, gnss_table, args) -> int:
     from analysis.compare_report import growth_figure, html_page, markdown
     from harness.compare import RunSpec, run_matrix, summarize
     from harness.flight.fly import FlightFailure, fly
+    from harness.flight.jsbsim_model import TrimError
     from harness.io import write_figure, write_json, write_parquet, write_text
 
     seed0 = int(profile.settings["seed"] if args.seed is None else args.seed)
     try:
         res = fly(profile, aircraft, seed=seed0, progress=not args.quiet)
+    except TrimError as exc:
+        write_json({"status": "failed", "reason": str(exc), "stage": "trim"},
+                   stage / "failure.json")
+        print(f"harness compare: {exc}", file=sys.stderr)
+        return 3
     except FlightFailure as exc:
         write_json({"status": "failed", "reason": exc.reason, "stage": "flight"},
                    stage / "failure.json")
