@@ -1,0 +1,433 @@
+"""Scalar tracking loops of a GPS L1 C/A receiver channel bank, on analytic correlators.
+
+Per channel and coherent integration T (Kaplan & Hegarty 2nd ed. ch. 5, "K&H"):
+  * carrier: Costas PLL, discriminator atan(Q_P / I_P) (rad), 2nd or 3rd order, assisted by
+    a cross/dot FLL, atan(cross / dot) / T (rad/s), while the phase-lock detector is off
+    (pull-in, after a slip). Loop filters K&H Table 5.6 / Fig. 5.23, rectangular integrators,
+    in range units (m, m/s, m/s^2) with e = phase error * lambda / (2 pi):
+        2nd: x2 += T (w0^2 e + w0f ef);  f = x2 + a2 w0 e;   w0 = Bn / 0.53,  a2 = 1.414
+        3rd: x1 += T (w0^3 e + w0f^2 ef);  x2 += T (x1 + a3 w0^2 e + a2 w0f ef);
+             f = x2 + b3 w0 e;   w0 = Bn / 0.7845, a3 = 1.1, b3 = 2.4;   FLL w0f = Bnf / 0.53
+  * code: 1st-order carrier-aided DLL, rate = f + 4 Bn_dll * eps * chip length, with the
+    dot-product (L - E).P / (2 A^2) or the early-minus-late power
+    (|L|^2 - |E|^2) / (2 (2 - d) A^2) discriminator (chips; A^2 = 2 (C/N0)_est T).
+  * C/N0: narrow/wide-band power ratio averaged over a block of K epochs (K&H §5.11.1).
+  * locks: phase lock when LPF(|I_P|) > K2 LPF(|Q_P|) (K&H §5.11.2, K2 = 1.5); code lock
+    (the channel is tracking) until a block's C/N0 estimate falls below ``cn0_lost_db_hz``.
+  * reacquisition: a lost channel searches; it is acquired once the signal's C/N0 has stayed
+    above ``acq_cn0_db_hz`` for ``reacq_delay_s`` (the search time), with code, Doppler and
+    phase errors uniform in the search cell (+-``acq_code_err_chips``, +-``acq_freq_err_hz``,
+    any phase); the FLL-assisted PLL then pulls in.
+
+The NCOs are updated once per epoch: the rates computed from epoch k drive epoch k + 1.
+External NCO commands (the deep scheme's vector loop): ``ChannelBank.step(code_rate_m_s,
+carrier_rate_m_s)`` with (C,) arrays replaces, per channel with a finite entry, the DLL or the
+PLL/FLL filter output; NaN keeps the channel's scalar loop.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numba
+import numpy as np
+
+from harness.sensors.tracking_signal import (
+    CHIP_M,
+    L1_WAVELENGTH_M,
+    correlate_one,
+    epl_cholesky,
+    nwpr_cn0_db_hz,
+    nwpr_wideband,
+)
+
+# ---------------------------------------------------------------- named indices
+#: channel state columns
+(S_CODE, S_CODE_RATE, S_PHASE, S_FREQ, S_X1, S_X2, S_PREV_I, S_PREV_Q, S_HAS_PREV, S_ILPF,
+ S_QLPF, S_NP_SUM, S_NP_COUNT, S_CN0_EST, S_TRACKING, S_PLOCK, S_ACQ_TIMER) = range(17)
+N_STATE = 17
+#: per-epoch log columns (the true errors are of the epoch's mean; NCO values at its start)
+(L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_CN0_TRUE, L_CN0_EST, L_TRACKING, L_PLOCK, L_DISC_DLL,
+ L_DISC_PLL, L_DISC_FLL, L_IP, L_QP, L_CODE_M, L_CODE_RATE, L_PHASE_M, L_FREQ_M_S) = range(16)
+N_LOG = 16
+#: parameter vector of the numba kernel
+(P_T, P_D, P_W0P, P_ORDER, P_W0F, P_W0D, P_DISC, P_M, P_K, P_LOST, P_ACQ, P_DELAY,
+ P_ACQ_CODE, P_ACQ_FREQ, P_ALPHA, P_K2) = range(16)
+N_PAR = 16
+DISCRIMINATORS = {"dot": 0.0, "emlp": 1.0}
+CHUNK_EPOCHS = 4096  # noise is drawn per chunk of epochs: fixed, so results are reproducible
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Receiver tracking parameters (SI; defaults: a typical aviation L1 receiver)."""
+
+    t_int_s: float = 0.02
+    spacing_chips: float = 0.5
+    pll_order: int = 3
+    pll_bn_hz: float = 12.0
+    fll_bn_hz: float = 4.0
+    dll_bn_hz: float = 0.5
+    dll_discriminator: str = "dot"
+    nwpr_sub_s: float = 0.001
+    cn0_block_s: float = 1.0
+    cn0_lost_db_hz: float = 22.0
+    acq_cn0_db_hz: float = 30.0
+    reacq_delay_s: float = 1.0
+    acq_code_err_chips: float = 0.25
+    acq_freq_err_hz: float = 5.0
+    lock_lpf_s: float = 0.2
+    lock_k2: float = 1.5
+    n_channels: int = 12
+    #: oscillator g-sensitivity (fractional frequency per g along body x, y, z)
+    g_sensitivity_b_per_g: tuple[float, float, float] = (0.0, 0.0, 1e-9)
+    log_rate_hz: float = 10.0
+    start_locked: bool = True
+
+    def __post_init__(self):
+        t = self.t_int_s
+        if not 0.001 - 1e-12 <= t <= 0.020 + 1e-12:
+            raise ValueError(f"TrackingConfig.t_int_s = {t!r}: expected 0.001 to 0.020 s")
+        if self.pll_order not in (2, 3):
+            raise ValueError(f"TrackingConfig.pll_order = {self.pll_order!r}: expected 2 or 3")
+        if self.dll_discriminator not in DISCRIMINATORS:
+            raise ValueError(f"TrackingConfig.dll_discriminator = {self.dll_discriminator!r}: "
+                             f"expected one of {sorted(DISCRIMINATORS)}")
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.type == "float" and not np.isfinite(v):
+                raise ValueError(f"TrackingConfig.{f.name} = {v!r}: expected a finite number")
+        for name in ("pll_bn_hz", "dll_bn_hz", "cn0_block_s", "lock_lpf_s", "log_rate_hz"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"TrackingConfig.{name} = {getattr(self, name)!r}: must be > 0")
+        if self.pll_bn_hz * t > 0.4 or 4.0 * self.dll_bn_hz * t > 0.5:
+            raise ValueError(f"TrackingConfig: loop bandwidth x T too large (PLL Bn T = "
+                             f"{self.pll_bn_hz * t:.3g} <= 0.4, DLL 4 Bn T <= 0.5) for stability")
+        epl_cholesky(self.spacing_chips)
+        if self.n_channels < 1:
+            raise ValueError(f"TrackingConfig.n_channels = {self.n_channels!r}: expected >= 1")
+
+    @property
+    def m_sub(self) -> int:
+        """Sub-intervals of the wide-band power (at least 2)."""
+        return max(2, int(round(self.t_int_s / self.nwpr_sub_s)))
+
+    def params(self) -> np.ndarray:
+        """The numba kernel's parameter vector (named P_* indices)."""
+        p = np.zeros(N_PAR)
+        p[P_T], p[P_D] = self.t_int_s, self.spacing_chips
+        p[P_W0P] = self.pll_bn_hz / (0.7845 if self.pll_order == 3 else 0.53)
+        p[P_ORDER] = self.pll_order
+        p[P_W0F] = self.fll_bn_hz / 0.53
+        p[P_W0D] = 4.0 * self.dll_bn_hz
+        p[P_DISC] = DISCRIMINATORS[self.dll_discriminator]
+        p[P_M] = self.m_sub
+        p[P_K] = max(1, int(round(self.cn0_block_s / self.t_int_s)))
+        p[P_LOST], p[P_ACQ] = self.cn0_lost_db_hz, self.acq_cn0_db_hz
+        p[P_DELAY] = self.reacq_delay_s
+        p[P_ACQ_CODE], p[P_ACQ_FREQ] = self.acq_code_err_chips, self.acq_freq_err_hz
+        p[P_ALPHA] = min(1.0, self.t_int_s / self.lock_lpf_s)
+        p[P_K2] = self.lock_k2
+        return p
+
+
+@dataclass(frozen=True)
+class SignalTruth:
+    """What the antenna receives, per channel, on a grid of half epochs t0 + j T / 2.
+
+    ``code_m`` / ``phase_m`` (2N + 1, C): the code pseudorange a perfect DLL reads and the
+    carrier 'phase range' (m) a perfect PLL follows (range + receiver clock + atmosphere +
+    multipath, iono with opposite signs); ``cn0_db_hz`` (N, C) per epoch, -inf without
+    signal; ``bits`` (N, C) +-1 navigation data."""
+
+    t0_s: float
+    t_int_s: float
+    code_m: np.ndarray = field(repr=False)
+    phase_m: np.ndarray = field(repr=False)
+    cn0_db_hz: np.ndarray = field(repr=False)
+    bits: np.ndarray = field(repr=False)
+
+    def __post_init__(self):
+        n, c = self.cn0_db_hz.shape
+        for name in ("code_m", "phase_m"):
+            if getattr(self, name).shape != (2 * n + 1, c):
+                raise ValueError(f"SignalTruth.{name}: expected shape {(2 * n + 1, c)}, got "
+                                 f"{getattr(self, name).shape}")
+        if self.bits.shape != (n, c):
+            raise ValueError(f"SignalTruth.bits: expected shape {(n, c)}")
+
+    @property
+    def n_epochs(self) -> int:
+        return self.cn0_db_hz.shape[0]
+
+    @property
+    def n_channels(self) -> int:
+        return self.cn0_db_hz.shape[1]
+
+
+def realized_pll_bn_hz(cfg: TrackingConfig, n_freq: int = 8192) -> float:
+    """Noise bandwidth (Hz) the discrete PLL above really has (locked, FLL off).
+
+    The loop in z: e_k -> F(z) -> NCO rate for epoch k + 1 (one epoch of computational
+    delay), mean NCO phase m_k - m_(k-1) = T (f_(k-1) + f_k) / 2, so the open loop is
+    G = (T / 2) (1 + z^-1) / (1 - z^-1) z^-1 F(z) and H = G / (1 + G). The phase jitter is
+    sigma_n^2 (1 / 2 pi) int |H|^2 dw = 2 Bn T sigma_n^2, i.e. Bn = mean(|H|^2) / (2 T).
+    It equals the design Bn for Bn T << 1 and exceeds it at 20 ms (K&H §5.6: the
+    continuous-time formulas assume Bn T << 1)."""
+    t = cfg.t_int_s
+    p = cfg.params()
+    w0 = p[P_W0P]
+    w = (np.arange(n_freq) + 0.5) * (np.pi / n_freq)  # (0, pi), |H|^2 is even
+    zi = np.exp(-1j * w)
+    acc = t / (1.0 - zi)
+    if cfg.pll_order == 3:
+        f = acc * (t * w0**3 / (1.0 - zi) + 1.1 * w0**2) + 2.4 * w0
+    else:
+        f = acc * w0**2 + 1.414 * w0
+    g = 0.5 * t * (1.0 + zi) / (1.0 - zi) * zi * f
+    return float(np.mean(np.abs(g / (1.0 + g)) ** 2) / (2.0 * t))
+
+# ---------------------------------------------------------------- numba kernel
+@numba.njit(cache=True)
+def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u):
+    """Start tracking channel c at grid boundary j2 with search-cell errors from u (3,)."""
+    t = par[P_T]
+    j0 = j2 - 2 if j2 >= 2 else 0
+    rate = (phase_m[j0 + 2, c] - phase_m[j0, c]) / t
+    f = rate + (2.0 * u[1] - 1.0) * par[P_ACQ_FREQ] * L1_WAVELENGTH_M
+    st[c, S_CODE] = code_m[j2, c] + (2.0 * u[0] - 1.0) * par[P_ACQ_CODE] * CHIP_M
+    st[c, S_PHASE] = phase_m[j2, c] + u[2] * L1_WAVELENGTH_M
+    st[c, S_FREQ] = f
+    st[c, S_X2] = f
+    st[c, S_X1] = 0.0
+    st[c, S_CODE_RATE] = f
+    st[c, S_CN0_EST] = 10.0 * np.log10(max(cn0_lin, 1e-3))
+    for i in (S_NP_SUM, S_NP_COUNT, S_HAS_PREV, S_ILPF, S_QLPF, S_PLOCK, S_ACQ_TIMER):
+        st[c, i] = 0.0
+    st[c, S_TRACKING] = 1.0
+
+
+@numba.njit(cache=True)
+def _search(st, c, k, cn0_db, cn0_lin, code_m, phase_m, par, u, lg):
+    """One epoch of a channel that is not tracking: wait for the search to find the signal."""
+    t = par[P_T]
+    st[c, S_ACQ_TIMER] = st[c, S_ACQ_TIMER] + t if cn0_db >= par[P_ACQ] else 0.0
+    for i in (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_DISC_DLL, L_DISC_PLL, L_DISC_FLL, L_IP, L_QP):
+        lg[i] = np.nan
+    lg[L_CN0_EST] = np.nan
+    lg[L_TRACKING] = 0.0
+    lg[L_PLOCK] = 0.0
+    st[c, S_CODE] += st[c, S_CODE_RATE] * t
+    st[c, S_PHASE] += st[c, S_FREQ] * t
+    if st[c, S_ACQ_TIMER] >= par[P_DELAY] - 1e-9:
+        _acquire(st, c, 2 * k + 2, code_m, phase_m, cn0_lin, par, u)
+
+
+@numba.njit(cache=True)
+def _discriminators(out, st, c, par):
+    """(DLL chips, PLL rad, FLL rad/s) from the E/P/L outputs and the previous prompt."""
+    i_e, i_p, i_l, q_e, q_p, q_l = out[0], out[1], out[2], out[3], out[4], out[5]
+    d, t = par[P_D], par[P_T]
+    a2 = 2.0 * 10.0 ** (st[c, S_CN0_EST] / 10.0) * t
+    if par[P_DISC] == 0.0:
+        dll = ((i_l - i_e) * i_p + (q_l - q_e) * q_p) / (2.0 * a2)
+    else:
+        dll = ((i_l * i_l + q_l * q_l) - (i_e * i_e + q_e * q_e)) / (2.0 * (2.0 - d) * a2)
+    dll = min(max(dll, -1.0), 1.0)
+    pll = np.arctan(q_p / i_p) if i_p != 0.0 else np.sign(q_p) * np.pi / 2.0
+    fll = 0.0
+    if st[c, S_HAS_PREV] > 0.0:
+        cross = st[c, S_PREV_I] * q_p - i_p * st[c, S_PREV_Q]
+        dot = st[c, S_PREV_I] * i_p + st[c, S_PREV_Q] * q_p
+        fll = (np.arctan(cross / dot) if dot != 0.0 else np.sign(cross) * np.pi / 2.0) / t
+    return dll, pll, fll
+
+
+@numba.njit(cache=True)
+def _carrier_filter(st, c, pll, fll, par):
+    """PLL (+ FLL assist when not phase locked) loop filter: the next NCO rate (m/s)."""
+    t, w0, wf = par[P_T], par[P_W0P], par[P_W0F]
+    k = L1_WAVELENGTH_M / (2.0 * np.pi)
+    e = pll * k
+    ef = fll * k if st[c, S_PLOCK] == 0.0 else 0.0
+    if par[P_ORDER] == 3.0:
+        st[c, S_X1] += t * (w0**3 * e + wf**2 * ef)
+        st[c, S_X2] += t * (st[c, S_X1] + 1.1 * w0**2 * e + 1.414 * wf * ef)
+        return st[c, S_X2] + 2.4 * w0 * e
+    st[c, S_X2] += t * (w0**2 * e + wf * ef)
+    return st[c, S_X2] + 1.414 * w0 * e
+
+
+@numba.njit(cache=True)
+def _cn0_and_locks(st, c, i_p, q_p, cn0_lin, df, par, gam):
+    """NWPR block estimate and the phase-lock detector; True when the block says 'lost'."""
+    t = par[P_T]
+    nbp = i_p * i_p + q_p * q_p
+    st[c, S_NP_SUM] += nbp / nwpr_wideband(nbp, cn0_lin, df, t, par[P_M], gam)
+    st[c, S_NP_COUNT] += 1.0
+    a = par[P_ALPHA]
+    st[c, S_ILPF] += a * (abs(i_p) - st[c, S_ILPF])
+    st[c, S_QLPF] += a * (abs(q_p) - st[c, S_QLPF])
+    st[c, S_PLOCK] = 1.0 if st[c, S_ILPF] > par[P_K2] * st[c, S_QLPF] else 0.0
+    if st[c, S_NP_COUNT] >= par[P_K]:
+        est = nwpr_cn0_db_hz(st[c, S_NP_SUM] / st[c, S_NP_COUNT], par[P_M], t)
+        st[c, S_CN0_EST] = est
+        st[c, S_NP_SUM] = 0.0
+        st[c, S_NP_COUNT] = 0.0
+        return est < par[P_LOST]
+    return False
+
+
+@numba.njit(cache=True)
+def _track(st, c, k, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_code, cmd_carr,
+           out, lg):
+    """One coherent integration of a tracking channel: correlate, discriminate, filter."""
+    t, lam = par[P_T], L1_WAVELENGTH_M
+    code0, rate, ph, f = st[c, S_CODE], st[c, S_CODE_RATE], st[c, S_PHASE], st[c, S_FREQ]
+    tau = (code_m[2 * k + 1, c] - (code0 + 0.5 * rate * t)) / CHIP_M
+    e0 = phase_m[2 * k, c] - ph
+    em = phase_m[2 * k + 1, c] - (ph + 0.5 * f * t)
+    e1 = phase_m[2 * k + 2, c] - (ph + f * t)
+    phi = 2.0 * np.pi / lam * (e0 + 4.0 * em + e1) / 6.0  # Simpson mean over the epoch
+    df = (e1 - e0) / (lam * t)
+    correlate_one(tau, phi, df, cn0_lin, t, par[P_D], bit, z, chol, out)
+    dll, pll, fll = _discriminators(out, st, c, par)
+    lost = _cn0_and_locks(st, c, out[1], out[4], cn0_lin, df, par, gam)
+    if np.isfinite(cmd_carr):
+        f_next = cmd_carr
+        st[c, S_X2], st[c, S_X1] = cmd_carr, 0.0
+    else:
+        f_next = _carrier_filter(st, c, pll, fll, par)
+    rate_next = cmd_code if np.isfinite(cmd_code) else f_next + par[P_W0D] * dll * CHIP_M
+    st[c, S_CODE] = code0 + rate * t
+    st[c, S_PHASE] = ph + f * t
+    st[c, S_CODE_RATE], st[c, S_FREQ] = rate_next, f_next
+    st[c, S_PREV_I], st[c, S_PREV_Q], st[c, S_HAS_PREV] = out[1], out[4], 1.0
+    lg[L_TAU_CHIPS], lg[L_PHI_RAD], lg[L_DF_HZ] = tau, phi, df
+    lg[L_DISC_DLL], lg[L_DISC_PLL], lg[L_DISC_FLL] = dll, pll, fll
+    lg[L_IP], lg[L_QP] = out[1], out[4]
+    lg[L_CN0_EST], lg[L_TRACKING], lg[L_PLOCK] = st[c, S_CN0_EST], 1.0, st[c, S_PLOCK]
+    if lost:
+        st[c, S_TRACKING] = 0.0
+        st[c, S_ACQ_TIMER] = 0.0
+
+
+@numba.njit(cache=True)
+def _run(k0, k1, code_m, phase_m, cn0_db, bits, st, par, chol, z, gam, u, cmd_code, cmd_carr,
+         log):
+    """Epochs k0..k1-1 of every channel; noise / commands / log rows indexed from k0."""
+    out = np.empty(6)
+    for k in range(k0, k1):
+        kk = k - k0
+        for c in range(st.shape[0]):
+            lg = log[kk, c]
+            lg[L_CODE_M], lg[L_CODE_RATE] = st[c, S_CODE], st[c, S_CODE_RATE]
+            lg[L_PHASE_M], lg[L_FREQ_M_S] = st[c, S_PHASE], st[c, S_FREQ]
+            cn0 = cn0_db[k, c]
+            lg[L_CN0_TRUE] = cn0
+            cn0_lin = 10.0 ** (cn0 / 10.0) if cn0 > -300.0 else 0.0
+            if st[c, S_TRACKING] == 0.0:
+                _search(st, c, k, cn0, cn0_lin, code_m, phase_m, par, u[kk, c], lg)
+            else:
+                _track(st, c, k, cn0_lin, bits[k, c], code_m, phase_m, par, chol, z[kk, c],
+                       gam[kk, c], cmd_code[kk, c], cmd_carr[kk, c], out, lg)
+
+
+# ---------------------------------------------------------------- Python driver
+@dataclass(frozen=True)
+class TrackingLog:
+    """Kept epochs of a run: ``epoch`` (n,), ``t_s`` (n,) epoch start times and
+    ``log`` (n, C, N_LOG) with the L_* columns."""
+
+    epoch: np.ndarray
+    t_s: np.ndarray
+    log: np.ndarray = field(repr=False)
+
+    def column(self, index: int) -> np.ndarray:
+        return self.log[:, :, index]
+
+
+class ChannelBank:
+    """The receiver's channels on one :class:`SignalTruth`.
+
+    ``run()`` tracks the whole signal with the scalar loops (numba, chunked); ``step()``
+    advances one epoch and accepts external NCO rate commands (the deep scheme's hook).
+    Both draw the same noise, chunk by chunk, so a ``step()`` loop with NaN commands
+    reproduces ``run()`` exactly.
+    """
+
+    def __init__(self, signal: SignalTruth, cfg: TrackingConfig, rng: np.random.Generator):
+        if abs(signal.t_int_s - cfg.t_int_s) > 1e-12:
+            raise ValueError(f"SignalTruth.t_int_s {signal.t_int_s} != TrackingConfig.t_int_s "
+                             f"{cfg.t_int_s}")
+        self.signal, self.cfg, self._rng = signal, cfg, rng
+        self.par, self.chol = cfg.params(), epl_cholesky(cfg.spacing_chips)
+        self.state = self._initial_state()
+        self.k = 0
+        self._chunk_id, self._noise = -1, None
+
+    def _initial_state(self) -> np.ndarray:
+        s, t = self.signal, self.cfg.t_int_s
+        st = np.zeros((s.n_channels, N_STATE))
+        st[:, S_CN0_EST] = 0.0
+        if not self.cfg.start_locked or s.n_epochs < 2:
+            return st
+        on = s.cn0_db_hz[0] >= self.cfg.acq_cn0_db_hz
+        rate = (s.phase_m[2] - s.phase_m[0]) / t
+        acc = (s.phase_m[4] - 2.0 * s.phase_m[2] + s.phase_m[0]) / t**2
+        st[on, S_CODE], st[on, S_PHASE] = s.code_m[0, on], s.phase_m[0, on]
+        st[on, S_CODE_RATE] = st[on, S_FREQ] = st[on, S_X2] = rate[on]
+        st[on, S_X1] = acc[on]
+        st[on, S_CN0_EST] = s.cn0_db_hz[0, on]
+        st[on, S_ILPF] = np.sqrt(2.0 * 10.0 ** (s.cn0_db_hz[0, on] / 10.0) * t)
+        st[on, S_QLPF] = np.sqrt(2.0 / np.pi)  # mean |noise| of a unit-variance arm
+        st[on, S_TRACKING] = st[on, S_PLOCK] = 1.0
+        return st
+
+    def _chunk(self, q: int):
+        if q != self._chunk_id:
+            if q != self._chunk_id + 1:
+                raise RuntimeError("ChannelBank: chunks must be visited in order")
+            n = min(CHUNK_EPOCHS, self.signal.n_epochs - q * CHUNK_EPOCHS)
+            c, r = self.signal.n_channels, self._rng
+            self._noise = (r.standard_normal((n, c, 6)), r.gamma(self.cfg.m_sub - 1, 1.0, (n, c)),
+                           r.random((n, c, 3)))
+            self._chunk_id = q
+        return self._noise
+
+    def _advance(self, k0: int, k1: int, cmd_code, cmd_carr) -> np.ndarray:
+        s = self.signal
+        z, gam, u = self._chunk(k0 // CHUNK_EPOCHS)
+        off = k0 - self._chunk_id * CHUNK_EPOCHS
+        sl = slice(off, off + (k1 - k0))
+        log = np.empty((k1 - k0, s.n_channels, N_LOG))
+        _run(k0, k1, s.code_m, s.phase_m, s.cn0_db_hz, s.bits, self.state, self.par, self.chol,
+             z[sl], gam[sl], u[sl], cmd_code, cmd_carr, log)
+        self.k = k1
+        return log
+
+    def step(self, code_rate_m_s=None, carrier_rate_m_s=None) -> np.ndarray:
+        """One epoch; (C,) NCO rate commands (m/s of code pseudorange / of carrier phase
+        range, Doppler = -rate / lambda), NaN = own loop. Returns the (C, N_LOG) log row."""
+        if self.k >= self.signal.n_epochs:
+            raise IndexError("ChannelBank.step: past the end of the signal")
+        c = self.signal.n_channels
+        cmds = [np.full((1, c), np.nan) if x is None else
+                np.asarray(x, dtype=float).reshape(1, c) for x in (code_rate_m_s, carrier_rate_m_s)]
+        return self._advance(self.k, self.k + 1, cmds[0], cmds[1])[0]
+
+    def run(self, keep_every: int = 1) -> TrackingLog:
+        """Track every remaining epoch with the scalar loops; keep every n-th epoch's log."""
+        s, keep = self.signal, max(1, int(keep_every))
+        logs, idx = [], []
+        k = self.k
+        while k < s.n_epochs:
+            k1 = min((k // CHUNK_EPOCHS + 1) * CHUNK_EPOCHS, s.n_epochs)
+            nan = np.full((k1 - k, s.n_channels), np.nan)
+            log = self._advance(k, k1, nan, nan)
+            sel = np.flatnonzero(np.arange(k, k1) % keep == 0)
+            logs.append(log[sel])
+            idx.append(k + sel)
+            k = k1
+        epoch = np.concatenate(idx) if idx else np.zeros(0, dtype=int)
+        log = np.concatenate(logs) if logs else np.zeros((0, s.n_channels, N_LOG))
+        return TrackingLog(epoch, s.t0_s + epoch * s.t_int_s, log)
