@@ -97,16 +97,19 @@ def _gnss_config(profile, args):
 
     from harness.sensors.gnss_config import (
         gnss_config_from_table,
-        parse_jamming,
         parse_outage,
         parse_partial,
     )
+    from harness.sensors.tracking_jamming import parse_jamming_windows
 
     cfg = gnss_config_from_table(profile.gnss, f"{profile.path} [gnss]")
     outages = cfg.outages + tuple(parse_outage(x) for x in args.gnss_outage)
-    jamming = cfg.jamming + tuple(parse_jamming(x) for x in args.gnss_jamming)
+    drops, js = parse_jamming_windows(args.gnss_jamming)  # DROP_DB or js=JS_DB windows
     partial = cfg.partial + tuple(parse_partial(x) for x in getattr(args, "gnss_partial", []))
-    kw = {"outages": outages, "jamming": jamming, "partial": partial}
+    kw = {"outages": outages, "jamming": cfg.jamming + drops, "partial": partial,
+          "jamming_js": cfg.jamming_js + js}
+    if getattr(args, "gnss_model", None):
+        kw["model"] = args.gnss_model
     if getattr(args, "gnss_rate_hz", None):
         kw["rate_hz"] = args.gnss_rate_hz
     return replace(cfg, **kw)
@@ -123,6 +126,8 @@ def _write_sensors(truth, aircraft, args, gnss_cfg, seed, out, config) -> None:
     write_parquet(s.imu, out / "imu.parquet")
     write_parquet(s.gnss, out / "gnss.parquet")
     write_parquet(s.gnss_raw, out / "gnss_raw.parquet")
+    if s.tracking is not None:  # --gnss-model tracking: per channel and epoch
+        write_parquet(s.tracking, out / "tracking.parquet")
     config["sensors"] = {
         "seed": seed, "imu_rate_hz": args.imu_rate_hz,
         "imu_spec": {k: (v.tolist() if hasattr(v, "tolist") else v)
@@ -292,8 +297,12 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--gnss-outage", action="append", default=[], metavar="START:DURATION",
                      help="GNSS outage from START s for DURATION s; repeatable")
     fly.add_argument("--gnss-jamming", action="append", default=[],
-                     metavar="START:DURATION:DROP_DB",
-                     help="jammed window with C/N0 reduced by DROP_DB on all satellites")
+                     metavar="START:DURATION:DROP_DB|js=JS_DB",
+                     help="jammed window: C/N0 reduced by DROP_DB on all satellites, or a "
+                          "jammer at J/S = JS_DB dB (effective C/N0, docs/deep.md); repeatable")
+    fly.add_argument("--gnss-model", choices=("measurement", "tracking"),
+                     help="GNSS receiver model (default: the profile's, else measurement); "
+                          "tracking = correlators + tracking loops, writes tracking.parquet")
     fly.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",
                      help="only the N highest satellites tracked in the window; repeatable")
     fly.add_argument("--scheme", help="navigation scheme: free, loose or tight")
@@ -330,7 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",
                       help="only the N highest satellites in the window; repeatable")
     cmp_.add_argument("--gnss-jamming", action="append", default=[],
-                      metavar="START:DURATION:DROP_DB", help="jammed window; repeatable")
+                      metavar="START:DURATION:DROP_DB|js=JS_DB", help="jammed window; repeatable")
+    cmp_.add_argument("--gnss-model", choices=("measurement", "tracking"),
+                      help="GNSS receiver model for every run (default measurement)")
     cmp_.add_argument("--imu-rate-hz", type=float, default=100.0, help="IMU rate (default 100)")
     cmp_.add_argument("--runs", type=int, default=3, help="seeds per class")
     cmp_.add_argument("--seed", type=int, help="first seed (default: the profile's)")

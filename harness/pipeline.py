@@ -23,6 +23,8 @@ class SensorOutputs:
     imu_instance: ImuInstance
     gnss_config: GnssConfig
     seed: int
+    #: per channel and epoch tracking log (GnssConfig.model == "tracking" only)
+    tracking: pd.DataFrame | None = None
 
 
 def emulate_sensors(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | ImuSpec,
@@ -32,6 +34,11 @@ def emulate_sensors(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Im
     spec = imu if isinstance(imu, ImuSpec) else load_imu_spec(imu)
     rngs = sensor_rngs(seed)
     imu_df, inst = emulate_imu(truth, spec, rngs["imu"], rate_hz=imu_rate_hz)
+    if gnss_cfg.model == "tracking":  # same streams as emulate_gnss, plus the tracking log
+        from harness.sensors.tracking import emulate_gnss_tracking
+
+        trk = emulate_gnss_tracking(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
+        return SensorOutputs(imu_df, trk.fixes, trk.raw, spec, inst, gnss_cfg, seed, trk.frame)
     fixes, raw = emulate_gnss(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
     return SensorOutputs(imu_df, fixes, raw, spec, inst, gnss_cfg, seed)
 

@@ -244,6 +244,11 @@ def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
     ``rng`` is split with ``rng.spawn`` into :data:`GNSS_STREAMS`; every stream draws for
     every epoch and satellite whatever is tracked, so an outage does not shift the noise.
     """
+    if cfg.model == "tracking":  # correlators + tracking loops (harness/sensors/tracking.py)
+        from harness.sensors.tracking import emulate_gnss_tracking
+
+        out = emulate_gnss_tracking(truth, cfg, lever_arm_b_m, rng)
+        return out.fixes, out.raw
     rows = _gnss_epochs(truth, cfg.rate_hz)
     dt = 1.0 / cfg.rate_hz
     streams = dict(zip(GNSS_STREAMS, rng.spawn(len(GNSS_STREAMS))))
@@ -254,6 +259,10 @@ def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
                                  ant.lat, ant.lon)
     clk = clock.simulate_clock(clock.oscillator(cfg.oscillator), dt, len(rows), streams["clock"])
     cn0 = _cn0(cfg, geo, ant.t_s, streams["cn0"])
+    if cfg.jamming_js:  # J/S jammers (harness/sensors/tracking_jamming.py)
+        from harness.sensors.tracking_jamming import apply_js
+
+        cn0 = apply_js(cn0, ant.t_s, cfg.jamming_js, cfg.jamming_q)
     used = tracked_mask(cfg, geo, ant, cn0)
     raw, raw_full = _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt)
     fixes = _fixes(cfg, ant, geo, used, clk, streams["fix"], dt, raw_full)

@@ -58,6 +58,13 @@ class GnssConfig:
     #: own pseudoranges and range rates (errors follow geometry, multipath and noise);
     #: "model" = truth plus white + Gauss-Markov noise with the sigma_pos / corr_* values
     fix_source: str = "lsq"
+    #: receiver model: "measurement" (observables = truth + modelled errors) or "tracking"
+    #: (observables out of simulated correlators and tracking loops, harness/sensors/tracking.py)
+    model: str = "measurement"
+    #: jammer windows (start_s, duration_s, js_db): C/N0 lowered through the effective C/N0
+    #: formula with spectral separation coefficient jamming_q (harness/sensors/tracking_jamming.py)
+    jamming_js: tuple[tuple[float, float, float], ...] = ()
+    jamming_q: float = 1.5
     start_gps_week: int = 2300
     start_tow_s: float = 345600.0
     almanac_path: str = ""
@@ -80,6 +87,15 @@ class GnssConfig:
         object.__setattr__(self, "outages", tuple(_window(w, 2, "outages") for w in self.outages))
         object.__setattr__(self, "jamming", tuple(_window(w, 3, "jamming") for w in self.jamming))
         object.__setattr__(self, "partial", tuple(_window(w, 3, "partial") for w in self.partial))
+        if self.model not in ("measurement", "tracking"):
+            raise ValueError(f"GnssConfig.model = {self.model!r}: expected 'measurement' or "
+                             "'tracking' (--gnss-model)")
+        from harness.sensors.tracking_jamming import check_js_windows
+
+        object.__setattr__(self, "jamming_js", check_js_windows(self.jamming_js))
+        if not 0.5 <= self.jamming_q <= 3.0:
+            raise ValueError(f"GnssConfig.jamming_q = {self.jamming_q!r}: expected a spectral "
+                             "separation coefficient in 0.5..3 (1 narrowband, 1.5 white, 2 matched)")
         if self.fix_source not in ("lsq", "model"):
             raise ValueError(f"GnssConfig.fix_source = {self.fix_source!r}: expected 'lsq' "
                              "(least squares from the raw observables) or 'model'")
@@ -182,4 +198,5 @@ def gnss_config_to_table(cfg: GnssConfig) -> dict:
     d["outages"] = [list(w) for w in cfg.outages]
     d["jamming"] = [list(w) for w in cfg.jamming]
     d["partial"] = [list(w) for w in cfg.partial]
+    d["jamming_js"] = [list(w) for w in cfg.jamming_js]
     return d

@@ -80,8 +80,14 @@ class TrackingConfig:
     n_channels: int = 12
     #: oscillator g-sensitivity (fractional frequency per g along body x, y, z)
     g_sensitivity_b_per_g: tuple[float, float, float] = (0.0, 0.0, 1e-9)
+    #: short-term (sub-second) white-FM level of the oscillator, h_0 (s): sigma_y(tau) =
+    #: sqrt(h_0 / (2 tau)) = 1e-10 at 0.1 s, a GNSS-grade TCXO
+    osc_h0_short: float = 2e-21
     log_rate_hz: float = 10.0
     start_locked: bool = True
+    #: observables are used once a channel has tracked this long (DLL pull-in from the
+    #: acquisition's code error, 5 DLL time constants 1 / (4 Bn) at 0.5 Hz)
+    settle_s: float = 3.0
 
     def __post_init__(self):
         t = self.t_int_s
@@ -372,8 +378,12 @@ class ChannelBank:
         if not self.cfg.start_locked or s.n_epochs < 2:
             return st
         on = s.cn0_db_hz[0] >= self.cfg.acq_cn0_db_hz
-        rate = (s.phase_m[2] - s.phase_m[0]) / t
-        acc = (s.phase_m[4] - 2.0 * s.phase_m[2] + s.phase_m[0]) / t**2
+        # the loops ran before the record: rate and acceleration of a quadratic fit over the
+        # first 0.2 s (robust to the oscillator's short-term phase noise)
+        m = min(s.phase_m.shape[0], max(5, int(round(0.4 / t)) + 1))
+        tg = np.arange(m) * 0.5 * t
+        coef = np.polyfit(tg, s.phase_m[:m] - s.phase_m[0], 2)
+        rate, acc = coef[1], 2.0 * coef[0]
         st[on, S_CODE], st[on, S_PHASE] = s.code_m[0, on], s.phase_m[0, on]
         st[on, S_CODE_RATE] = st[on, S_FREQ] = st[on, S_X2] = rate[on]
         st[on, S_X1] = acc[on]

@@ -21,12 +21,6 @@ equal in each sub-interval it splits exactly into |P|^2 / M + Y, Y = (1/M) chi^2
 independent of P (the sum of squares of Gaussians minus the square of their mean), so WBP is
 drawn as one Gamma(M - 1, 2 / M) variate per epoch; the signal power the coherent sum loses
 to a frequency error, A0^2 (1 - sinc^2) / M, is added back to it.
-
-Interference (K&H §9.3; Betz 2001): a jammer of power J relative to the signal power S lowers
-the effective carrier-to-noise density to
-    (C/N0)_eff = 1 / (1 / (C/N0) + (J/S) / (Q Rc)),   Rc = 1.023e6 chip/s,
-Q the spectral separation coefficient (1 narrowband at the L1 centre, 1.5 band-limited white
-noise, 2 matched spectrum).
 """
 from __future__ import annotations
 
@@ -34,17 +28,13 @@ import numba
 import numpy as np
 
 from harness.sensors.constellation import C_M_S, L1_WAVELENGTH_M
+from harness.sensors.tracking_jamming import CHIP_RATE_HZ
 
-CHIP_RATE_HZ = 1.023e6
 CHIP_M = C_M_S / CHIP_RATE_HZ
 BIT_PERIOD_S = 0.020
-#: default spectral separation coefficient Q of the J/S formula (band-limited white noise)
-DEFAULT_JS_Q = 1.5
 
 __all__ = ["CHIP_M", "CHIP_RATE_HZ", "L1_WAVELENGTH_M", "BIT_PERIOD_S", "autocorr",
-           "epl_cholesky", "correlators", "nwpr_wideband", "nwpr_cn0_db_hz",
-           "effective_cn0_db_hz", "apply_js", "parse_jamming_windows", "check_js_windows",
-           "data_bits"]
+           "epl_cholesky", "correlators", "nwpr_wideband", "nwpr_cn0_db_hz", "data_bits"]
 
 
 @numba.njit(cache=True)
@@ -125,62 +115,6 @@ def nwpr_cn0_db_hz(mean_np, m_sub, t_int):
     """C/N0 (dB-Hz) from the block mean of NBP / WBP: (1 / T_sub) (mu - 1) / (M - mu)."""
     mu = min(max(mean_np, 1.0 + 1e-9), m_sub - 1e-9)
     return 10.0 * np.log10((mu - 1.0) / (m_sub - mu) * m_sub / t_int)
-
-
-def effective_cn0_db_hz(cn0_db_hz, js_db, q: float = DEFAULT_JS_Q, chip_rate_hz=CHIP_RATE_HZ):
-    """(C/N0)_eff = 1 / (1 / (C/N0) + (J/S) / (Q Rc)), all in dB at the interface."""
-    inv = 10.0 ** (-np.asarray(cn0_db_hz, float) / 10.0)
-    inv = inv + 10.0 ** (np.asarray(js_db, float) / 10.0) / (q * chip_rate_hz)
-    return -10.0 * np.log10(inv)
-
-
-def apply_js(cn0_db_hz: np.ndarray, t_s: np.ndarray, windows, q: float = DEFAULT_JS_Q):
-    """Lower C/N0 (N, S) at times ``t_s`` (N,) by the J/S windows (start_s, dur_s, js_db);
-    overlapping jammers add their powers."""
-    js_lin = np.zeros(np.shape(t_s))
-    for start, dur, js in windows:
-        js_lin = js_lin + 10.0 ** (js / 10.0) * ((t_s >= start) & (t_s < start + dur))
-    if not np.any(js_lin):
-        return cn0_db_hz
-    inv = 10.0 ** (-cn0_db_hz / 10.0) + (js_lin / (q * CHIP_RATE_HZ))[:, None]
-    return -10.0 * np.log10(inv)
-
-
-def check_js_windows(windows) -> tuple[tuple[float, float, float], ...]:
-    """Validate J/S windows (start_s >= 0, duration_s > 0, J/S in -50..120 dB)."""
-    out = []
-    for w in windows:
-        vals = tuple(float(x) for x in w)
-        if (len(vals) != 3 or not all(np.isfinite(vals)) or vals[0] < 0 or vals[1] <= 0
-                or not -50.0 <= vals[2] <= 120.0):
-            raise ValueError(f"GnssConfig.jamming_js: {w!r} must be (start_s, duration_s, "
-                             "js_db) with start >= 0, duration > 0 and J/S in -50..120 dB")
-        out.append(vals)
-    return tuple(out)
-
-
-def parse_jamming_windows(texts) -> tuple[tuple, tuple]:
-    """Split ``--gnss-jamming`` values into (drop windows, J/S windows).
-
-    ``START:DUR:DROP_DB`` lowers C/N0 by DROP_DB (the original meaning);
-    ``START:DUR:js=JS_DB`` is a jammer at J/S = JS_DB dB through the effective C/N0 formula.
-    """
-    from harness.sensors.gnss_config import parse_jamming
-
-    drops, js = [], []
-    for text in texts:
-        parts = str(text).split(":")
-        if len(parts) == 3 and parts[2].strip().lower().startswith("js="):
-            try:
-                vals = (float(parts[0]), float(parts[1]), float(parts[2].split("=", 1)[1]))
-                js.append(check_js_windows([vals])[0])
-            except ValueError:
-                raise ValueError(f"--gnss-jamming {text!r}: expected START_S:DURATION_S:js=JS_DB"
-                                 " with START_S >= 0, DURATION_S > 0, JS_DB in -50..120, "
-                                 "e.g. 300:60:js=40") from None
-        else:
-            drops.append(parse_jamming(text))
-    return tuple(drops), tuple(js)
 
 
 def data_bits(n_epochs: int, n_channels: int, t_int_s: float,

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from harness.sensors import tracking_jamming as tj
 from harness.sensors import tracking_signal as ts
 
 N = 40000  # draws per Monte Carlo check; standard errors below are from this count
@@ -62,23 +63,23 @@ def test_narrow_wide_band_power_ratio_recovers_cn0(cn0):
 
 def test_effective_cn0_formula_hand_values():
     # 45 dB-Hz, J/S 40 dB, Q = 1.5: 1 / (10^-4.5 + 1e4 / (1.5 * 1.023e6)) = 152.71 -> 21.84 dB-Hz
-    assert ts.effective_cn0_db_hz(45.0, 40.0, 1.5) == pytest.approx(21.839, abs=0.002)
-    assert ts.effective_cn0_db_hz(45.0, -200.0) == pytest.approx(45.0, abs=1e-9)
+    assert tj.effective_cn0_db_hz(45.0, 40.0, 1.5) == pytest.approx(21.839, abs=0.002)
+    assert tj.effective_cn0_db_hz(45.0, -200.0) == pytest.approx(45.0, abs=1e-9)
     # jammer-dominated limit: Q Rc / (J/S) = 1.5345e6 / 1e6 -> 1.86 dB-Hz
-    assert ts.effective_cn0_db_hz(200.0, 60.0, 1.5) == pytest.approx(1.860, abs=0.002)
+    assert tj.effective_cn0_db_hz(200.0, 60.0, 1.5) == pytest.approx(1.860, abs=0.002)
     t = np.array([0.0, 10.0, 20.0])
-    got = ts.apply_js(np.full((3, 2), 45.0), t, [(5.0, 10.0, 40.0)])
-    np.testing.assert_allclose(got[:, 0], [45.0, ts.effective_cn0_db_hz(45.0, 40.0), 45.0])
+    got = tj.apply_js(np.full((3, 2), 45.0), t, [(5.0, 10.0, 40.0)])
+    np.testing.assert_allclose(got[:, 0], [45.0, tj.effective_cn0_db_hz(45.0, 40.0), 45.0])
 
 
 def test_jamming_syntax_keeps_drop_and_adds_js():
-    drops, js = ts.parse_jamming_windows(["300:60:25", "400:30:js=40"])
+    drops, js = tj.parse_jamming_windows(["300:60:25", "400:30:js=40"])
     assert drops == ((300.0, 60.0, 25.0),) and js == ((400.0, 30.0, 40.0),)
     for bad in ["300:60:js=abc", "300:-1:js=40", "300:60:js=500"]:
         with pytest.raises(ValueError, match="--gnss-jamming"):
-            ts.parse_jamming_windows([bad])
+            tj.parse_jamming_windows([bad])
     with pytest.raises(ValueError, match="DROP_DB"):
-        ts.parse_jamming_windows(["300:60"])
+        tj.parse_jamming_windows(["300:60"])
 
 
 def test_data_bits_hold_for_twenty_ms():

@@ -1,0 +1,296 @@
+"""The tracking-model GNSS receiver (``GnssConfig.model = "tracking"``, ``--gnss-model``).
+
+The antenna signal of each allocated satellite is built on a grid of half correlator epochs
+(T / 2) from the flight truth, then tracked by :class:`tracking_loops.ChannelBank`:
+
+    code_m  = rho + b_r - c dt_s + I + T + MP        (what a perfect DLL reads)
+    phase_m = rho + b_r - c dt_s - I + T              (carrier 'phase range', iono advance)
+
+rho(t) = |s(t) - r_ant(t)|: the antenna from the truth at every grid point (lever arm
+included), s(t) the satellite position at transmit time in the receive-time ECEF frame,
+a cubic Hermite between the output epochs' exact solutions (position R3(w tau) r_s and
+velocity R3(w tau) v_s of constellation.geometry). Slow terms (satellite clock, Klobuchar,
+Saastamoinen, multipath of gnss._raw) are interpolated linearly. The receiver clock b_r is
+clock.py's (white FM h_0, random-walk FM h_-2, the measurement model's clock at the output
+epochs, cubic Hermite between them), plus short-term white-FM phase noise h0_short on the grid
+(clock.py's h_0 are fits over 1-1000 s; extrapolated to 10 ms they would give a TCXO a 25 deg
+PLL jitter, far above real receivers' few degrees), plus the oscillator's g-sensitivity:
+d(b_r)/dt += c Gamma . (f_ib_b - f_ib_b(0)) / g0 (the truth's specific force; the receiver is
+fixed to the airframe; the start's 1 g offset belongs to the clock's initial drift).
+
+C/N0 per epoch: gnss._cn0 (elevation model, noise, DROP_dB windows) at the output epochs,
+interpolated, then the J/S jammers at the epoch times; no signal (-inf) where the satellite is
+below the elevation or body-axes antenna mask (airframe shading), in an outage or outside a
+partial-visibility window (gnss.tracked_mask). Channels: the ``n_channels`` satellites that
+rise highest during the flight; a satellite not yet visible at the start is acquired later.
+
+Observables at the output epochs (rate_hz) from the NCOs: pseudorange = code NCO, range
+rate = carrier NCO rate, carrier phase = carrier NCO phase / lambda, C/N0 = the NWPR
+estimate; a satellite is used while its channel is tracking (code lock). The reported
+sigma_pr is the DLL's theoretical jitter at the estimated C/N0 (Betz & Kolodziejski 2009),
+sigma_rr the measurement model's rule at that C/N0. Fixes by the receiver's least squares.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from harness.conventions import G0_M_S2, SPECIFIC_FORCE_COLS, vec
+from harness.sensors import clock, constellation, gnss
+from harness.sensors.columns import GNSS_RAW_COLS
+from harness.sensors.tracking_jamming import apply_js
+from harness.sensors.tracking_loops import (
+    L_CN0_EST,
+    L_CN0_TRUE,
+    L_CODE_M,
+    L_DF_HZ,
+    L_FREQ_M_S,
+    L_PHASE_M,
+    L_PHI_RAD,
+    L_PLOCK,
+    L_TAU_CHIPS,
+    L_TRACKING,
+    ChannelBank,
+    SignalTruth,
+    TrackingConfig,
+    TrackingLog,
+)
+from harness.sensors.tracking_signal import CHIP_M, data_bits
+
+__all__ = ["TrackingOutputs", "emulate_gnss_tracking", "TRACKING_COLS", "TrackingConfig"]
+
+#: sub-streams of the "gnss" generator in tracking mode: gnss.GNSS_STREAMS + one
+TRACKING_STREAM = "tracking"
+#: tracking.parquet columns (long format, one row per channel and logged epoch)
+TRACKING_COLS = ("t_s", "channel", "prn", "cn0_true_db_hz", "cn0_est_db_hz", "code_lock",
+                 "phase_lock", "code_err_m", "carrier_err_cyc", "freq_err_hz")
+#: extra gnss_raw columns in tracking mode (after GNSS_RAW_COLS)
+RAW_EXTRA_COLS = ("carrier_phase_cyc", "phase_lock", "cn0_true_db_hz")
+
+
+@dataclass(frozen=True)
+class TrackingOutputs:
+    """fixes / raw as emulate_gnss returns them, the tracking log frame, the raw log."""
+
+    fixes: pd.DataFrame
+    raw: pd.DataFrame
+    frame: pd.DataFrame = field(repr=False)
+    log: TrackingLog = field(repr=False)
+    prn: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True)
+class _Sky:
+    """Output-epoch quantities shared by the signal builder and the observables."""
+
+    rows: np.ndarray
+    dt: float
+    ant: gnss.AntennaState
+    geo: constellation.Geometry
+    alm: constellation.Almanac
+    cn0: np.ndarray
+    visible: np.ndarray
+    streams: dict
+
+
+def _grid_rows(truth: pd.DataFrame, t_int: float, t_out: np.ndarray) -> np.ndarray:
+    """Truth rows at every half epoch T / 2 from the first to the last output epoch."""
+    t = np.asarray(truth.index, dtype=float)
+    dt = (t[-1] - t[0]) / (len(t) - 1)
+    ratio = 0.5 * t_int / dt
+    step = int(round(ratio))
+    if step < 1 or abs(ratio - step) > 1e-6 * step:
+        raise ValueError(f"TrackingConfig.t_int_s = {t_int!r}: half of it must be a whole "
+                         f"number of truth steps ({dt:.6g} s); e.g. 0.02 or 0.01 at 200 Hz")
+    n_epochs = int(np.floor((t_out[-1] - t_out[0]) / t_int + 1e-9))
+    first = int(round((t_out[0] - t[0]) / dt))
+    return first + step * np.arange(2 * n_epochs + 1)
+
+
+def _channels(sky: _Sky, n_channels: int) -> np.ndarray:
+    """Satellite columns allocated to channels: visible at some epoch, highest first."""
+    el = np.where(sky.visible, sky.geo.elevation_rad, -np.inf).max(axis=0)
+    order = np.argsort(-el, kind="stable")
+    return np.sort(order[np.isfinite(el[order])][:n_channels])
+
+
+def _hermite(t_knot, p, v, t):
+    """Cubic Hermite of p (K, C, 3) with derivative v at times t (grid)."""
+    i = np.clip(np.searchsorted(t_knot, t, side="right") - 1, 0, len(t_knot) - 2)
+    h = t_knot[i + 1] - t_knot[i]
+    s = ((t - t_knot[i]) / h)[:, None, None]
+    hh = h[:, None, None]
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * p[i] + h10 * hh * v[i] + h01 * p[i + 1] + h11 * hh * v[i + 1]
+
+
+def _receiver_clock(truth, grid_rows, half_dt, out_every, cfg, tcfg, rng_clock, rng_short):
+    """Receiver clock bias (m) and drift (m/s) on the grid (module docstring).
+
+    clock.py's bias / drift at the output epochs (the measurement model's clock, same
+    stream), cubic-Hermite between them, plus the short-term white-FM phase noise h0_short
+    (a random walk of the bias with S_f = h0 c^2 / 2) and the g-sensitivity term."""
+    n_out = (len(grid_rows) - 1) // out_every + 1
+    dt_out = half_dt * out_every
+    b, d = clock.simulate_clock(clock.oscillator(cfg.oscillator), dt_out, n_out, rng_clock)
+    t_k = np.arange(n_out) * dt_out
+    t_g = np.arange(len(grid_rows)) * half_dt
+    pv = _hermite(t_k, b[:, None, None], d[:, None, None], t_g)[:, 0, 0]
+    drift = np.interp(t_g, t_k, d)
+    step = np.sqrt(0.5 * tcfg.osc_h0_short * half_dt) * constellation.C_M_S
+    w = rng_short.standard_normal(len(grid_rows)) * step
+    w[0] = 0.0
+    bias = pv + np.cumsum(w)
+    gamma_b = np.asarray(tcfg.g_sensitivity_b_per_g, float)
+    if all(c in truth.columns for c in SPECIFIC_FORCE_COLS) and np.any(gamma_b):
+        f_b = vec(truth.iloc[grid_rows], SPECIFIC_FORCE_COLS)
+        d_g = constellation.C_M_S * (f_b @ gamma_b) / G0_M_S2
+        d_g = d_g - d_g[0]  # the 1 g offset at the start is part of the clock's drift
+        bias = bias + np.concatenate([[0.0], np.cumsum(0.5 * (d_g[1:] + d_g[:-1])) * half_dt])
+        drift = drift + d_g
+    return bias, drift
+
+
+def _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, slow, rng):
+    """The SignalTruth of channels ``ch`` (satellite columns)."""
+    t_int = tcfg.t_int_s
+    ant_g = gnss.antenna_state(truth, lever_arm_b_m, grid_rows)
+    geo, t_out = sky.geo, sky.ant.t_s
+    t_g = sky.ant.t_s[0] + np.arange(len(grid_rows)) * 0.5 * t_int
+    s_pos = sky.ant.r_e[:, None, :] + geo.los_e[:, ch] * geo.range_m[:, ch, None]
+    rot = constellation.GPS_OMEGA_E_RAD_S * geo.transit_s[:, ch]
+    s_vel = constellation.rotate_earth(geo.sat_vel_e[:, ch], rot)
+    sat = _hermite(t_out, s_pos, s_vel, t_g)
+    rho = np.linalg.norm(sat - ant_g.r_e[:, None, :], axis=-1)
+
+    def interp(key):
+        return np.stack([np.interp(t_g, t_out, slow[key][:, c]) for c in ch], axis=1)
+    common = rho + clk_grid[0][:, None] - interp("sat_clock_m") + interp("tropo_m")
+    iono = interp("iono_m")
+    code = common + iono + interp("multipath_m")
+    phase = common - iono
+    n = (len(grid_rows) - 1) // 2
+    t_mid = t_g[1:-1:2]
+    cn0 = np.stack([np.interp(t_mid, t_out, sky.cn0[:, c]) for c in ch], axis=1)
+    cn0 = apply_js(cn0, t_mid, cfg.jamming_js, cfg.jamming_q)
+    k_out = np.clip(np.searchsorted(t_out, t_mid, side="right") - 1, 0, len(t_out) - 1)
+    cn0 = np.where(sky.visible[k_out][:, ch], cn0, -np.inf)
+    bits = data_bits(n, len(ch), t_int, rng)
+    return SignalTruth(float(t_g[0]), t_int, code, phase, cn0, bits)
+
+
+def _sky(truth, cfg, lever_arm_b_m, rng) -> _Sky:
+    rows = gnss._gnss_epochs(truth, cfg.rate_hz)
+    names = gnss.GNSS_STREAMS + (TRACKING_STREAM,)
+    streams = dict(zip(names, rng.spawn(len(names))))
+    alm = constellation.load_almanac(cfg.almanac_path or None)
+    ant = gnss.antenna_state(truth, lever_arm_b_m, rows)
+    geo = constellation.geometry(alm, cfg.start_gps_week, cfg.start_tow_s + ant.t_s, ant.r_e,
+                                 ant.v_e, ant.lat, ant.lon)
+    cn0 = gnss._cn0(cfg, geo, ant.t_s, streams["cn0"])
+    visible = gnss.tracked_mask(cfg, geo, ant, np.full(cn0.shape, np.inf))
+    return _Sky(rows, 1.0 / cfg.rate_hz, ant, geo, alm, cn0, visible, streams)
+
+
+def _dll_sigma_m(tcfg: TrackingConfig, cn0_db_hz):
+    """The DLL's thermal jitter (m) at C/N0 (Betz & Kolodziejski 2009, infinite bandwidth)."""
+    c = 10.0 ** (np.asarray(cn0_db_hz, float) / 10.0)
+    d, t = tcfg.spacing_chips, tcfg.t_int_s
+    extra = 1.0 / (t * c) if tcfg.dll_discriminator == "dot" else 2.0 / ((2.0 - d) * t * c)
+    return CHIP_M * np.sqrt(tcfg.dll_bn_hz * d / (2.0 * c) * (1.0 + extra))
+
+
+def _settled(track: np.ndarray, dt_row: float, settle_s: float) -> np.ndarray:
+    """Rows (n, C) where the channel has tracked for settle_s without a break (channels
+    tracking at the first row count as settled: the receiver ran before the record)."""
+    run = np.zeros(track.shape)
+    acc = np.where(track[0], np.inf, 0.0)
+    for i in range(track.shape[0]):
+        acc = np.where(track[i], acc + dt_row, 0.0)
+        run[i] = acc
+    return track & (run >= settle_s)
+
+
+def _observables(full, cfg, tcfg, log, ch, obs_every, n_out):
+    """Raw arrays (N, S) with the channels' NCO observables; the 'used' mask (N, S)."""
+    keep = int(log.epoch[1] - log.epoch[0]) if len(log.epoch) > 1 else 1
+    track = log.column(L_TRACKING) == 1.0
+    ok = _settled(track, keep * tcfg.t_int_s, tcfg.settle_s)
+    pos = np.arange(n_out) * obs_every // keep
+    valid = pos < len(log.epoch)
+    pos = pos[valid]
+    lg = log.log[pos]
+    raw = {k: np.array(v, dtype=float if k != "prn" else None) for k, v in full.items()}
+    for k in RAW_EXTRA_COLS:
+        raw[k] = np.full(raw["pseudorange_m"].shape, np.nan)
+    used = np.zeros(raw["pseudorange_m"].shape, dtype=bool)
+    rows = np.flatnonzero(valid)[:, None]
+    cn0_est = lg[..., L_CN0_EST]
+    rr = lg[..., L_FREQ_M_S]
+    upd = {"pseudorange_m": lg[..., L_CODE_M], "range_rate_m_s": rr,
+           "doppler_hz": -rr / constellation.L1_WAVELENGTH_M, "cn0_db_hz": cn0_est,
+           "sigma_pr_m": _dll_sigma_m(tcfg, cn0_est),
+           "sigma_rr_m_s": cfg.sigma_rr_m_s * 10.0 ** ((cfg.cn0_ref_db_hz - cn0_est) / 20.0),
+           "carrier_phase_cyc": lg[..., L_PHASE_M] / constellation.L1_WAVELENGTH_M,
+           "phase_lock": lg[..., L_PLOCK], "cn0_true_db_hz": lg[..., L_CN0_TRUE]}
+    for k, v in upd.items():
+        raw[k][rows, ch[None, :]] = v
+    used[rows, ch[None, :]] = ok[pos]
+    return raw, used
+
+
+def _frame(log: TrackingLog, ch, prn, every: int) -> pd.DataFrame:
+    """tracking.parquet: one row per channel and logged epoch (every ``every`` epochs)."""
+    sel = log.epoch % every == 0
+    lg = log.log[sel]
+    n, c = lg.shape[:2]
+    cn0_true = lg[..., L_CN0_TRUE]
+    cols = {"t_s": np.repeat(log.t_s[sel], c), "channel": np.tile(np.arange(c), n),
+            "prn": np.tile(prn[ch], n),
+            "cn0_true_db_hz": np.where(np.isfinite(cn0_true), cn0_true, np.nan).ravel(),
+            "cn0_est_db_hz": lg[..., L_CN0_EST].ravel(),
+            "code_lock": (lg[..., L_TRACKING] == 1.0).ravel(),
+            "phase_lock": (lg[..., L_PLOCK] == 1.0).ravel(),
+            "code_err_m": (lg[..., L_TAU_CHIPS] * CHIP_M).ravel(),
+            "carrier_err_cyc": (lg[..., L_PHI_RAD] / (2.0 * np.pi)).ravel(),
+            "freq_err_hz": lg[..., L_DF_HZ].ravel()}
+    return pd.DataFrame(cols)[list(TRACKING_COLS)]
+
+
+def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b_m,
+                          rng: np.random.Generator,
+                          tcfg: TrackingConfig | None = None) -> TrackingOutputs:
+    """The receiver of ``gnss.emulate_gnss`` with tracking-loop observables (module doc).
+
+    ``rng`` is spawned into gnss.GNSS_STREAMS + ("tracking",): the clock, C/N0, multipath
+    and fix streams are those of the measurement model."""
+    tcfg = tcfg or TrackingConfig()
+    sky = _sky(truth, cfg, lever_arm_b_m, rng)
+    t_out = sky.ant.t_s
+    obs = sky.dt / tcfg.t_int_s
+    obs_every = int(round(obs))
+    if abs(obs - obs_every) > 1e-6 * obs_every:
+        raise ValueError(f"GnssConfig.rate_hz = {cfg.rate_hz!r}: the output period must be a "
+                         f"whole number of {tcfg.t_int_s} s correlator epochs")
+    grid_rows = _grid_rows(truth, tcfg.t_int_s, t_out)
+    bits_rng, bank_rng, clock_rng = sky.streams[TRACKING_STREAM].spawn(3)
+    clk_grid = _receiver_clock(truth, grid_rows, 0.5 * tcfg.t_int_s, 2 * obs_every, cfg, tcfg,
+                               sky.streams["clock"], clock_rng)
+    k_out = np.arange(len(t_out)) * 2 * obs_every
+    clk_out = (clk_grid[0][k_out], clk_grid[1][k_out])
+    _, full = gnss._raw(cfg, sky.alm, sky.ant, sky.geo, sky.visible, sky.cn0, clk_out,
+                        sky.streams, sky.dt)
+    ch = _channels(sky, tcfg.n_channels)
+    sig = _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, full, bits_rng)
+    log_every = max(1, int(round(1.0 / (tcfg.log_rate_hz * tcfg.t_int_s))))
+    log = ChannelBank(sig, tcfg, bank_rng).run(keep_every=math.gcd(obs_every, log_every))
+    raw_full, used = _observables(full, cfg, tcfg, log, ch, obs_every, len(t_out))
+    cols = list(GNSS_RAW_COLS) + list(RAW_EXTRA_COLS)
+    raw = pd.DataFrame({k: raw_full[k][used] for k in cols})[cols]
+    fixes = gnss._fixes(cfg, sky.ant, sky.geo, used, clk_out, sky.streams["fix"], sky.dt,
+                        raw_full)
+    return TrackingOutputs(fixes, raw, _frame(log, ch, sky.alm.prn, log_every), log, ch)
