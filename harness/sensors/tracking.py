@@ -25,8 +25,10 @@ partial-visibility window (gnss.tracked_mask). Channels: the ``n_channels`` sate
 rise highest during the flight; a satellite not yet visible at the start is acquired later.
 
 Observables at the output epochs (rate_hz) from the NCOs: pseudorange = code NCO, range
-rate = carrier NCO rate, carrier phase = carrier NCO phase / lambda, C/N0 = the NWPR
-estimate; a satellite is used while its channel is tracking (code lock). The reported
+rate = the carrier loop filter's rate state (the NCO rate without the proportional phase
+term, which would add b3 w0 times the phase jitter), carrier phase = carrier NCO phase / lambda, C/N0 = the NWPR
+estimate; a satellite is used while its channel is tracking (code lock), phase locked and
+settled (``settle_s`` after an acquisition). The reported
 sigma_pr is the DLL's theoretical jitter at the estimated C/N0 (Betz & Kolodziejski 2009),
 sigma_rr the measurement model's rule at that C/N0. Fixes by the receiver's least squares.
 """
@@ -35,10 +37,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import pandas as pd
 
-from harness.conventions import G0_M_S2, SPECIFIC_FORCE_COLS, vec
+from harness import frames
+from harness.conventions import (
+    ECEF_POS_COLS,
+    G0_M_S2,
+    POSITION_COLS,
+    QUAT_COLS,
+    SPECIFIC_FORCE_COLS,
+)
 from harness.sensors import clock, constellation, gnss
 from harness.sensors.columns import GNSS_RAW_COLS
 from harness.sensors.tracking_jamming import apply_js
@@ -47,10 +57,10 @@ from harness.sensors.tracking_loops import (
     L_CN0_TRUE,
     L_CODE_M,
     L_DF_HZ,
-    L_FREQ_M_S,
     L_PHASE_M,
     L_PHI_RAD,
     L_PLOCK,
+    L_RATE_FILT_M_S,
     L_TAU_CHIPS,
     L_TRACKING,
     ChannelBank,
@@ -117,15 +127,58 @@ def _channels(sky: _Sky, n_channels: int) -> np.ndarray:
     return np.sort(order[np.isfinite(el[order])][:n_channels])
 
 
-def _hermite(t_knot, p, v, t):
-    """Cubic Hermite of p (K, C, 3) with derivative v at times t (grid)."""
+def _knots(t_knot, t):
+    """Interval index i and fraction s of times t between knots (clipped to the ends)."""
     i = np.clip(np.searchsorted(t_knot, t, side="right") - 1, 0, len(t_knot) - 2)
     h = t_knot[i + 1] - t_knot[i]
-    s = ((t - t_knot[i]) / h)[:, None, None]
-    hh = h[:, None, None]
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
-    return h00 * p[i] + h10 * hh * v[i] + h01 * p[i + 1] + h11 * hh * v[i + 1]
+    return i, (t - t_knot[i]) / h, h
+
+
+@numba.njit(cache=True)
+def _hermite_kernel(i, s, h, p, v, out):
+    for g in range(i.shape[0]):
+        a, x, hh = i[g], s[g], h[g]
+        h00, h10 = 2 * x**3 - 3 * x**2 + 1, (x**3 - 2 * x**2 + x) * hh
+        h01, h11 = -2 * x**3 + 3 * x**2, (x**3 - x**2) * hh
+        for c in range(p.shape[1]):
+            for k in range(p.shape[2]):
+                out[g, c, k] = (h00 * p[a, c, k] + h10 * v[a, c, k] + h01 * p[a + 1, c, k]
+                                + h11 * v[a + 1, c, k])
+
+
+def _hermite(t_knot, p, v, t):
+    """Cubic Hermite of p (K, C, 3) with derivative v at times t (G,) -> (G, C, 3)."""
+    i, s, h = _knots(t_knot, t)
+    out = np.empty((len(t),) + p.shape[1:])
+    _hermite_kernel(i, s, h, np.ascontiguousarray(p, dtype=float),
+                    np.ascontiguousarray(v, dtype=float), out)
+    return out
+
+
+def _linear(t_knot, a, t):
+    """Linear interpolation of the columns of a (K, C) at times t (G,)."""
+    i, s, _ = _knots(t_knot, t)
+    return a[i] * (1.0 - s)[:, None] + a[i + 1] * s[:, None]
+
+
+def _columns(truth, cols, rows) -> np.ndarray:
+    """truth[cols] at integer rows as one float array (no DataFrame take)."""
+    return truth[list(cols)].to_numpy(dtype=float)[rows]
+
+
+def _antenna_positions(truth, lever_arm_b_m, rows):
+    """Antenna ECEF positions at truth rows: r_cg + C_eb l (gnss.antenna_state without
+    the velocities and geodetic coordinates the grid does not need)."""
+    if all(c in truth.columns for c in ECEF_POS_COLS):
+        r_cg = _columns(truth, ECEF_POS_COLS, rows)
+    else:
+        r_cg = frames.lla_to_ecef(*_columns(truth, POSITION_COLS, rows).T)
+    lever = np.asarray(lever_arm_b_m, dtype=float).reshape(3)
+    if not np.any(lever):
+        return r_cg
+    lat, lon = _columns(truth, POSITION_COLS[:2], rows).T
+    c_eb = frames.C_en(lat, lon) @ frames.quat_to_dcm(_columns(truth, QUAT_COLS, rows))
+    return r_cg + c_eb @ lever
 
 
 def _receiver_clock(truth, grid_rows, half_dt, out_every, cfg, tcfg, rng_clock, rng_short):
@@ -147,7 +200,7 @@ def _receiver_clock(truth, grid_rows, half_dt, out_every, cfg, tcfg, rng_clock, 
     bias = pv + np.cumsum(w)
     gamma_b = np.asarray(tcfg.g_sensitivity_b_per_g, float)
     if all(c in truth.columns for c in SPECIFIC_FORCE_COLS) and np.any(gamma_b):
-        f_b = vec(truth.iloc[grid_rows], SPECIFIC_FORCE_COLS)
+        f_b = _columns(truth, SPECIFIC_FORCE_COLS, grid_rows)
         d_g = constellation.C_M_S * (f_b @ gamma_b) / G0_M_S2
         d_g = d_g - d_g[0]  # the 1 g offset at the start is part of the clock's drift
         bias = bias + np.concatenate([[0.0], np.cumsum(0.5 * (d_g[1:] + d_g[:-1])) * half_dt])
@@ -158,24 +211,25 @@ def _receiver_clock(truth, grid_rows, half_dt, out_every, cfg, tcfg, rng_clock, 
 def _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, slow, rng):
     """The SignalTruth of channels ``ch`` (satellite columns)."""
     t_int = tcfg.t_int_s
-    ant_g = gnss.antenna_state(truth, lever_arm_b_m, grid_rows)
+    r_ant = _antenna_positions(truth, lever_arm_b_m, grid_rows)
     geo, t_out = sky.geo, sky.ant.t_s
     t_g = sky.ant.t_s[0] + np.arange(len(grid_rows)) * 0.5 * t_int
     s_pos = sky.ant.r_e[:, None, :] + geo.los_e[:, ch] * geo.range_m[:, ch, None]
     rot = constellation.GPS_OMEGA_E_RAD_S * geo.transit_s[:, ch]
     s_vel = constellation.rotate_earth(geo.sat_vel_e[:, ch], rot)
     sat = _hermite(t_out, s_pos, s_vel, t_g)
-    rho = np.linalg.norm(sat - ant_g.r_e[:, None, :], axis=-1)
+    dif = sat - r_ant[:, None, :]
+    rho = np.sqrt(np.einsum("gck,gck->gc", dif, dif))
 
     def interp(key):
-        return np.stack([np.interp(t_g, t_out, slow[key][:, c]) for c in ch], axis=1)
+        return _linear(t_out, slow[key][:, ch], t_g)
     common = rho + clk_grid[0][:, None] - interp("sat_clock_m") + interp("tropo_m")
     iono = interp("iono_m")
     code = common + iono + interp("multipath_m")
     phase = common - iono
     n = (len(grid_rows) - 1) // 2
     t_mid = t_g[1:-1:2]
-    cn0 = np.stack([np.interp(t_mid, t_out, sky.cn0[:, c]) for c in ch], axis=1)
+    cn0 = _linear(t_out, sky.cn0[:, ch], t_mid)
     cn0 = apply_js(cn0, t_mid, cfg.jamming_js, cfg.jamming_q)
     k_out = np.clip(np.searchsorted(t_out, t_mid, side="right") - 1, 0, len(t_out) - 1)
     cn0 = np.where(sky.visible[k_out][:, ch], cn0, -np.inf)
@@ -219,7 +273,9 @@ def _observables(full, cfg, tcfg, log, ch, obs_every, n_out):
     """Raw arrays (N, S) with the channels' NCO observables; the 'used' mask (N, S)."""
     keep = int(log.epoch[1] - log.epoch[0]) if len(log.epoch) > 1 else 1
     track = log.column(L_TRACKING) == 1.0
-    ok = _settled(track, keep * tcfg.t_int_s, tcfg.settle_s)
+    # used: settled after (re)acquisition and phase locked (the detector reacts within
+    # ~0.2 s when the signal goes, the 1 s C/N0 block only later)
+    ok = _settled(track, keep * tcfg.t_int_s, tcfg.settle_s) & (log.column(L_PLOCK) == 1.0)
     pos = np.arange(n_out) * obs_every // keep
     valid = pos < len(log.epoch)
     pos = pos[valid]
@@ -230,7 +286,7 @@ def _observables(full, cfg, tcfg, log, ch, obs_every, n_out):
     used = np.zeros(raw["pseudorange_m"].shape, dtype=bool)
     rows = np.flatnonzero(valid)[:, None]
     cn0_est = lg[..., L_CN0_EST]
-    rr = lg[..., L_FREQ_M_S]
+    rr = lg[..., L_RATE_FILT_M_S]
     upd = {"pseudorange_m": lg[..., L_CODE_M], "range_rate_m_s": rr,
            "doppler_hz": -rr / constellation.L1_WAVELENGTH_M, "cn0_db_hz": cn0_est,
            "sigma_pr_m": _dll_sigma_m(tcfg, cn0_est),
@@ -243,8 +299,15 @@ def _observables(full, cfg, tcfg, log, ch, obs_every, n_out):
     return raw, used
 
 
+def _half_cycle(cyc):
+    """Carrier error modulo the Costas loop's half-cycle ambiguity, in [-0.25, 0.25)
+    (after an acquisition the loop settles at any multiple of half a cycle)."""
+    return (cyc + 0.25) % 0.5 - 0.25
+
+
 def _frame(log: TrackingLog, ch, prn, every: int) -> pd.DataFrame:
-    """tracking.parquet: one row per channel and logged epoch (every ``every`` epochs)."""
+    """tracking.parquet: one row per channel and logged epoch (every ``every`` epochs).
+    Errors are true minus NCO: code (m), carrier (cycles, modulo half a cycle), frequency."""
     sel = log.epoch % every == 0
     lg = log.log[sel]
     n, c = lg.shape[:2]
@@ -256,7 +319,7 @@ def _frame(log: TrackingLog, ch, prn, every: int) -> pd.DataFrame:
             "code_lock": (lg[..., L_TRACKING] == 1.0).ravel(),
             "phase_lock": (lg[..., L_PLOCK] == 1.0).ravel(),
             "code_err_m": (lg[..., L_TAU_CHIPS] * CHIP_M).ravel(),
-            "carrier_err_cyc": (lg[..., L_PHI_RAD] / (2.0 * np.pi)).ravel(),
+            "carrier_err_cyc": _half_cycle(lg[..., L_PHI_RAD] / (2.0 * np.pi)).ravel(),
             "freq_err_hz": lg[..., L_DF_HZ].ravel()}
     return pd.DataFrame(cols)[list(TRACKING_COLS)]
 
@@ -287,7 +350,8 @@ def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b
     ch = _channels(sky, tcfg.n_channels)
     sig = _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, full, bits_rng)
     log_every = max(1, int(round(1.0 / (tcfg.log_rate_hz * tcfg.t_int_s))))
-    log = ChannelBank(sig, tcfg, bank_rng).run(keep_every=math.gcd(obs_every, log_every))
+    log = ChannelBank(sig, tcfg, bank_rng).run(keep_every=math.gcd(obs_every, log_every),
+                                             with_final=True)
     raw_full, used = _observables(full, cfg, tcfg, log, ch, obs_every, len(t_out))
     cols = list(GNSS_RAW_COLS) + list(RAW_EXTRA_COLS)
     raw = pd.DataFrame({k: raw_full[k][used] for k in cols})[cols]

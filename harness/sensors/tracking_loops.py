@@ -47,8 +47,9 @@ from harness.sensors.tracking_signal import (
 N_STATE = 17
 #: per-epoch log columns (the true errors are of the epoch's mean; NCO values at its start)
 (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_CN0_TRUE, L_CN0_EST, L_TRACKING, L_PLOCK, L_DISC_DLL,
- L_DISC_PLL, L_DISC_FLL, L_IP, L_QP, L_CODE_M, L_CODE_RATE, L_PHASE_M, L_FREQ_M_S) = range(16)
-N_LOG = 16
+ L_DISC_PLL, L_DISC_FLL, L_IP, L_QP, L_CODE_M, L_CODE_RATE, L_PHASE_M, L_FREQ_M_S,
+ L_RATE_FILT_M_S) = range(17)
+N_LOG = 17
 #: parameter vector of the numba kernel
 (P_T, P_D, P_W0P, P_ORDER, P_W0F, P_W0D, P_DISC, P_M, P_K, P_LOST, P_ACQ, P_DELAY,
  P_ACQ_CODE, P_ACQ_FREQ, P_ALPHA, P_K2) = range(16)
@@ -213,19 +214,19 @@ def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u):
 
 
 @numba.njit(cache=True)
-def _search(st, c, k, cn0_db, cn0_lin, code_m, phase_m, par, u, lg):
+def _search(st, c, k, kk, cn0_db, cn0_lin, code_m, phase_m, par, u, log):
     """One epoch of a channel that is not tracking: wait for the search to find the signal."""
     t = par[P_T]
     st[c, S_ACQ_TIMER] = st[c, S_ACQ_TIMER] + t if cn0_db >= par[P_ACQ] else 0.0
-    for i in (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_DISC_DLL, L_DISC_PLL, L_DISC_FLL, L_IP, L_QP):
-        lg[i] = np.nan
-    lg[L_CN0_EST] = np.nan
-    lg[L_TRACKING] = 0.0
-    lg[L_PLOCK] = 0.0
+    for i in (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_DISC_DLL, L_DISC_PLL, L_DISC_FLL, L_IP, L_QP,
+              L_CN0_EST):
+        log[kk, c, i] = np.nan
+    log[kk, c, L_TRACKING] = 0.0
+    log[kk, c, L_PLOCK] = 0.0
     st[c, S_CODE] += st[c, S_CODE_RATE] * t
     st[c, S_PHASE] += st[c, S_FREQ] * t
     if st[c, S_ACQ_TIMER] >= par[P_DELAY] - 1e-9:
-        _acquire(st, c, 2 * k + 2, code_m, phase_m, cn0_lin, par, u)
+        _acquire(st, c, 2 * k + 2, code_m, phase_m, cn0_lin, par, u[kk, c])
 
 
 @numba.njit(cache=True)
@@ -233,7 +234,7 @@ def _discriminators(out, st, c, par):
     """(DLL chips, PLL rad, FLL rad/s) from the E/P/L outputs and the previous prompt."""
     i_e, i_p, i_l, q_e, q_p, q_l = out[0], out[1], out[2], out[3], out[4], out[5]
     d, t = par[P_D], par[P_T]
-    a2 = 2.0 * 10.0 ** (st[c, S_CN0_EST] / 10.0) * t
+    a2 = 2.0 * np.exp(st[c, S_CN0_EST] * (np.log(10.0) / 10.0)) * t
     if par[P_DISC] == 0.0:
         dll = ((i_l - i_e) * i_p + (q_l - q_e) * q_p) / (2.0 * a2)
     else:
@@ -284,8 +285,8 @@ def _cn0_and_locks(st, c, i_p, q_p, cn0_lin, df, par, gam):
 
 
 @numba.njit(cache=True)
-def _track(st, c, k, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_code, cmd_carr,
-           out, lg):
+def _track(st, c, k, kk, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_code, cmd_carr,
+           out, zc, log):
     """One coherent integration of a tracking channel: correlate, discriminate, filter."""
     t, lam = par[P_T], L1_WAVELENGTH_M
     code0, rate, ph, f = st[c, S_CODE], st[c, S_CODE_RATE], st[c, S_PHASE], st[c, S_FREQ]
@@ -295,9 +296,11 @@ def _track(st, c, k, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_code,
     e1 = phase_m[2 * k + 2, c] - (ph + f * t)
     phi = 2.0 * np.pi / lam * (e0 + 4.0 * em + e1) / 6.0  # Simpson mean over the epoch
     df = (e1 - e0) / (lam * t)
-    correlate_one(tau, phi, df, cn0_lin, t, par[P_D], bit, z, chol, out)
+    for j in range(6):
+        zc[j] = z[kk, c, j]
+    correlate_one(tau, phi, df, cn0_lin, t, par[P_D], bit, zc, chol, out)
     dll, pll, fll = _discriminators(out, st, c, par)
-    lost = _cn0_and_locks(st, c, out[1], out[4], cn0_lin, df, par, gam)
+    lost = _cn0_and_locks(st, c, out[1], out[4], cn0_lin, df, par, gam[kk, c])
     if np.isfinite(cmd_carr):
         f_next = cmd_carr
         st[c, S_X2], st[c, S_X1] = cmd_carr, 0.0
@@ -308,10 +311,11 @@ def _track(st, c, k, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_code,
     st[c, S_PHASE] = ph + f * t
     st[c, S_CODE_RATE], st[c, S_FREQ] = rate_next, f_next
     st[c, S_PREV_I], st[c, S_PREV_Q], st[c, S_HAS_PREV] = out[1], out[4], 1.0
-    lg[L_TAU_CHIPS], lg[L_PHI_RAD], lg[L_DF_HZ] = tau, phi, df
-    lg[L_DISC_DLL], lg[L_DISC_PLL], lg[L_DISC_FLL] = dll, pll, fll
-    lg[L_IP], lg[L_QP] = out[1], out[4]
-    lg[L_CN0_EST], lg[L_TRACKING], lg[L_PLOCK] = st[c, S_CN0_EST], 1.0, st[c, S_PLOCK]
+    vals = (tau, phi, df, dll, pll, fll, out[1], out[4], st[c, S_CN0_EST], 1.0, st[c, S_PLOCK])
+    cols = (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_DISC_DLL, L_DISC_PLL, L_DISC_FLL, L_IP, L_QP,
+            L_CN0_EST, L_TRACKING, L_PLOCK)
+    for i in range(11):
+        log[kk, c, cols[i]] = vals[i]
     if lost:
         st[c, S_TRACKING] = 0.0
         st[c, S_ACQ_TIMER] = 0.0
@@ -322,27 +326,32 @@ def _run(k0, k1, code_m, phase_m, cn0_db, bits, st, par, chol, z, gam, u, cmd_co
          log):
     """Epochs k0..k1-1 of every channel; noise / commands / log rows indexed from k0."""
     out = np.empty(6)
+    zc = np.empty(6)
+    ln10 = np.log(10.0) / 10.0
     for k in range(k0, k1):
         kk = k - k0
         for c in range(st.shape[0]):
-            lg = log[kk, c]
-            lg[L_CODE_M], lg[L_CODE_RATE] = st[c, S_CODE], st[c, S_CODE_RATE]
-            lg[L_PHASE_M], lg[L_FREQ_M_S] = st[c, S_PHASE], st[c, S_FREQ]
+            log[kk, c, L_CODE_M], log[kk, c, L_CODE_RATE] = st[c, S_CODE], st[c, S_CODE_RATE]
+            log[kk, c, L_PHASE_M], log[kk, c, L_FREQ_M_S] = st[c, S_PHASE], st[c, S_FREQ]
+            # the loop filter's rate state is the epoch's mean rate: back to its start with
+            # the acceleration state (0 for a 2nd-order loop)
+            log[kk, c, L_RATE_FILT_M_S] = st[c, S_X2] - 0.5 * par[P_T] * st[c, S_X1]
             cn0 = cn0_db[k, c]
-            lg[L_CN0_TRUE] = cn0
-            cn0_lin = 10.0 ** (cn0 / 10.0) if cn0 > -300.0 else 0.0
+            log[kk, c, L_CN0_TRUE] = cn0
+            cn0_lin = np.exp(cn0 * ln10) if cn0 > -300.0 else 0.0
             if st[c, S_TRACKING] == 0.0:
-                _search(st, c, k, cn0, cn0_lin, code_m, phase_m, par, u[kk, c], lg)
+                _search(st, c, k, kk, cn0, cn0_lin, code_m, phase_m, par, u, log)
             else:
-                _track(st, c, k, cn0_lin, bits[k, c], code_m, phase_m, par, chol, z[kk, c],
-                       gam[kk, c], cmd_code[kk, c], cmd_carr[kk, c], out, lg)
+                _track(st, c, k, kk, cn0_lin, bits[k, c], code_m, phase_m, par, chol, z, gam,
+                       cmd_code[kk, c], cmd_carr[kk, c], out, zc, log)
 
 
 # ---------------------------------------------------------------- Python driver
 @dataclass(frozen=True)
 class TrackingLog:
     """Kept epochs of a run: ``epoch`` (n,), ``t_s`` (n,) epoch start times and
-    ``log`` (n, C, N_LOG) with the L_* columns."""
+    ``log`` (n, C, N_LOG) with the L_* columns. The last row is the final boundary (NCO and
+    lock state only) when asked for and its index is a kept one."""
 
     epoch: np.ndarray
     t_s: np.ndarray
@@ -425,8 +434,25 @@ class ChannelBank:
                 np.asarray(x, dtype=float).reshape(1, c) for x in (code_rate_m_s, carrier_rate_m_s)]
         return self._advance(self.k, self.k + 1, cmds[0], cmds[1])[0]
 
-    def run(self, keep_every: int = 1) -> TrackingLog:
-        """Track every remaining epoch with the scalar loops; keep every n-th epoch's log."""
+    def boundary_row(self) -> np.ndarray:
+        """(C, N_LOG) row of the current NCO / lock state (no correlation columns): the
+        observables at the boundary after the last processed epoch."""
+        st, t = self.state, self.cfg.t_int_s
+        row = np.full((self.signal.n_channels, N_LOG), np.nan)
+        row[:, L_CODE_M], row[:, L_CODE_RATE] = st[:, S_CODE], st[:, S_CODE_RATE]
+        row[:, L_PHASE_M], row[:, L_FREQ_M_S] = st[:, S_PHASE], st[:, S_FREQ]
+        row[:, L_RATE_FILT_M_S] = st[:, S_X2] - 0.5 * t * st[:, S_X1]
+        row[:, L_TRACKING], row[:, L_PLOCK] = st[:, S_TRACKING], st[:, S_PLOCK]
+        row[:, L_CN0_EST] = np.where(st[:, S_TRACKING] == 1.0, st[:, S_CN0_EST], np.nan)
+        if self.k < self.signal.n_epochs:
+            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[self.k]
+        else:
+            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[-1]
+        return row
+
+    def run(self, keep_every: int = 1, with_final: bool = False) -> TrackingLog:
+        """Track every remaining epoch with the scalar loops; keep every n-th epoch's log
+        (and, ``with_final``, the final boundary's :meth:`boundary_row` if it is kept)."""
         s, keep = self.signal, max(1, int(keep_every))
         logs, idx = [], []
         k = self.k
@@ -438,6 +464,9 @@ class ChannelBank:
             logs.append(log[sel])
             idx.append(k + sel)
             k = k1
+        if with_final and s.n_epochs % keep == 0:
+            logs.append(self.boundary_row()[None])
+            idx.append(np.array([s.n_epochs]))
         epoch = np.concatenate(idx) if idx else np.zeros(0, dtype=int)
         log = np.concatenate(logs) if logs else np.zeros((0, s.n_channels, N_LOG))
         return TrackingLog(epoch, s.t0_s + epoch * s.t_int_s, log)

@@ -1,0 +1,117 @@
+"""The tracking-model receiver (harness/sensors/tracking.py) on closed-form truths."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness.flight.analytic import circular_turn_truth
+from harness.sensors import gnss
+from harness.sensors.columns import GNSS_RAW_COLS
+from harness.sensors.gnss_config import GnssConfig
+from harness.sensors.tracking import TRACKING_COLS, emulate_gnss_tracking
+from harness.sensors.tracking_jamming import effective_cn0_db_hz
+
+LEVER = np.array([0.5, 0.0, -1.0])
+
+
+@pytest.fixture(scope="module")
+def turn():
+    """90 s of a 30 deg banked turn at 60 m/s, 200 Hz."""
+    return circular_turn_truth(np.radians(45.0), 0.2, 1000.0, 60.0, np.radians(30.0), 90.0,
+                               200.0)
+
+
+def _modelled_pr(raw):
+    return (raw.range_m + raw.clock_bias_m - raw.sat_clock_m + raw.iono_m + raw.tropo_m
+            + raw.multipath_m)
+
+
+def test_observables_come_from_the_loops(turn):
+    fixes, raw = gnss.emulate_gnss(turn, GnssConfig(model="tracking"), LEVER,
+                                   np.random.default_rng(1))
+    assert list(raw.columns[:len(GNSS_RAW_COLS)]) == list(GNSS_RAW_COLS)
+    assert (raw.phase_lock == 1.0).all()
+    # the pseudorange error is the DLL's: its spread matches the reported sigma (the DLL
+    # theory at the estimated C/N0, checked against Monte Carlo in test_tracking_loops);
+    # ~500 samples 1 s apart with 0.5 s loop time constant: 10 % covers the sampling error
+    z = (raw.pseudorange_m - _modelled_pr(raw)) / raw.sigma_pr_m
+    assert abs(z.mean()) < 0.2 and z.std() == pytest.approx(1.0, rel=0.2)
+    # range rate from the carrier loop: centimetres per second, unbiased
+    rr_err = raw.range_rate_m_s - (raw.range_rate_geom_m_s + raw.clock_drift_m_s
+                                   - raw.sat_clock_drift_m_s)
+    assert abs(rr_err.mean()) < 0.01 and rr_err.std() < 0.1
+    # the estimated C/N0 follows the true one (1 s NWPR blocks: a few tenths of a dB)
+    assert (raw.cn0_db_hz - raw.cn0_true_db_hz).abs().median() < 0.5
+    assert (fixes.fix_type == 3).mean() > 0.95
+
+
+def test_deterministic_and_tracking_frame(turn):
+    a = emulate_gnss_tracking(turn, GnssConfig(model="tracking"), LEVER,
+                              np.random.default_rng(4))
+    b = emulate_gnss_tracking(turn, GnssConfig(model="tracking"), LEVER,
+                              np.random.default_rng(4))
+    pd.testing.assert_frame_equal(a.raw, b.raw)
+    pd.testing.assert_frame_equal(a.frame, b.frame)
+    assert tuple(a.frame.columns) == TRACKING_COLS
+    assert np.allclose(np.diff(np.unique(a.frame.t_s)), 0.1)  # 10 Hz log
+    locked = a.frame[a.frame.phase_lock]
+    assert locked.carrier_err_cyc.abs().quantile(0.99) < 0.1  # within +-36 deg
+
+
+def test_js_jammer_breaks_lock_and_reacquisition_follows(turn):
+    js = 45.0  # 45 dB-Hz -> 18 dB-Hz effective: below the 22 dB-Hz loss threshold
+    cfg = GnssConfig(model="tracking", jamming_js=((30.0, 20.0, js),), antenna_mask_rad=-1.5)
+    out = emulate_gnss_tracking(turn, cfg, LEVER, np.random.default_rng(2))
+    f = out.frame
+    inside = f[(f.t_s >= 33.0) & (f.t_s < 50.0)]
+    ref = f[(f.t_s >= 20.0) & (f.t_s < 29.0)].groupby("channel").cn0_true_db_hz.mean()
+    got = inside[inside.t_s < 34.0].groupby("channel").cn0_true_db_hz.mean()
+    np.testing.assert_allclose(got, effective_cn0_db_hz(ref, js, cfg.jamming_q), atol=0.3)
+    assert not inside[inside.t_s >= 34.0].code_lock.any()  # 1 s blocks: lost by 32 s
+    assert (out.fixes.loc[33.0:49.0].fix_type == 0).all()
+    # back above the 30 dB-Hz acquisition threshold at 50 s: acquired after 1 s, used after
+    # the 3 s settling time, so fixes resume from 54 s
+    assert (out.fixes.loc[56.0:].fix_type == 3).all()
+    assert (out.fixes.loc[50.0:53.0].fix_type == 0).all()
+
+
+def test_bad_tracking_inputs(turn):
+    with pytest.raises(ValueError, match="model"):
+        GnssConfig(model="sampled")
+    with pytest.raises(ValueError, match="jamming_js"):
+        GnssConfig(jamming_js=((10.0, -1.0, 40.0),))
+    from harness.sensors.tracking_loops import TrackingConfig
+
+    with pytest.raises(ValueError, match="truth steps"):
+        emulate_gnss_tracking(turn, GnssConfig(model="tracking"), LEVER,
+                              np.random.default_rng(1), TrackingConfig(t_int_s=0.005))
+
+
+def test_measurement_model_takes_js_windows_too(turn):
+    cfg = GnssConfig(jamming_js=((30.0, 20.0, 45.0),))
+    fixes, raw = gnss.emulate_gnss(turn, cfg, LEVER, np.random.default_rng(1))
+    base_f, base = gnss.emulate_gnss(turn, GnssConfig(), LEVER, np.random.default_rng(1))
+    assert raw[(raw.t_s >= 30) & (raw.t_s < 50)].empty  # 18 dB-Hz < the 28 dB-Hz threshold
+    outside = raw[raw.t_s < 30].reset_index(drop=True)
+    pd.testing.assert_frame_equal(outside, base[base.t_s < 30].reset_index(drop=True))
+
+
+PROFILE = Path(__file__).parents[1] / "flight" / "profiles" / "level_short.toml"
+
+
+@pytest.mark.slow
+def test_fly_gnss_model_tracking_writes_tracking_parquet(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "harness.cli", "fly", str(PROFILE),
+                        "--sensors-only", "--quiet", "--out", str(out), "--gnss-model",
+                        "tracking", "--gnss-jamming", "20:10:js=50"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    trk = pd.read_parquet(out / "tracking.parquet")
+    assert tuple(trk.columns) == TRACKING_COLS
+    assert not trk[(trk.t_s > 23) & (trk.t_s < 30)].code_lock.any()
