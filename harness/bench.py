@@ -9,6 +9,8 @@ Stages (full / --quick):
     end_to_end  fly + sense + loose + smooth + score
     campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
                 local process pool (flying included)
+    tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
+                20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -32,7 +34,8 @@ import tempfile
 import time
 from pathlib import Path
 
-STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign")
+STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign",
+          "tracking")
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -226,9 +229,44 @@ def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
             "peak_rss_workers_mb": round(kids, 1)}
 
 
+def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
+    import numpy as np
+    import pandas as pd
+
+    from harness.config import load_profile
+    from harness.io import write_parquet
+    from harness.sensors.gnss_config import GnssConfig
+    from harness.sensors.tracking import emulate_gnss_tracking
+
+    if ctx.quick:
+        truth, name = ctx.truth(), ctx.profile.name
+    else:
+        name, path = "acceptance", ctx.cache / "truth-acceptance.parquet"
+        if path.is_file():
+            truth = pd.read_parquet(path)
+        else:
+            truth = ctx.fly(load_profile(name))
+            write_parquet(truth, path)
+    cfg, lever = GnssConfig(model="tracking"), ctx.aircraft.gnss_antenna_b_m
+    emulate_gnss_tracking(truth.iloc[:2001], cfg, lever, np.random.default_rng(1))  # JIT
+    out = {}
+
+    def once():
+        out["o"] = emulate_gnss_tracking(truth, cfg, lever, np.random.default_rng(1))
+    cpu0 = time.process_time()
+    wall = _timed(once, repeat)
+    cpu = (time.process_time() - cpu0) / repeat  # less sensitive than wall to a shared CPU
+    sig_epochs = int(out["o"].log.epoch[-1])
+    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "profile": name,
+            "channels": len(out["o"].prn), "t_int_s": 0.02, "cpu_s": round(cpu, 4),
+            "x_real_time_cpu": round(float(truth.index[-1]) / cpu, 1),
+            "channel_epochs_per_s": round(sig_epochs * len(out["o"].prn) / wall)}
+
+
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
                 "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
-                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign}
+                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign,
+                "tracking": _stage_tracking}
 
 
 def main(argv=None) -> int:

@@ -155,15 +155,18 @@ def _hermite(t_knot, p, v, t):
     return out
 
 
-def _linear(t_knot, a, t):
-    """Linear interpolation of the columns of a (K, C) at times t (G,)."""
-    i, s, _ = _knots(t_knot, t)
-    return a[i] * (1.0 - s)[:, None] + a[i + 1] * s[:, None]
+def _linear_uniform(a, per: int, offset: float = 0.0):
+    """Linear interpolation of a (K, C) given at uniform knots onto ``per`` points per
+    interval at fractions (j + offset) / per; with offset 0 the last knot is appended."""
+    frac = (np.arange(per) + offset) / per
+    da = np.diff(a, axis=0)
+    body = (a[:-1, None, :] + da[:, None, :] * frac[None, :, None]).reshape(-1, a.shape[1])
+    return np.concatenate([body, a[-1:]]) if offset == 0.0 else body
 
 
 def _columns(truth, cols, rows) -> np.ndarray:
     """truth[cols] at integer rows as one float array (no DataFrame take)."""
-    return truth[list(cols)].to_numpy(dtype=float)[rows]
+    return np.column_stack([truth[c].to_numpy(dtype=float)[rows] for c in cols])
 
 
 def _antenna_positions(truth, lever_arm_b_m, rows):
@@ -221,15 +224,15 @@ def _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, slow,
     dif = sat - r_ant[:, None, :]
     rho = np.sqrt(np.einsum("gck,gck->gc", dif, dif))
 
-    def interp(key):
-        return _linear(t_out, slow[key][:, ch], t_g)
-    common = rho + clk_grid[0][:, None] - interp("sat_clock_m") + interp("tropo_m")
-    iono = interp("iono_m")
-    code = common + iono + interp("multipath_m")
-    phase = common - iono
+    per = (len(grid_rows) - 1) // (len(t_out) - 1)  # grid steps per output interval
+    base = slow["tropo_m"][:, ch] - slow["sat_clock_m"][:, ch]
+    iono = slow["iono_m"][:, ch]
+    common = rho + clk_grid[0][:, None]
+    code = common + _linear_uniform(base + iono + slow["multipath_m"][:, ch], per)
+    phase = common + _linear_uniform(base - iono, per)
     n = (len(grid_rows) - 1) // 2
     t_mid = t_g[1:-1:2]
-    cn0 = _linear(t_out, sky.cn0[:, ch], t_mid)
+    cn0 = _linear_uniform(sky.cn0[:, ch], per // 2, 0.5)
     cn0 = apply_js(cn0, t_mid, cfg.jamming_js, cfg.jamming_q)
     k_out = np.clip(np.searchsorted(t_out, t_mid, side="right") - 1, 0, len(t_out) - 1)
     cn0 = np.where(sky.visible[k_out][:, ch], cn0, -np.inf)

@@ -408,8 +408,8 @@ class ChannelBank:
                 raise RuntimeError("ChannelBank: chunks must be visited in order")
             n = min(CHUNK_EPOCHS, self.signal.n_epochs - q * CHUNK_EPOCHS)
             c, r = self.signal.n_channels, self._rng
-            self._noise = (r.standard_normal((n, c, 6)), r.gamma(self.cfg.m_sub - 1, 1.0, (n, c)),
-                           r.random((n, c, 3)))
+            self._noise = (r.standard_normal((n, c, 6), dtype=np.float32),  # ample for noise
+                           r.gamma(self.cfg.m_sub - 1, 1.0, (n, c)), r.random((n, c, 3)))
             self._chunk_id = q
         return self._noise
 

@@ -115,3 +115,26 @@ def test_fly_gnss_model_tracking_writes_tracking_parquet(tmp_path):
     trk = pd.read_parquet(out / "tracking.parquet")
     assert tuple(trk.columns) == TRACKING_COLS
     assert not trk[(trk.t_s > 23) & (trk.t_s < 30)].code_lock.any()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
+def test_benign_sky_navigation_accuracy_matches_the_measurement_model(scheme):
+    # 5 minutes of banked turn, 3 seeds per model: the issue's 20 % bound on position RMS
+    # (the seed-to-seed spread of the mean RMS over 3 seeds is ~5 %)
+    from harness.config import load_aircraft
+    from harness.pipeline import run_navigation
+
+    truth = circular_turn_truth(np.radians(45.0), 0.2, 1000.0, 60.0, np.radians(20.0), 300.0,
+                                200.0)
+    ac = load_aircraft("c172x")
+    rms = {}
+    for model in ("measurement", "tracking"):
+        runs = [run_navigation(truth, ac, "tactical", scheme, seed, GnssConfig(model=model),
+                               imu_rate_hz=100.0).metrics for seed in (1, 2, 3)]
+        rms[model] = {k: np.mean([m["position"][k] for m in runs]) for k in ("rms_h_m", "rms_v_m")}
+        rms[model]["vel"] = np.mean([m["velocity"]["rms_h_m_s"] for m in runs])
+    for k in ("rms_h_m", "rms_v_m"):
+        assert rms["tracking"][k] == pytest.approx(rms["measurement"][k], rel=0.2), rms
+    # velocity: the loops' range rates (~0.04 m/s) are no worse than the model's 0.05 m/s
+    assert rms["tracking"]["vel"] < 1.2 * rms["measurement"]["vel"], rms
