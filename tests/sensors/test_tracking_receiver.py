@@ -138,3 +138,17 @@ def test_benign_sky_navigation_accuracy_matches_the_measurement_model(scheme):
         assert rms["tracking"][k] == pytest.approx(rms["measurement"][k], rel=0.2), rms
     # velocity: the loops' range rates (~0.04 m/s) are no worse than the model's 0.05 m/s
     assert rms["tracking"]["vel"] < 1.2 * rms["measurement"]["vel"], rms
+
+
+def test_jamming_ramp_profile_is_a_stepwise_js_ramp():
+    from harness.config import load_profile
+    from harness.sensors.gnss_config import gnss_config_from_table
+
+    p = load_profile("jamming_ramp")
+    cfg = gnss_config_from_table(p.gnss, "jamming_ramp [gnss]")
+    assert cfg.model == "tracking"
+    js = np.array(cfg.jamming_js)
+    np.testing.assert_array_equal(np.diff(js[:, 2]), 5.0)  # 5 dB steps
+    np.testing.assert_array_equal(js[1:, 0], js[:-1, 0] + js[:-1, 1])  # back to back
+    level_s = sum(m.params.get("duration") or 0.0 for m in p.maneuvers)  # turns add more
+    assert js[-1, 0] + js[-1, 1] < level_s  # the jammer stops before the flight ends
