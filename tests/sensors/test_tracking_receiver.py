@@ -152,3 +152,12 @@ def test_jamming_ramp_profile_is_a_stepwise_js_ramp():
     np.testing.assert_array_equal(js[1:, 0], js[:-1, 0] + js[:-1, 1])  # back to back
     level_s = sum(m.params.get("duration") or 0.0 for m in p.maneuvers)  # turns add more
     assert js[-1, 0] + js[-1, 1] < level_s  # the jammer stops before the flight ends
+
+
+def test_config_table_round_trip_keeps_model_and_jammers():
+    from harness.sensors.gnss_config import gnss_config_from_table, gnss_config_to_table
+
+    cfg = GnssConfig(model="tracking", jamming_js=((10.0, 5.0, 40.0),), jamming_q=1.0)
+    table = gnss_config_to_table(cfg)
+    assert table["jamming_js"] == [[10.0, 5.0, 40.0]]
+    assert gnss_config_from_table(table) == cfg
