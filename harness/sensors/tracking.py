@@ -70,7 +70,8 @@ from harness.sensors.tracking_loops import (
 )
 from harness.sensors.tracking_signal import CHIP_M, data_bits
 
-__all__ = ["TrackingOutputs", "emulate_gnss_tracking", "TRACKING_COLS", "TrackingConfig"]
+__all__ = ["TrackingOutputs", "emulate_gnss_tracking", "lock_events", "TRACKING_COLS",
+           "TrackingConfig"]
 
 #: sub-streams of the "gnss" generator in tracking mode: gnss.GNSS_STREAMS + one
 TRACKING_STREAM = "tracking"
@@ -361,3 +362,27 @@ def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b
     fixes = gnss._fixes(cfg, sky.ant, sky.geo, used, clk_out, sky.streams["fix"], sky.dt,
                         raw_full)
     return TrackingOutputs(fixes, raw, _frame(log, ch, sky.alm.prn, log_every), log, ch)
+
+
+def lock_events(frame: pd.DataFrame) -> pd.DataFrame:
+    """Code-lock losses and regains per channel from a tracking frame (tracking.parquet).
+
+    One row per loss: ``channel, prn, t_lost_s, cn0_lost_db_hz`` (the true C/N0 at the first
+    unlocked row; NaN when the signal was gone, e.g. shading), ``t_regained_s``,
+    ``cn0_regained_db_hz`` and ``outage_s`` = regain - loss (NaN if never regained)."""
+    rows = []
+    for ch, g in frame.sort_values("t_s").groupby("channel", sort=True):
+        lock = g["code_lock"].to_numpy(dtype=bool)
+        t, cn0 = g["t_s"].to_numpy(), g["cn0_true_db_hz"].to_numpy()
+        edges = np.flatnonzero(np.diff(lock.astype(int))) + 1
+        for i in edges[~lock[edges]]:  # True -> False
+            nxt = edges[(edges > i) & lock[edges]]
+            j = nxt[0] if len(nxt) else None
+            rows.append({"channel": int(ch), "prn": int(g["prn"].iloc[0]), "t_lost_s": t[i],
+                         "cn0_lost_db_hz": cn0[i],
+                         "t_regained_s": t[j] if j is not None else np.nan,
+                         "cn0_regained_db_hz": cn0[j] if j is not None else np.nan})
+    out = pd.DataFrame(rows, columns=["channel", "prn", "t_lost_s", "cn0_lost_db_hz",
+                                      "t_regained_s", "cn0_regained_db_hz"])
+    out["outage_s"] = out["t_regained_s"] - out["t_lost_s"]
+    return out

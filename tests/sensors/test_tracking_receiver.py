@@ -13,7 +13,7 @@ from harness.flight.analytic import circular_turn_truth
 from harness.sensors import gnss
 from harness.sensors.columns import GNSS_RAW_COLS
 from harness.sensors.gnss_config import GnssConfig
-from harness.sensors.tracking import TRACKING_COLS, emulate_gnss_tracking
+from harness.sensors.tracking import TRACKING_COLS, emulate_gnss_tracking, lock_events
 from harness.sensors.tracking_jamming import effective_cn0_db_hz
 
 LEVER = np.array([0.5, 0.0, -1.0])
@@ -78,6 +78,13 @@ def test_js_jammer_breaks_lock_and_reacquisition_follows(turn):
     # the 3 s settling time, so fixes resume from 54 s
     assert (out.fixes.loc[56.0:].fix_type == 3).all()
     assert (out.fixes.loc[50.0:53.0].fix_type == 0).all()
+    ev = lock_events(f)
+    jammed = ev[(ev.t_lost_s > 30.0) & (ev.t_lost_s < 33.0)]
+    assert set(jammed.channel) == set(inside.channel)  # every channel lost once, by 33 s
+    assert (jammed.cn0_lost_db_hz < 22.0).all()  # below the loss threshold when declared
+    # regained 1 s after the jammer stops (the 30 dB-Hz search), at the pre-jamming C/N0
+    np.testing.assert_allclose(jammed.t_regained_s, 51.0, atol=0.11)
+    assert (jammed.outage_s > 18.0).all() and (jammed.cn0_regained_db_hz > 30.0).all()
 
 
 def test_bad_tracking_inputs(turn):
