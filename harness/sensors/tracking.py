@@ -161,7 +161,8 @@ def _linear_uniform(a, per: int, offset: float = 0.0):
     interval at fractions (j + offset) / per; with offset 0 the last knot is appended."""
     frac = (np.arange(per) + offset) / per
     da = np.diff(a, axis=0)
-    body = (a[:-1, None, :] + da[:, None, :] * frac[None, :, None]).reshape(-1, a.shape[1])
+    body = (a[:-1, None, :] + da[:, None, :] * frac[None, :, None])
+    body = body.reshape((a.shape[0] - 1) * per, a.shape[1])
     return np.concatenate([body, a[-1:]]) if offset == 0.0 else body
 
 

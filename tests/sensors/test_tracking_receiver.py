@@ -9,9 +9,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from harness.conventions import G0_M_S2
 from harness.flight.analytic import circular_turn_truth
 from harness.sensors import gnss
 from harness.sensors.columns import GNSS_RAW_COLS
+from harness.sensors.constellation import C_M_S
 from harness.sensors.gnss_config import GnssConfig
 from harness.sensors.tracking import TRACKING_COLS, emulate_gnss_tracking, lock_events
 from harness.sensors.tracking_jamming import effective_cn0_db_hz
@@ -168,3 +170,53 @@ def test_config_table_round_trip_keeps_model_and_jammers():
     table = gnss_config_to_table(cfg)
     assert table["jamming_js"] == [[10.0, 5.0, 40.0]]
     assert gnss_config_from_table(table) == cfg
+
+
+def _strong_signal_run(truth, tcfg):
+    cfg = GnssConfig(model="tracking", cn0_zenith_db_hz=62.0, cn0_horizon_db_hz=60.0,
+                     sigma_cn0_db=0.0, oscillator="rubidium")  # thermal jitter ~0.5 deg
+    return emulate_gnss_tracking(truth, cfg, np.zeros(3), np.random.default_rng(1), tcfg)
+
+
+def test_oscillator_phase_noise_reaches_the_pll():
+    from harness.sensors.tracking_loops import TrackingConfig
+
+    truth = circular_turn_truth(np.radians(45.0), 0.2, 1000.0, 60.0, np.radians(1.0), 60.0,
+                                200.0)
+    sig = []
+    for h0 in (0.0, 2e-21, 2e-20):
+        f = _strong_signal_run(truth, TrackingConfig(osc_h0_short=h0)).frame
+        f = f[f.phase_lock & (f.t_s > 5.0)]
+        sig.append(np.degrees(2 * np.pi * f.carrier_err_cyc.std()))
+    osc = np.sqrt(np.square(sig[1:]) - sig[0] ** 2)  # thermal part removed
+    # white FM: the loop error grows as sqrt(h0) (10x h0 -> sqrt(10)); ~8 channels x 550
+    # samples of a ~0.1 s correlated error -> a few % sampling error on each sigma
+    assert osc[1] / osc[0] == pytest.approx(np.sqrt(10.0), rel=0.1)
+    # K&H eq. 5.15 (3rd order): 160 sigma_y(1/Bn) f_L / Bn deg, an approximation for the
+    # continuous loop; the 20 ms discrete loop's wider real bandwidth (24.8 vs 12 Hz) puts
+    # the simulation above it, within a factor of 2
+    kh = 160.0 * np.sqrt(2e-21 / 2.0 * 12.0) * 1575.42e6 / 12.0
+    assert kh < osc[0] < 2.0 * kh
+
+
+def test_g_sensitivity_shifts_the_tracked_clock_drift():
+    from harness.sensors.tracking_loops import TrackingConfig
+
+    truth = circular_turn_truth(np.radians(45.0), 0.2, 1000.0, 60.0, np.radians(1.0), 40.0,
+                                200.0)
+    truth = truth.copy()
+    fz = truth["f_ib_b_z_m_s2"].to_numpy()
+    truth["f_ib_b_z_m_s2"] = np.where(truth.index >= 20.0, 1.5 * fz, fz)  # a 0.5 g pull-up
+    a = _strong_signal_run(truth, TrackingConfig(g_sensitivity_b_per_g=(0.0, 0.0, 1e-9))).raw
+    b = _strong_signal_run(truth, TrackingConfig(g_sensitivity_b_per_g=(0.0, 0.0, 0.0))).raw
+    # c Gamma delta_f / g0 = 299792458 * 1e-9 * 0.5 * (-g) / g0 -> -0.15 m/s of clock drift,
+    # which the carrier loops follow in every range rate
+    step = -C_M_S * 1e-9 * 0.5 * np.abs(fz[0]) / G0_M_S2
+    late = a.t_s >= 25.0
+    # rtol: the turn truth's specific force varies by ~1e-2 m/s^2 (Coriolis terms)
+    np.testing.assert_allclose((a.clock_drift_m_s - b.clock_drift_m_s)[late], step, rtol=1e-3)
+    d_rr = (a.range_rate_m_s - b.range_rate_m_s)[late]
+    assert d_rr.mean() == pytest.approx(step, abs=0.01)
+    # before the pull-up only the ~1e-2 m/s^2 wobble of the truth's f acts: c 1e-9 1e-3 g
+    np.testing.assert_allclose(a.clock_drift_m_s[a.t_s < 20.0], b.clock_drift_m_s[b.t_s < 20.0],
+                               rtol=0, atol=1e-5)
