@@ -70,8 +70,8 @@ from harness.sensors.tracking_loops import (
 )
 from harness.sensors.tracking_signal import CHIP_M, data_bits
 
-__all__ = ["TrackingOutputs", "emulate_gnss_tracking", "lock_events", "TRACKING_COLS",
-           "TrackingConfig"]
+__all__ = ["Receiver", "TrackingOutputs", "build_receiver", "emulate_gnss_tracking",
+           "lock_events", "TRACKING_COLS", "TrackingConfig"]
 
 #: sub-streams of the "gnss" generator in tracking mode: gnss.GNSS_STREAMS + one
 TRACKING_STREAM = "tracking"
@@ -84,7 +84,8 @@ RAW_EXTRA_COLS = ("carrier_phase_cyc", "phase_lock", "cn0_true_db_hz")
 
 @dataclass(frozen=True)
 class TrackingOutputs:
-    """fixes / raw as emulate_gnss returns them, the tracking log frame, the raw log."""
+    """fixes / raw as emulate_gnss returns them, the tracking log frame, the raw log and
+    the PRN of each channel."""
 
     fixes: pd.DataFrame
     raw: pd.DataFrame
@@ -329,10 +330,46 @@ def _frame(log: TrackingLog, ch, prn, every: int) -> pd.DataFrame:
     return pd.DataFrame(cols)[list(TRACKING_COLS)]
 
 
-def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b_m,
-                          rng: np.random.Generator,
-                          tcfg: TrackingConfig | None = None) -> TrackingOutputs:
-    """The receiver of ``gnss.emulate_gnss`` with tracking-loop observables (module doc).
+@dataclass(frozen=True)
+class Receiver:
+    """A tracking receiver set up on one flight: its channel bank (``bank.run()`` for the
+    scalar loops, ``bank.step(code_rate_m_s, carrier_rate_m_s)`` for external NCO commands,
+    e.g. the deep scheme's) and :meth:`outputs` turning the bank's log into observables.
+    Channel c tracks PRN ``prn[c]`` (satellite column ``sat[c]`` of the almanac)."""
+
+    cfg: gnss.GnssConfig
+    tcfg: TrackingConfig
+    sky: _Sky = field(repr=False)
+    full: dict = field(repr=False)
+    sat: np.ndarray
+    prn: np.ndarray
+    bank: ChannelBank = field(repr=False)
+    clk_out: tuple = field(repr=False)
+    obs_every: int
+    log_every: int
+
+    @property
+    def keep_every(self) -> int:
+        """Log stride (epochs) that holds both the output and the 10 Hz log epochs."""
+        return math.gcd(self.obs_every, self.log_every)
+
+    def outputs(self, log: TrackingLog) -> TrackingOutputs:
+        """Fixes, raw observables and the tracking frame from a log kept every
+        ``keep_every`` epochs (with the final boundary row, ``run(with_final=True)``)."""
+        sky, cfg = self.sky, self.cfg
+        raw_full, used = _observables(self.full, cfg, self.tcfg, log, self.sat, self.obs_every,
+                                      len(sky.ant.t_s))
+        cols = list(GNSS_RAW_COLS) + list(RAW_EXTRA_COLS)
+        raw = pd.DataFrame({k: raw_full[k][used] for k in cols})[cols]
+        fixes = gnss._fixes(cfg, sky.ant, sky.geo, used, self.clk_out, sky.streams["fix"],
+                            sky.dt, raw_full)
+        frame = _frame(log, self.sat, sky.alm.prn, self.log_every)
+        return TrackingOutputs(fixes, raw, frame, log, self.prn)
+
+
+def build_receiver(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b_m,
+                   rng: np.random.Generator, tcfg: TrackingConfig | None = None) -> Receiver:
+    """Signals of the allocated channels on the flight truth and a fresh channel bank.
 
     ``rng`` is spawned into gnss.GNSS_STREAMS + ("tracking",): the clock, C/N0, multipath
     and fix streams are those of the measurement model."""
@@ -355,14 +392,16 @@ def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b
     ch = _channels(sky, tcfg.n_channels)
     sig = _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, full, bits_rng)
     log_every = max(1, int(round(1.0 / (tcfg.log_rate_hz * tcfg.t_int_s))))
-    log = ChannelBank(sig, tcfg, bank_rng).run(keep_every=math.gcd(obs_every, log_every),
-                                             with_final=True)
-    raw_full, used = _observables(full, cfg, tcfg, log, ch, obs_every, len(t_out))
-    cols = list(GNSS_RAW_COLS) + list(RAW_EXTRA_COLS)
-    raw = pd.DataFrame({k: raw_full[k][used] for k in cols})[cols]
-    fixes = gnss._fixes(cfg, sky.ant, sky.geo, used, clk_out, sky.streams["fix"], sky.dt,
-                        raw_full)
-    return TrackingOutputs(fixes, raw, _frame(log, ch, sky.alm.prn, log_every), log, ch)
+    return Receiver(cfg, tcfg, sky, full, ch, sky.alm.prn[ch], ChannelBank(sig, tcfg, bank_rng),
+                    clk_out, obs_every, log_every)
+
+
+def emulate_gnss_tracking(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b_m,
+                          rng: np.random.Generator,
+                          tcfg: TrackingConfig | None = None) -> TrackingOutputs:
+    """The receiver of ``gnss.emulate_gnss`` with scalar-loop observables (module doc)."""
+    rx = build_receiver(truth, cfg, lever_arm_b_m, rng, tcfg)
+    return rx.outputs(rx.bank.run(keep_every=rx.keep_every, with_final=True))
 
 
 def lock_events(frame: pd.DataFrame) -> pd.DataFrame:
