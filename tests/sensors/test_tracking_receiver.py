@@ -220,3 +220,24 @@ def test_g_sensitivity_shifts_the_tracked_clock_drift():
     # before the pull-up only the ~1e-2 m/s^2 wobble of the truth's f acts: c 1e-9 1e-3 g
     np.testing.assert_allclose(a.clock_drift_m_s[a.t_s < 20.0], b.clock_drift_m_s[b.t_s < 20.0],
                                rtol=0, atol=1e-5)
+
+
+def test_receiver_stepped_epoch_by_epoch_gives_the_same_outputs(turn):
+    # the deep scheme's path: step the bank (here with NaN commands = the scalar loops) and
+    # hand the kept rows to Receiver.outputs; identical to emulate_gnss_tracking
+    from harness.sensors.tracking import build_receiver
+    from harness.sensors.tracking_loops import TrackingLog
+
+    cfg = GnssConfig(model="tracking")
+    ref = emulate_gnss_tracking(turn, cfg, LEVER, np.random.default_rng(3))
+    rx = build_receiver(turn, cfg, LEVER, np.random.default_rng(3))
+    n, keep = rx.bank.signal.n_epochs, rx.keep_every
+    nan = np.full(len(rx.prn), np.nan)
+    rows = [row for k in range(n) for row in [rx.bank.step(nan, nan)] if k % keep == 0]
+    epoch = np.append(np.arange(0, n, keep), n)
+    log = TrackingLog(epoch, rx.bank.signal.t0_s + epoch * rx.tcfg.t_int_s,
+                      np.array(rows + [rx.bank.boundary_row()]))
+    out = rx.outputs(log)
+    pd.testing.assert_frame_equal(out.raw, ref.raw)
+    pd.testing.assert_frame_equal(out.fixes, ref.fixes)
+    np.testing.assert_array_equal(out.prn, ref.prn)
