@@ -157,3 +157,25 @@ def test_bad_tracking_config_is_rejected():
         tl.TrackingConfig(pll_bn_hz=25.0)
     with pytest.raises(ValueError, match="dll_discriminator"):
         tl.TrackingConfig(dll_discriminator="coherent")
+
+
+def test_second_order_pll_jitter_and_acceleration_error():
+    # jitter: K&H eq. 5.10 with the loop's realized bandwidth (2nd order, Bn 10 Hz, 5 ms)
+    cfg = tl.TrackingConfig(t_int_s=0.005, pll_order=2, pll_bn_hz=10.0, cn0_lost_db_hz=0.0)
+    n = int(60.0 / 0.005)
+    log = tl.ChannelBank(synthetic(n, 8, 0.005, 35.0), cfg, np.random.default_rng(8)).run()
+    phi = log.column(tl.L_PHI_RAD)[1000:]
+    sim = np.degrees(np.sqrt((phi**2).mean()))
+    assert sim == pytest.approx(pll_sigma_deg(tl.realized_pll_bn_hz(cfg), 35.0, 0.005), rel=0.15)
+    # steady-state error under a constant line-of-sight acceleration a: a / w0^2 with
+    # w0 = Bn / 0.53 (K&H eq. 5.12); the range gets a t^2 / 2 added
+    acc = 5.0  # m/s^2 along the line of sight
+    sig = synthetic(int(20.0 / 0.005), 2, 0.005, 55.0)
+    t = np.arange(sig.code_m.shape[0]) * 0.0025
+    extra = 0.5 * acc * t**2
+    sig = tl.SignalTruth(0.0, 0.005, sig.code_m + extra[:, None], sig.phase_m + extra[:, None],
+                         sig.cn0_db_hz, sig.bits)
+    log = tl.ChannelBank(sig, cfg, np.random.default_rng(8)).run()
+    w0 = 10.0 / 0.53
+    theta = acc / w0**2 * 2 * np.pi / L1_WAVELENGTH_M
+    assert log.column(tl.L_PHI_RAD)[2000:].mean() == pytest.approx(theta, rel=0.15)
