@@ -9,8 +9,11 @@ The antenna signal of each allocated satellite is built on a grid of half correl
 rho(t) = |s(t) - r_ant(t)|: the antenna from the truth at every grid point (lever arm
 included), s(t) the satellite position at transmit time in the receive-time ECEF frame,
 a cubic Hermite between the output epochs' exact solutions (position R3(w tau) r_s and
-velocity R3(w tau) v_s of constellation.geometry). Slow terms (satellite clock, Klobuchar,
-Saastamoinen, multipath of gnss._raw) are interpolated linearly. The receiver clock b_r is
+velocity R3(w tau) v_s of constellation.geometry). The slow terms are those of the
+measurement model (gnss._raw run without thermal noise: satellite clock, ionosphere,
+troposphere, multipath and whatever other delay it puts in the pseudorange), interpolated
+linearly; the carrier drops the code multipath and takes the ionosphere (its ``iono_m``) with
+the other sign. The receiver clock b_r is
 clock.py's (white FM h_0, random-walk FM h_-2, the measurement model's clock at the output
 epochs, cubic Hermite between them), plus short-term white-FM phase noise h0_short on the grid
 (clock.py's h_0 are fits over 1-1000 s; extrapolated to 10 ms they would give a TCXO a 25 deg
@@ -228,11 +231,14 @@ def _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, slow,
     rho = np.sqrt(np.einsum("gck,gck->gc", dif, dif))
 
     per = (len(grid_rows) - 1) // (len(t_out) - 1)  # grid steps per output interval
-    base = slow["tropo_m"][:, ch] - slow["sat_clock_m"][:, ch]
-    iono = slow["iono_m"][:, ch]
+    # slow terms: noise-free pseudorange minus range and receiver clock = -c dt_s + delays +
+    # multipath; the carrier has no code multipath and the ionosphere with the other sign
+    code_slow = (slow["pseudorange_m"][:, ch] - slow["range_m"][:, ch]
+                 - slow["clock_bias_m"][:, ch])
+    phase_slow = code_slow - slow["multipath_m"][:, ch] - 2.0 * slow["iono_m"][:, ch]
     common = rho + clk_grid[0][:, None]
-    code = common + _linear_uniform(base + iono + slow["multipath_m"][:, ch], per)
-    phase = common + _linear_uniform(base - iono, per)
+    code = common + _linear_uniform(code_slow, per)
+    phase = common + _linear_uniform(phase_slow, per)
     n = (len(grid_rows) - 1) // 2
     t_mid = t_g[1:-1:2]
     cn0 = _linear_uniform(sky.cn0[:, ch], per // 2, 0.5)
@@ -387,8 +393,10 @@ def build_receiver(truth: pd.DataFrame, cfg: gnss.GnssConfig, lever_arm_b_m,
                                sky.streams["clock"], clock_rng)
     k_out = np.arange(len(t_out)) * 2 * obs_every
     clk_out = (clk_grid[0][k_out], clk_grid[1][k_out])
-    _, full = gnss._raw(cfg, sky.alm, sky.ant, sky.geo, sky.visible, sky.cn0, clk_out,
-                        sky.streams, sky.dt)
+    # the measurement model's observables without their thermal noise (C/N0 -> inf makes its
+    # sigma 0): the code pseudorange every delay term of gnss._raw included
+    _, full = gnss._raw(cfg, sky.alm, sky.ant, sky.geo, sky.visible, np.full(sky.cn0.shape, np.inf),
+                        clk_out, sky.streams, sky.dt)
     ch = _channels(sky, tcfg.n_channels)
     sig = _signal(truth, cfg, tcfg, lever_arm_b_m, sky, ch, clk_grid, grid_rows, full, bits_rng)
     log_every = max(1, int(round(1.0 / (tcfg.log_rate_hz * tcfg.t_int_s))))

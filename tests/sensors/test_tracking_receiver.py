@@ -28,20 +28,22 @@ def turn():
                                200.0)
 
 
-def _modelled_pr(raw):
-    return (raw.range_m + raw.clock_bias_m - raw.sat_clock_m + raw.iono_m + raw.tropo_m
-            + raw.multipath_m)
-
-
 def test_observables_come_from_the_loops(turn):
+    from harness.sensors.tracking import build_receiver
+
     fixes, raw = gnss.emulate_gnss(turn, GnssConfig(model="tracking"), LEVER,
                                    np.random.default_rng(1))
     assert list(raw.columns[:len(GNSS_RAW_COLS)]) == list(GNSS_RAW_COLS)
     assert (raw.phase_lock == 1.0).all()
+    # the code the DLL tracks: the measurement model's noise-free pseudorange (Receiver.full)
+    rx = build_receiver(turn, GnssConfig(model="tracking"), LEVER, np.random.default_rng(1))
+    k = np.rint((raw.t_s - turn.index[0]) * 1.0).astype(int).to_numpy()
+    s = np.searchsorted(rx.sky.alm.prn, raw.prn.to_numpy())
+    true_pr = rx.full["pseudorange_m"][k, s]
     # the pseudorange error is the DLL's: its spread matches the reported sigma (the DLL
     # theory at the estimated C/N0, checked against Monte Carlo in test_tracking_loops);
     # ~500 samples 1 s apart with 0.5 s loop time constant: 10 % covers the sampling error
-    z = (raw.pseudorange_m - _modelled_pr(raw)) / raw.sigma_pr_m
+    z = (raw.pseudorange_m - true_pr) / raw.sigma_pr_m
     assert abs(z.mean()) < 0.2 and z.std() == pytest.approx(1.0, rel=0.2)
     # range rate from the carrier loop: centimetres per second, unbiased
     rr_err = raw.range_rate_m_s - (raw.range_rate_geom_m_s + raw.clock_drift_m_s
