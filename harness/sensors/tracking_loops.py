@@ -341,6 +341,27 @@ class ChannelBank:
                 np.asarray(x, dtype=float).reshape(1, c) for x in (code_rate_m_s, carrier_rate_m_s)]
         return self._advance(self.k, self.k + 1, cmds[0], cmds[1])[0]
 
+    def reacquire(self, channels, code_m, rate_m_s, phase_m=None) -> None:
+        """Start tracking ``channels`` at the current boundary from external predictions
+        (the deep scheme re-acquiring from its filter): code NCO at ``code_m`` (m), carrier
+        and code rates ``rate_m_s``; carrier phase ``phase_m`` if known, else from the true
+        phase plus a uniform cycle (the loop pulls in from any phase). The C/N0 estimate
+        starts at the signal's true value; the loops then decide whether lock holds."""
+        st, s = self.state, self.signal
+        ch = np.atleast_1d(np.asarray(channels, dtype=int))
+        code = np.broadcast_to(np.asarray(code_m, dtype=float), ch.shape)
+        rate = np.broadcast_to(np.asarray(rate_m_s, dtype=float), ch.shape)
+        j2 = 2 * min(self.k, s.n_epochs - 1)
+        if phase_m is None:
+            phase = s.phase_m[j2, ch] + self._rng.random(ch.shape) * L1_WAVELENGTH_M
+        else:
+            phase = np.broadcast_to(np.asarray(phase_m, dtype=float), ch.shape)
+        st[ch] = 0.0
+        st[ch, S_CODE], st[ch, S_PHASE] = code, phase
+        st[ch, S_CODE_RATE] = st[ch, S_FREQ] = st[ch, S_X2] = rate
+        st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
+        st[ch, S_TRACKING] = 1.0
+
     def boundary_row(self) -> np.ndarray:
         """(C, N_LOG) row of the current NCO / lock state (no correlation columns): the
         observables at the boundary after the last processed epoch."""

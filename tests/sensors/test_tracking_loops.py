@@ -179,3 +179,21 @@ def test_second_order_pll_jitter_and_acceleration_error():
     w0 = 10.0 / 0.53
     theta = acc / w0**2 * 2 * np.pi / L1_WAVELENGTH_M
     assert log.column(tl.L_PHI_RAD)[2000:].mean() == pytest.approx(theta, rel=0.15)
+
+
+def test_external_reacquisition_from_a_prediction_skips_the_search():
+    # blocked 10-20 s; at 20 s the channel is re-acquired from a prediction 0.1 chip and
+    # 0.2 m/s off (what an aiding filter gives) instead of waiting for the 1 s search
+    cfg = tl.TrackingConfig()
+    t_int, n = 0.02, 1500
+    cn0 = np.full(n, 42.0)
+    cn0[500:1000] = -np.inf
+    sig = synthetic(n, 1, t_int, cn0[:, None], vel=50.0)
+    bank = tl.ChannelBank(sig, cfg, np.random.default_rng(12))
+    rows = [bank.step() for _ in range(1000)]
+    assert rows[-1][0, tl.L_TRACKING] == 0.0  # lost during the blockage
+    bank.reacquire([0], sig.code_m[2000, 0] + 0.1 * ts.CHIP_M, 50.2)
+    rows = np.array([bank.step() for _ in range(500)])[:, 0]
+    assert np.all(rows[:, tl.L_TRACKING] == 1.0)
+    assert np.all(rows[50:, tl.L_PLOCK] == 1.0)  # phase lock within a second (FLL assist)
+    assert np.abs(rows[250:, tl.L_TAU_CHIPS]).max() < 0.05  # DLL pulled the 0.1 chip in
