@@ -13,6 +13,8 @@ Stages (full / --quick):
                 ground station on loopback: ``stream_first_position_s`` = launch to the
                 first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
                 process's peak resident set; ``wall_s`` = launch to exit (2 s streamed)
+    tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
+                20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -37,7 +39,7 @@ import time
 from pathlib import Path
 
 STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign",
-          "stream")
+          "stream", "tracking")
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -283,10 +285,44 @@ def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
             "stream_peak_rss_mb": round(max(r[2] for r in runs), 1)}
 
 
+def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
+    import numpy as np
+    import pandas as pd
+
+    from harness.config import load_profile
+    from harness.io import write_parquet
+    from harness.sensors.gnss_config import GnssConfig
+    from harness.sensors.tracking import emulate_gnss_tracking
+
+    if ctx.quick:
+        truth, name = ctx.truth(), ctx.profile.name
+    else:
+        name, path = "acceptance", ctx.cache / "truth-acceptance.parquet"
+        if path.is_file():
+            truth = pd.read_parquet(path)
+        else:
+            truth = ctx.fly(load_profile(name))
+            write_parquet(truth, path)
+    cfg, lever = GnssConfig(model="tracking"), ctx.aircraft.gnss_antenna_b_m
+    emulate_gnss_tracking(truth.iloc[:2001], cfg, lever, np.random.default_rng(1))  # JIT
+    out = {}
+
+    def once():
+        out["o"] = emulate_gnss_tracking(truth, cfg, lever, np.random.default_rng(1))
+    cpu0 = time.process_time()
+    wall = _timed(once, repeat)
+    cpu = (time.process_time() - cpu0) / repeat  # less sensitive than wall to a shared CPU
+    sig_epochs = int(out["o"].log.epoch[-1])
+    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "profile": name,
+            "channels": len(out["o"].prn), "t_int_s": 0.02, "cpu_s": round(cpu, 4),
+            "x_real_time_cpu": round(float(truth.index[-1]) / cpu, 1),
+            "channel_epochs_per_s": round(sig_epochs * len(out["o"].prn) / wall)}
+
+
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
                 "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
                 "end_to_end": _stage_end_to_end, "campaign": _stage_campaign,
-                "stream": _stage_stream}
+                "stream": _stage_stream, "tracking": _stage_tracking}
 
 
 def main(argv=None) -> int:
