@@ -452,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 #: exit codes of `harness` (README "Exit codes")
 EXIT_OK, EXIT_FAILED_RUNS, EXIT_BAD_INPUT, EXIT_TRIM, EXIT_FLIGHT = 0, 1, 2, 3, 4
-EXIT_FILE_SYSTEM, EXIT_DATABASE, EXIT_INTERRUPTED = 5, 6, 130
+EXIT_FILE_SYSTEM, EXIT_DATABASE, EXIT_NUMERICAL, EXIT_INTERRUPTED = 5, 6, 7, 130
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -485,6 +485,14 @@ def main(argv: list[str] | None = None) -> int:
     except sqlite3.Error as exc:
         print(f"harness: error: history database: {exc}", file=sys.stderr)
         return EXIT_DATABASE
+    except RuntimeError as exc:
+        from harness.nav.filter import NumericalFailure
+
+        if not isinstance(exc, NumericalFailure):
+            raise
+        print(f"harness: error: numerical failure in the navigation filter (a bug, not bad "
+              f"input; please report it with the run's config.toml): {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
     except KeyboardInterrupt:
         kept = (" (the --out folder is as it was before)" if args.command in ("fly", "compare")
                 else "")
