@@ -205,9 +205,10 @@ def _init_errors(args):
 
 def _filter_options(args):
     """FilterOptions from the command line (filter schemes only)."""
+    from harness.nav.coupling import coupling_class
     from harness.nav.filter import FilterOptions
 
-    if args.scheme == "free":
+    if not coupling_class(args.scheme).filtered:
         return None
     if args.filter_states not in (15, 21):
         raise ValueError(f"--filter-states {args.filter_states}: expected 15 (biases) or 21 "
