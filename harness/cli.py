@@ -10,12 +10,14 @@ from pathlib import Path
 from harness import __version__
 
 
-def _resolved_config(profile, aircraft, seed: int, rate: float) -> dict:
+def _resolved_config(profile, aircraft, seed: int, rate: float,
+                     truth_increments: str = "integrated") -> dict:
     """The fully resolved inputs of a run (SI, seeds included) for config.toml."""
     return {
         "harness_version": __version__,
         "seed": seed,
         "truth_rate_hz": rate,
+        "truth_increments": truth_increments,
         "profile": {
             "name": profile.name, "path": profile.path, "settings": dict(profile.settings),
             "start": dict(profile.start), "environment": dict(profile.environment),
@@ -49,7 +51,7 @@ def cmd_fly(args) -> int:
     rate = float(args.truth_rate_hz or profile.settings["truth_rate"])
     out = Path(args.out or f"runs/{profile.name}-{aircraft.name}")
     out.mkdir(parents=True, exist_ok=True)
-    config = _resolved_config(profile, aircraft, seed, rate)
+    config = _resolved_config(profile, aircraft, seed, rate, args.truth_increments)
     gnss_cfg = None
     if args.sensors_only:
         gnss_cfg = _gnss_config(profile, args)
@@ -60,7 +62,8 @@ def cmd_fly(args) -> int:
     t0 = time.perf_counter()
     failure = None
     try:
-        result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet)
+        result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet,
+                     truth_increments=args.truth_increments)
     except TrimError as exc:
         write_json({"status": "failed", "reason": str(exc), "stage": "trim"}, out / "failure.json")
         print(f"harness fly: {exc}", file=sys.stderr)
@@ -317,6 +320,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="strapdown gravity model (jsbsim: the one the truth was flown in)")
     fly.add_argument("--seed", type=int, help="run seed (default: the profile's)")
     fly.add_argument("--truth-rate-hz", type=float, help="truth sample rate (default 200)")
+    fly.add_argument("--truth-increments", choices=("integrated", "inverted"),
+                     default="integrated",
+                     help="IMU increments integrated from JSBSim at >= 1 kHz (default) or "
+                          "solved from the truth samples (JSBSim at the truth rate, faster)")
     fly.add_argument("--quiet", action="store_true", help="no progress bar")
     fly.set_defaults(func=cmd_fly)
     cmp_ = sub.add_parser("compare", help="fly once, compare IMU classes over seeds")

@@ -213,3 +213,92 @@ def gravity_model(name: str) -> Callable[[np.ndarray], np.ndarray]:
         raise ValueError(
             f"gravity model {name!r} is unknown; expected one of {valid}"
         ) from None
+
+
+# --------------------------------------------------------------------------------------
+# Geoid: EGM96 undulation N (height of the geoid above the WGS-84 ellipsoid), so that the
+# height above mean sea level is H = h - N (h = alt_m, ellipsoidal).
+# --------------------------------------------------------------------------------------
+# The grid is NGA's EGM96 15-arcminute geoid-height grid in PROJ's GTX form
+# (egm96_15.gtx), shipped by the PROJ data package (Debian/Ubuntu: ``proj-data``,
+# /usr/share/proj). Nothing is downloaded at run time.
+EGM96_GRID_NAME = "egm96_15.gtx"
+_GRID_DIRS = ("/usr/share/proj", "/usr/local/share/proj")
+
+
+def _grid_path():
+    from pathlib import Path
+
+    dirs = list(_GRID_DIRS)
+    try:  # pyproj's own data folder, when pyproj is installed
+        import pyproj.datadir
+
+        dirs.insert(0, pyproj.datadir.get_data_dir())
+    except ImportError:
+        pass
+    for d in dirs:
+        for p in Path(d).glob(EGM96_GRID_NAME) if Path(d).is_dir() else ():
+            return p
+    raise FileNotFoundError(
+        f"EGM96 geoid grid {EGM96_GRID_NAME} not found in {', '.join(dirs)}; install the "
+        "PROJ data package (Debian/Ubuntu: apt-get install proj-data)")
+
+
+def _load_gtx(path):
+    """GTX grid: big-endian header (south lat, west lon, dlat, dlon in degrees as float64;
+    rows, cols as int32), then rows x cols float32 heights, south row first."""
+    raw = np.fromfile(path, dtype=np.uint8)
+    lat0, lon0, dlat, dlon = raw[:32].view(">f8")
+    rows, cols = (int(x) for x in raw[32:40].view(">i4"))
+    grid = raw[40:40 + 4 * rows * cols].view(">f4").reshape(rows, cols).astype(np.float64)
+    return float(lat0), float(lon0), float(dlat), float(dlon), grid
+
+
+_GEOID_CACHE: dict = {}
+
+
+def _egm96_grid():
+    if "egm96" not in _GEOID_CACHE:
+        _GEOID_CACHE["egm96"] = _load_gtx(_grid_path())
+    return _GEOID_CACHE["egm96"]
+
+
+def geoid_height_egm96(lat_rad, lon_rad):
+    """EGM96 geoid undulation N (m) at geodetic latitude/longitude (radians), bilinear in
+    the 15' grid (longitudes wrap; the poles are grid rows). Broadcasts over arrays; a
+    scalar in gives a float out (the MAVLink builders call it per message)."""
+    lat0, lon0, dlat, dlon, grid = _egm96_grid()
+    if np.ndim(lat_rad) == 0 and np.ndim(lon_rad) == 0:
+        return _geoid_scalar(float(lat_rad), float(lon_rad))
+    y = (np.degrees(_as_float(lat_rad)) - lat0) / dlat
+    x = np.mod(np.degrees(_as_float(lon_rad)) - lon0, 360.0) / dlon
+    i = np.clip(np.floor(y).astype(np.int64), 0, grid.shape[0] - 2)
+    j = np.floor(x).astype(np.int64) % grid.shape[1]
+    j1 = (j + 1) % grid.shape[1]
+    u, v = y - i, x - np.floor(x)
+    out = ((1 - u) * ((1 - v) * grid[i, j] + v * grid[i, j1])
+           + u * ((1 - v) * grid[i + 1, j] + v * grid[i + 1, j1]))
+    return out if np.ndim(out) else float(out)
+
+
+def _geoid_scalar(lat_rad: float, lon_rad: float) -> float:
+    """The same bilinear interpolation in plain floats (about 20x faster per point)."""
+    import math
+
+    lat0, lon0, dlat, dlon, grid = _egm96_grid()
+    rows, cols = grid.shape
+    y = (math.degrees(lat_rad) - lat0) / dlat
+    x = ((math.degrees(lon_rad) - lon0) % 360.0) / dlon
+    i = min(max(int(math.floor(y)), 0), rows - 2)
+    jf = math.floor(x)
+    j, u, v = int(jf) % cols, y - i, x - jf
+    j1 = (j + 1) % cols
+    g = grid.item
+    return ((1 - u) * ((1 - v) * g(i, j) + v * g(i, j1))
+            + u * ((1 - v) * g(i + 1, j) + v * g(i + 1, j1)))
+
+
+def msl_altitude_m(lat_rad, lon_rad, alt_m):
+    """Height above mean sea level (the EGM96 geoid): H = h - N."""
+    n = geoid_height_egm96(lat_rad, lon_rad)
+    return alt_m - n if isinstance(n, float) and np.ndim(alt_m) == 0 else _as_float(alt_m) - n

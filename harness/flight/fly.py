@@ -10,12 +10,27 @@ import pandas as pd
 from harness import conventions as c
 from harness.config import TURBULENCE_SEVERITY, AircraftConfig, Profile
 from harness.flight.autopilot import Autopilot, FlightState
-from harness.flight.jsbsim_model import (REC, RECORD_PROPS, RECORD_SCALE, JsbsimAircraft,
-                                         StartCondition)
+from harness.flight.jsbsim_model import (INTEGRATORS_HIGH_ORDER, REC, RECORD_PROPS,
+                                         RECORD_SCALE, JsbsimAircraft, StartCondition)
 from harness.flight.maneuvers import MANEUVERS, Maneuver, ManeuverTimeout
-from harness.flight.truth import build_truth
+from harness.flight.truth import TRUTH_INCREMENT_MODES, HighRateIntegrator, build_truth
 
 _SETTLE_S = 5.0  # runway starts: seconds of settling on the gear before t_s = 0
+# "integrated" truth: JSBSim's internal rate is the smallest multiple of the truth rate at
+# or above this, so the increments integrate the motion at >= 1 kHz.
+MIN_INTEGRATED_SIM_RATE_HZ = 1000.0
+
+
+def sim_substeps(truth_rate_hz: float, setting: int, truth_increments: str) -> int:
+    """JSBSim steps per truth sample: the profile's sim_substeps, raised in the integrated
+    mode until truth_rate * substeps >= MIN_INTEGRATED_SIM_RATE_HZ."""
+    if truth_increments not in TRUTH_INCREMENT_MODES:
+        raise ValueError(f"--truth-increments {truth_increments!r}: choose one of "
+                         f"{', '.join(TRUTH_INCREMENT_MODES)}")
+    sub = int(setting)
+    if truth_increments == "integrated":
+        sub = max(sub, math.ceil(MIN_INTEGRATED_SIM_RATE_HZ / truth_rate_hz - 1e-9))
+    return sub
 
 
 class FlightFailure(RuntimeError):
@@ -119,9 +134,14 @@ def _check_physical(s: FlightState, env: dict, airborne: bool, stall_t: list) ->
 
 
 def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None = None,
-        seed: int | None = None, progress: bool = False) -> FlightResult:
+        seed: int | None = None, progress: bool = False,
+        truth_increments: str = "integrated") -> FlightResult:
     """Fly ``profile`` on ``aircraft``; raise FlightFailure (with the partial truth) if the
-    flight fails physically, ValueError for bad input, TrimError if JSBSim cannot trim."""
+    flight fails physically, ValueError for bad input, TrimError if JSBSim cannot trim.
+
+    ``truth_increments``: "integrated" (JSBSim at >= 1 kHz, increments integrated from its
+    body rate and specific force) or "inverted" (JSBSim at the truth rate, increments solved
+    from the sampled trajectory; faster). See harness.flight.truth."""
     import time
 
     from tqdm import tqdm
@@ -129,7 +149,7 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     wall0 = time.perf_counter()
     settings = profile.settings
     rate = float(truth_rate_hz or settings["truth_rate"])
-    sub = int(settings["sim_substeps"])
+    sub = sim_substeps(rate, settings["sim_substeps"], truth_increments)
     dt_truth = 1.0 / rate
     ctrl_every = max(1, int(round(rate * sub / settings["control_rate"])))
     if ctrl_every % sub:
@@ -137,7 +157,8 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     seed = int(settings["seed"] if seed is None else seed)
     maneuvers = build_maneuvers(profile, aircraft)
 
-    ac = JsbsimAircraft(aircraft.jsbsim_model, dt_truth / sub)
+    ac = JsbsimAircraft(aircraft.jsbsim_model, dt_truth / sub,
+                        INTEGRATORS_HIGH_ORDER if truth_increments == "integrated" else None)
     env = profile.environment
     wn, we, wd = profile.wind_ned_m_s
     ac.set_environment(wn, we, wd, 0, seed + 1, env["turbulence_wind"])
@@ -169,6 +190,11 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     ctx = {"heading": s.yaw, "alt": s.alt_m, "cas": s.cas if not on_ground else 0.0,
            "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last}
 
+    hri = None
+    if truth_increments == "integrated":
+        hri = HighRateIntegrator(sub, ac.dt_s, aircraft.imu_lever_arm_b_m)
+        hri.row()[:] = [g() for g in ac.high_rate_getters]
+    hr_getters = ac.high_rate_getters
     rec = _Recorder(len(RECORD_PROPS))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
     segments: list[dict] = []
@@ -187,7 +213,8 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     def result() -> FlightResult:
         raw, man = rec.arrays()
         t = np.arange(len(raw)) * dt_truth
-        truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m)
+        integ = hri.finish() if hri is not None else None
+        truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m, integ)
         return FlightResult(truth, segments, time.perf_counter() - wall0)
 
     try:
@@ -211,6 +238,8 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 for _ in range(ctrl_every):
                     step()
                     n_steps += 1
+                    if hri is not None:
+                        hri.row()[:] = [g() for g in hr_getters]
                     if n_steps % sub == 0:
                         k += 1
                         if rec.k == rec.chunk:

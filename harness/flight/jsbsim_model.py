@@ -119,6 +119,36 @@ if RECORD_SCALE.size != len(RECORD_PROPS):  # a programming error, caught at imp
     raise RuntimeError("RECORD_SCALE and RECORD_PROPS disagree")
 REC = {name: i for i, name in enumerate(RECORD_PROPS)}
 
+# Properties read at every JSBSim step (the high internal rate) in the "integrated" truth
+# mode: inertial body rate and total non-gravitational force, from which the IMU increments
+# are integrated (harness.flight.truth.HighRateIntegrator). Only these six are read per step
+# so the cost stays JSBSim's own.
+HIGH_RATE_PROPS = (
+    "velocities/pi-rad_sec", "velocities/qi-rad_sec", "velocities/ri-rad_sec",
+    "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
+)
+HIGH_RATE_SCALE = np.array([1.0] * 3 + [LBF_TO_N] * 3)
+
+
+# JSBSim integrators (FGPropagate: 1 rectangular Euler, 2 trapezoidal, 3 Adams-Bashforth 2,
+# 4 AB3, 5 AB4, ...). Second-order attitude integration: JSBSim's default for rotation is
+# rectangular Euler, which makes the attitude lag the recorded body rate by half a step.
+INTEGRATORS = {
+    "simulation/integrator/rate/rotational": 3,
+    "simulation/integrator/position/rotational": 3,
+}
+# For the "integrated" truth (JSBSim at >= 1 kHz, increments integrated from its rates): the
+# attitude by Buss's augmented second-order quaternion method (7, exact for a constant
+# rate), rates and position by AB3 (4). Measured on the acceptance flight (c172x, 1 kHz,
+# 200 Hz ideal IMU): the AB2 attitude drifts 3.6e-7 rad in 600 s from the integrated body
+# rate, Buss2 9e-8 rad; the ideal-chain horizontal error at 600 s drops from 0.14 to 0.04 m.
+INTEGRATORS_HIGH_ORDER = {
+    "simulation/integrator/rate/rotational": 4,
+    "simulation/integrator/position/rotational": 7,
+    "simulation/integrator/rate/translational": 4,
+    "simulation/integrator/position/translational": 4,
+}
+
 
 @dataclass
 class StartCondition:
@@ -137,9 +167,10 @@ class StartCondition:
 class JsbsimAircraft:
     """One JSBSim flight: inputs in normalised control units, state out in SI."""
 
-    def __init__(self, model: str, dt_s: float):
+    def __init__(self, model: str, dt_s: float, integrators: dict | None = None):
         self.model = model
         self.dt_s = dt_s
+        self.integrators = dict(INTEGRATORS if integrators is None else integrators)
         self.fdm = load_fdm(model, dt_s)
         pm = self.fdm.get_property_manager()
         nodes = []
@@ -149,6 +180,8 @@ class JsbsimAircraft:
                 raise ValueError(f"JSBSim model {model!r} has no property {name!r}")
             nodes.append(node)
         self._getters = [n.get_double_value for n in nodes]
+        self.high_rate_getters = [pm.get_node(name, False).get_double_value
+                                  for name in HIGH_RATE_PROPS]
         self._setters = {}
         for name in ("fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm", "fcs/rudder-cmd-norm",
                      "fcs/throttle-cmd-norm"):
@@ -188,8 +221,8 @@ class JsbsimAircraft:
         f = self.fdm
         # Second-order attitude integration (JSBSim's default for rotation is rectangular
         # Euler, which makes the attitude lag the recorded body rate by half a step).
-        f["simulation/integrator/rate/rotational"] = 3  # Adams-Bashforth 2
-        f["simulation/integrator/position/rotational"] = 3
+        for prop, value in self.integrators.items():
+            f[prop] = value
         f["ic/lat-geod-rad"] = start.lat_rad
         f["ic/long-gc-rad"] = start.lon_rad
         f["ic/psi-true-rad"] = start.heading_rad
@@ -265,6 +298,11 @@ class JsbsimAircraft:
         """Fill ``out`` (len(RECORD_PROPS),) with the current state in JSBSim's units;
         multiply by RECORD_SCALE to get SI (done once per array, not per sample)."""
         out[:] = [g() for g in self._getters]
+
+    def engine_rpm(self) -> float:
+        """Shaft speed of engine 0 in rev/min (piston: engine-rpm; turbine: the propeller or
+        N2 spool is not one property, so 0 for models without engine-rpm)."""
+        return self._prop("propulsion/engine[0]/engine-rpm", 0.0)
 
     def pitch_trim(self) -> float:
         return self._prop("fcs/pitch-trim-cmd-norm", 0.0)

@@ -1,8 +1,24 @@
 """Build the Truth DataFrame from the states JSBSim flew, sampled at the truth rate.
 
 Kinematics come from JSBSim's own state (ECEF position and velocity, Euler angles, inertial
-body rate, total non-gravitational force over mass). The IMU increments are derived from the
-sampled trajectory itself so that a strapdown integration reproduces it:
+body rate, total non-gravitational force over mass). Two ways of making the IMU increments
+(``TRUTH_INCREMENT_MODES``):
+
+"integrated" (the default): JSBSim steps at a higher internal rate (>= 1 kHz, a multiple of
+the truth rate) and the increments are what a real IMU integrates internally over each
+truth interval (t_{k-1}, t_k] of the motion at its mount:
+    dtheta_k = integral w_ib_b dt,     dv_k = integral f_ib_b(IMU) dt,
+    f_ib_b(IMU) = F/m + wdot x l + w x (w x l) + gamma(r_cg) - gamma(r_imu)   (rigid
+                                             body, lever arm l, gravity gradient)
+by the trapezoidal rule over the JSBSim steps (h = 1/internal rate), except the wdot x l
+term whose integral is exactly (w(t_k) - w(t_{k-1})) x l and the gravity-gradient term
+(~1e-6 m/s^2, changing slowly) taken by the trapezoid at the truth rate. The trapezoid error over the
+interval is -(h^2/12) (f'(t_k) - f'(t_{k-1})) (Euler-Maclaurin), which telescopes along the
+flight. Nothing in these increments knows the strapdown algorithm, so an ideal IMU's
+navigation error is the algorithm's (and JSBSim's integrator's) truncation error.
+
+"inverted" (fast; JSBSim at the truth rate): the increments are solved from the sampled
+trajectory itself so that a strapdown integration reproduces it:
 
 * attitude: the body rotation over each interval, Phi_k = rotvec(C_ib(k-1)^T C_ib(k)), is
   what the two-sample coning algorithm rebuilds from dtheta_k and dtheta_{k-1}
@@ -28,7 +44,9 @@ import pandas as pd
 
 from harness import conventions as c
 from harness import earth, frames
-from harness.flight.jsbsim_model import REC
+from harness.flight.jsbsim_model import HIGH_RATE_SCALE, REC
+
+TRUTH_INCREMENT_MODES = ("integrated", "inverted")
 
 
 @numba.njit(cache=True)
@@ -103,9 +121,85 @@ def increments(t_s: np.ndarray, r_e: np.ndarray, v_e: np.ndarray, C_eb: np.ndarr
     return dth, dv
 
 
+def trapezoid_intervals(x: np.ndarray, sub: int, h_s: float) -> np.ndarray:
+    """Integrals over intervals of ``sub`` steps of samples ``x`` (sub*M + 1, k) spaced
+    ``h_s``: row m = h (x_{m sub}/2 + x_{m sub+1} + ... + x_{(m+1) sub - 1} + x_{(m+1) sub}/2)."""
+    m = (x.shape[0] - 1) // sub
+    if m * sub + 1 != x.shape[0]:
+        raise ValueError(f"need sub*M + 1 samples, got {x.shape[0]} for sub = {sub}")
+    body = x[: m * sub].reshape(m, sub, -1).sum(axis=1)
+    ends = x[sub::sub]
+    return h_s * (body + 0.5 * (ends - x[: m * sub : sub]))
+
+
+class HighRateIntegrator:
+    """Integrates the IMU increments from JSBSim's per-step body rate and force.
+
+    Rows of ``HIGH_RATE_PROPS`` (JSBSim units) are written with :meth:`row` after each step;
+    every ``block`` truth intervals they are reduced to per-interval integrals, so memory
+    stays O(block) whatever the flight length. ``vibration`` (optional) is a callable
+    ``(t0_s, n_steps, h_s) -> (w_vib (n+1, 3), f_vib (n+1, 3))`` added at the high rate.
+    """
+
+    def __init__(self, sub: int, h_s: float, lever_b_m, block: int = 2000, vibration=None):
+        self.sub, self.h, self.block = int(sub), float(h_s), int(block)
+        self.lever = np.asarray(lever_b_m, dtype=float)
+        self.buf = np.empty((self.sub * self.block + 1, len(HIGH_RATE_SCALE)))
+        self.j = 0  # next row to write
+        self.t0 = 0.0  # time of buf[0]
+        self.vibration = vibration
+        self.out_th: list[np.ndarray] = []
+        self.out_f: list[np.ndarray] = []
+        self.out_lev: list[np.ndarray] = []
+
+    def row(self) -> np.ndarray:
+        if self.j == self.buf.shape[0]:
+            self._reduce(self.j)
+            self.buf[0] = self.buf[self.j - 1]
+            self.t0 += (self.j - 1) * self.h
+            self.j = 1
+        r = self.buf[self.j]
+        self.j += 1
+        return r
+
+    def _reduce(self, n_rows: int) -> None:
+        x = self.buf[:n_rows] * HIGH_RATE_SCALE
+        w, force = x[:, :3], x[:, 3:]
+        lev_rate = _cross(w, _cross(w, np.broadcast_to(self.lever, w.shape)))
+        if self.vibration is not None:
+            w_v, f_v = self.vibration(self.t0, n_rows - 1, self.h)
+            w = w + w_v
+            lev_rate = lev_rate + f_v  # the mount's own acceleration, independent of mass
+        dth = trapezoid_intervals(w, self.sub, self.h)
+        dv_force = trapezoid_intervals(force, self.sub, self.h)
+        # integral of wdot x l over the interval = (w_end - w_start) x l, exactly
+        dw = w[self.sub::self.sub] - w[: n_rows - 1 : self.sub]
+        dv_lev = trapezoid_intervals(lev_rate, self.sub, self.h) + _cross(
+            dw, np.broadcast_to(self.lever, dw.shape))
+        self.out_th.append(dth)
+        self.out_f.append(dv_force)
+        self.out_lev.append(dv_lev)
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(dtheta, force impulse N s, lever-arm/vibration dv) per truth interval, row 0
+        (no interval) zero; call once after the last step."""
+        if self.j > 1:
+            if (self.j - 1) % self.sub:
+                raise RuntimeError("the flight ended between two truth samples")
+            self._reduce(self.j)
+            self.j = 0
+        z = [np.zeros((1, 3))]
+        return tuple(np.concatenate(z + parts) for parts in (self.out_th, self.out_f,
+                                                               self.out_lev))
+
+
 def build_truth(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
-                maneuver_names: list[str], imu_lever_arm_b_m) -> pd.DataFrame:
-    """Turn recorded JSBSim rows (SI, see jsbsim_model.RECORD_PROPS) into a Truth frame."""
+                maneuver_names: list[str], imu_lever_arm_b_m,
+                integrated=None) -> pd.DataFrame:
+    """Turn recorded JSBSim rows (SI, see jsbsim_model.RECORD_PROPS) into a Truth frame.
+
+    ``integrated``: the (dtheta, force impulse, lever dv) of :meth:`HighRateIntegrator.finish`
+    for the "integrated" mode; None solves the increments from the samples ("inverted")."""
     col = lambda name: raw[:, REC[name]]  # noqa: E731
     r_e = raw[:, [REC["position/ecef-x-ft"], REC["position/ecef-y-ft"], REC["position/ecef-z-ft"]]]
     v_e = raw[:, [REC["velocities/ecef-x-fps"], REC["velocities/ecef-y-fps"],
@@ -128,7 +222,22 @@ def build_truth(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
     lev = np.broadcast_to(np.asarray(imu_lever_arm_b_m, float), f_cg.shape)
     f_imu = f_cg + _cross(wdot, lev) + _cross(w_ib_b, _cross(w_ib_b, lev))
     r_imu, v_imu = frames.lever_arm_point(C_eb, r_e, v_e, w_ib_b, imu_lever_arm_b_m)
-    dth, dv = increments(t_s, r_imu, v_imu, C_eb)
+    # Gravity gradient over the lever arm: JSBSim applies gravitation at the CG, the IMU
+    # feels it at its own point, so f_imu = F/m + gamma(r_cg) - gamma(r_imu) + wdot x l
+    # + w x (w x l) (|grad gamma| ~ 3e-6 s^-2: ~1e-6 m/s^2 for a 0.5 m lever arm).
+    grad_b = (np.swapaxes(C_eb, 1, 2) @ (earth.jsbsim_gravitation_e(r_e)
+                                          - earth.jsbsim_gravitation_e(r_imu))[:, :, None])[:, :, 0]
+    f_imu = f_imu + grad_b
+    if integrated is None:
+        dth, dv = increments(t_s, r_imu, v_imu, C_eb)
+    else:
+        dth, imp, dv_lev = integrated
+        if dth.shape != (len(t_s), 3):
+            raise RuntimeError(f"{len(dth)} integrated increments for {len(t_s)} samples")
+        m = col("inertia/mass-slugs")
+        m_mid = np.r_[m[0], 0.5 * (m[1:] + m[:-1])][:, None]  # mass changes slowly (fuel)
+        dv = imp / m_mid + dv_lev
+        dv[1:] += 0.5 * (grad_b[1:] + grad_b[:-1]) * np.diff(t_s)[:, None]  # slowly varying
     nz = -f_cg / c.G0_M_S2
     data = {
         "lat_rad": lat, "lon_rad": lon, "alt_m": alt,

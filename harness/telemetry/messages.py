@@ -7,9 +7,11 @@ shipped with pymavlink): ``degE7`` = degrees x 1e7 (int32), ``mm``, ``cm/s``, ``
 within 0.5 mm) and clipped to the field's range. Rows are any ``Mapping[str, float]``
 (a pandas Series works, and so does :class:`harness.telemetry.timeline.Row`).
 
-Altitudes: the harness has no geoid model, so every "MSL" altitude field carries the height
-above the WGS-84 ellipsoid (``alt_m``) and ``relative_alt`` is relative to home (the first
-navigation epoch).
+Altitudes: the MSL (AMSL) fields (GLOBAL_POSITION_INT.alt, HOME_POSITION.altitude,
+GPS_RAW_INT.alt, VFR_HUD.alt) carry the height above the EGM96 geoid, H = h - N
+(:func:`harness.earth.msl_altitude_m`); GPS_RAW_INT.alt_ellipsoid and SIM_STATE.alt carry
+the height above the WGS-84 ellipsoid (``alt_m``); ``relative_alt`` is relative to home
+(the first navigation epoch).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from harness import __version__
+from harness.earth import msl_altitude_m
 
 SYSTEM_ID = 1
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
@@ -157,30 +160,36 @@ def attitude_quaternion(nav: Row) -> mav.MAVLink_message:
         nav["w_ib_b_x_rad_s"], nav["w_ib_b_y_rad_s"], nav["w_ib_b_z_rad_s"], [0.0] * 4)
 
 
+def _msl(row: Row) -> float:
+    """Height above mean sea level (EGM96 geoid) of a row with lat/lon/alt (ellipsoid)."""
+    return float(msl_altitude_m(row["lat_rad"], row["lon_rad"], row["alt_m"]))
+
+
 def global_position_int(nav: Row, home_alt_m: float) -> mav.MAVLink_message:
-    """lat/lon degE7, alt mm (ellipsoid), relative_alt mm above home, NED velocity cm/s
+    """lat/lon degE7, alt mm (MSL, EGM96), relative_alt mm above home, NED velocity cm/s
     (vz positive down), hdg = yaw in cdeg."""
     return mav.MAVLink_global_position_int_message(
-        boot_ms(nav["t_s"]), deg_e7(nav["lat_rad"]), deg_e7(nav["lon_rad"]), mm(nav["alt_m"]),
+        boot_ms(nav["t_s"]), deg_e7(nav["lat_rad"]), deg_e7(nav["lon_rad"]), mm(_msl(nav)),
         mm(nav["alt_m"] - home_alt_m), cm_s_int16(nav["vn_m_s"]), cm_s_int16(nav["ve_m_s"]),
         cm_s_int16(nav["vd_m_s"]), cdeg_heading(nav["yaw_rad"]))
 
 
 def home_position(home: Row) -> mav.MAVLink_message:
-    """Home = the first navigation epoch; local frame origin at home, so x = y = z = 0."""
+    """Home = the first navigation epoch; local frame origin at home, so x = y = z = 0;
+    altitude MSL (EGM96)."""
     return mav.MAVLink_home_position_message(
-        deg_e7(home["lat_rad"]), deg_e7(home["lon_rad"]), mm(home["alt_m"]), 0.0, 0.0, 0.0,
+        deg_e7(home["lat_rad"]), deg_e7(home["lon_rad"]), mm(_msl(home)), 0.0, 0.0, 0.0,
         [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, boot_us(home["t_s"]))
 
 
 # ------------------------------------------------------------------------------ truth
 def vfr_hud(truth: Row) -> mav.MAVLink_message:
     """From the truth: airspeed = CAS (m/s), ground speed (m/s), heading (deg 0..359),
-    throttle command (%), altitude (m, ellipsoid), climb rate = -vd (m/s)."""
+    throttle command (%), altitude (m, MSL, EGM96), climb rate = -vd (m/s)."""
     gs = math.hypot(truth["vn_m_s"], truth["ve_m_s"])
     heading = int(round(math.degrees(truth["yaw_rad"]) % 360.0)) % 360
     throttle = _clip(int(round(truth["throttle_cmd_norm"] * 100.0)), 0, 100)
-    return mav.MAVLink_vfr_hud_message(truth["cas_m_s"], gs, heading, throttle, truth["alt_m"],
+    return mav.MAVLink_vfr_hud_message(truth["cas_m_s"], gs, heading, throttle, _msl(truth),
                                        -truth["vd_m_s"])
 
 
@@ -229,7 +238,7 @@ def _finite(x: float) -> bool:
 
 def gps_raw_int(fix: Row) -> mav.MAVLink_message:
     """One receiver fix. time_usec = time of validity since boot; fix_type 3 (3-D) or 1 (no
-    fix); alt and alt_ellipsoid = ellipsoid height (mm); eph/epv = HDOP/VDOP x 100; vel =
+    fix); alt = MSL height (EGM96) and alt_ellipsoid = ellipsoid height (mm); eph/epv = HDOP/VDOP x 100; vel =
     ground speed cm/s; cog cdeg; h_acc = sqrt(sigma_n^2 + sigma_e^2) mm; v_acc = sigma_d mm;
     vel_acc = horizontal speed 1-sigma (along track) mm/s; hdg_acc = course 1-sigma degE5."""
     sats = int(fix["num_sats"]) if _finite(fix["num_sats"]) else 255
@@ -252,7 +261,7 @@ def gps_raw_int(fix: Row) -> mav.MAVLink_message:
         return _clip(int(round(x * 100.0)), 0, UINT16_MAX - 1) if _finite(x) else UINT16_MAX
     return mav.MAVLink_gps_raw_int_message(
         t_us, mav.GPS_FIX_TYPE_3D_FIX, deg_e7(fix["lat_rad"]), deg_e7(fix["lon_rad"]),
-        mm(fix["alt_m"]), dop(fix["hdop"]), dop(fix["vdop"]),
+        mm(_msl(fix)), dop(fix["hdop"]), dop(fix["vdop"]),
         _clip(int(round(gs * 100.0)), 0, UINT16_MAX - 1), cog, _clip(sats, 0, 255),
         mm(fix["alt_m"]), int(round(math.hypot(fix["sigma_n_m"], fix["sigma_e_m"]) * 1000)),
         int(round(fix["sigma_d_m"] * 1000)), int(round(s_gs * 1000)), hdg_acc, 0)

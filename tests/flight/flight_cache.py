@@ -11,9 +11,11 @@ PROFILES = Path(__file__).parent / "profiles"
 
 
 @lru_cache(maxsize=None)
-def flown(profile: str, aircraft: str, truth_rate_hz: float | None = None):
+def flown(profile: str, aircraft: str, truth_rate_hz: float | None = None,
+          truth_increments: str = "integrated"):
     path = PROFILES / f"{profile}.toml"
     prof = load_profile(str(path) if path.exists() else profile)
-    return fly(prof, load_aircraft(aircraft), truth_rate_hz=truth_rate_hz)
+    return fly(prof, load_aircraft(aircraft), truth_rate_hz=truth_rate_hz,
+               truth_increments=truth_increments)
 
 

@@ -109,12 +109,11 @@ def _inertial_strapdown(tr):
     return C_ib, dth, dv
 
 
-def test_increments_reproduce_attitude_and_velocity(acceptance_c172x):
-    tr = acceptance_c172x.truth.loc[:600.0]
-    lever = np.asarray(load_aircraft("c172x").imu_lever_arm_b_m)
+def _rebuild_inertial(tr, lever):
+    """Attitude and inertial velocity of the IMU point rebuilt from the truth increments with
+    the two-sample coning/sculling relations (Savage), next to the recorded ones."""
     t = tr.index.to_numpy()
-    C_nb = _C_nb(tr)
-    C_eb = frames.C_en(tr.lat_rad.to_numpy(), tr.lon_rad.to_numpy()) @ C_nb
+    C_eb = frames.C_en(tr.lat_rad.to_numpy(), tr.lon_rad.to_numpy()) @ _C_nb(tr)
     C_ib_true = c_ie(t) @ C_eb
     w_ie = earth.earth_rate_e()
     r_e = c.vec(tr, c.ECEF_POS_COLS) + np.einsum("nij,j->ni", C_eb, lever)
@@ -132,8 +131,75 @@ def test_increments_reproduce_attitude_and_velocity(acceptance_c172x):
         phi = dth[k] + np.cross(dth[k - 1], dth[k]) / 12.0
         C = C @ frames.rotvec_to_dcm(phi)
     att_err = frames.dcm_to_rotvec(C_ib_true[-1].T @ C)
+    return att_err, v - v_i_true[-1]
+
+
+def test_inverted_increments_reproduce_attitude_and_velocity():
+    """The "inverted" mode solves the increments from the samples, so the relations rebuild
+    the motion to the fixed-point solver's residual (1e-8 rad, 1e-5 m/s in 600 s)."""
+    tr = flown("acceptance", "c172x", truth_increments="inverted").truth.loc[:600.0]
+    att_err, v_err = _rebuild_inertial(tr, np.asarray(load_aircraft("c172x").imu_lever_arm_b_m))
     assert np.linalg.norm(att_err) < 1e-8, att_err
-    assert np.linalg.norm(v - v_i_true[-1]) < 1e-5, v - v_i_true[-1]
-    # And the plain sums are the first-order picture: sum(dtheta) ~ total rotation about
-    # the slowly varying axes is not a vector identity, but sum(dv) resolved per step is.
-    assert np.all(np.isfinite(dth)) and np.all(np.isfinite(dv))
+    assert np.linalg.norm(v_err) < 1e-5, v_err
+
+
+def truncation_budget(tr, sim_step_s: float):
+    """Bounds on the attitude error eps(t) (rad) and the horizontal position error (m) of
+    ideal increments integrated by the strapdown against JSBSim's own state.
+
+    JSBSim's attitude is a second-order integration of its body rate with step h (Buss's
+    augmented method); the exact rotation vector over a step is h w + h^2/2 wdot
+    + h^3/6 wddot + h^3/12 w x wdot + O(h^4) (Bortz's equation expanded), of which a
+    second-order method keeps the first two. The wddot term is linear in w, so its sum
+    along the flight telescopes to (h^2/6)(wdot(t) - wdot(0)), at most (h^2/3) max|wdot|;
+    the non-commutative term accumulates:
+        eps(t) <= (h^2/12) integral_0^t |w x wdot| dt + (h^2/3) max|wdot|.
+    The increments' trapezoid error telescopes the same way (to h^2/12 |delta f'|) and the
+    strapdown's own residuals (coning/sculling, exact for linearly varying rates) are
+    O(h_imu^4): both orders of magnitude below. A tilt eps gives a horizontal acceleration
+    error g eps, so the position error is at most g integral integral eps."""
+    t = tr.index.to_numpy()
+    w, wd = c.vec(tr, c.RATE_COLS), c.vec(tr, c.ANG_ACCEL_COLS)
+    dt = np.r_[0.0, np.diff(t)]
+    h2 = sim_step_s**2
+    eps = (h2 / 12.0 * np.cumsum(np.linalg.norm(np.cross(w, wd), axis=1) * dt)
+           + h2 / 3.0 * np.linalg.norm(wd, axis=1).max())
+    pos = c.G0_M_S2 * np.cumsum(np.cumsum(eps * dt) * dt)
+    return eps, pos
+
+
+def test_ideal_imu_chain_within_truncation_budget():
+    """Integrated increments (JSBSim at 1 kHz) through the strapdown at 200 Hz on a minute
+    of turn, elevator doublet and aileron 3-2-1-1: the attitude error never exceeds the
+    truncation budget eps(t) and the horizontal error stays within its position bound.
+    (Measured: attitude peak 1.1e-6 rad against a 1.4e-6 rad budget during the 3-2-1-1,
+    position 0.3 mm against 28 mm.)"""
+    from harness.flight.fly import MIN_INTEGRATED_SIM_RATE_HZ
+    from harness.nav.lever import truth_at_imu
+    from harness.nav.strapdown import integrate
+
+    tr = flown("maneuvers_short", "c172x").truth
+    C, v, r = truth_at_imu(tr, load_aircraft("c172x").imu_lever_arm_b_m)
+    ins = integrate(tr.index.to_numpy(), c.vec(tr, c.DTHETA_COLS), c.vec(tr, c.DV_COLS),
+                    C[0], v[0], r[0])
+    att = np.linalg.norm(frames.dcm_to_rotvec(np.einsum("nji,njk->nik", C, ins.C_eb)), axis=1)
+    lat, lon, _ = frames.ecef_to_lla(r)
+    d_n = np.einsum("nij,nj->ni", frames.C_ne(lat, lon), ins.r_e - r)
+    eps, pos = truncation_budget(tr, 1.0 / MIN_INTEGRATED_SIM_RATE_HZ)
+    assert np.all(att <= eps), (att / eps).max()
+    horiz = np.hypot(d_n[:, 0], d_n[:, 1])
+    assert np.all(horiz <= pos + 1e-6), (horiz - pos).max()
+
+
+def test_integrated_increments_rebuild_attitude_and_velocity(acceptance_c172x):
+    """Physical increments rebuild JSBSim's attitude and inertial velocity to its truncation
+    budget: attitude within eps(600 s), velocity within g integral(eps) (the tilt error
+    turns gravity into a velocity error)."""
+    tr = acceptance_c172x.truth.loc[:600.0]
+    from harness.flight.fly import MIN_INTEGRATED_SIM_RATE_HZ
+
+    att_err, v_err = _rebuild_inertial(tr, np.asarray(load_aircraft("c172x").imu_lever_arm_b_m))
+    eps, _ = truncation_budget(tr, 1.0 / MIN_INTEGRATED_SIM_RATE_HZ)
+    v_bound = c.G0_M_S2 * np.sum(eps * np.r_[0.0, np.diff(tr.index.to_numpy())])
+    assert np.linalg.norm(att_err) < eps[-1], (att_err, eps[-1])
+    assert np.linalg.norm(v_err) < v_bound, (v_err, v_bound)

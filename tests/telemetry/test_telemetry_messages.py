@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from harness.earth import geoid_height_egm96
 from harness.nav.schemes import NavResult
 from harness.telemetry import messages as m
 from harness.telemetry.timeline import AIDING_TIMEOUT_S, RunInfo, Timeline
@@ -43,7 +44,10 @@ def test_global_position_int_scaling():
     assert g.time_boot_ms == 12345
     assert abs(g.lat * 1e-7 - 45.123456789) <= 0.5e-7
     assert abs(g.lon * 1e-7 - (-6.5)) <= 0.5e-7
-    assert g.alt == 1234568 and g.relative_alt == 234568  # mm, rounded
+    # alt is MSL: ellipsoid height minus the EGM96 undulation (tests/test_earth.py checks
+    # the geoid itself against NGA's points); relative_alt stays ellipsoidal above home.
+    n_m = geoid_height_egm96(r["lat_rad"], r["lon_rad"])
+    assert g.alt == round((1234.5678 - n_m) * 1000) and g.relative_alt == 234568  # mm
     assert (g.vx, g.vy, g.vz) == (1000, -5213, 123)  # cm/s, NED (vz positive down)
     assert g.hdg == 27000  # yaw -90 deg -> 270.00 deg in cdeg
 
@@ -86,7 +90,8 @@ def test_vfr_hud_from_truth_air_data():
     v = roundtrip(m.vfr_hud(truth_row()))
     assert abs(v.airspeed - 51.4) < 1e-5 and abs(v.groundspeed - 50.0) < 1e-5
     assert v.heading == 10 and v.throttle == 63
-    assert abs(v.alt - 1500.0) < 1e-3 and abs(v.climb - 2.5) < 1e-6
+    n_m = geoid_height_egm96(math.radians(45.0), math.radians(6.0))
+    assert abs(v.alt - (1500.0 - n_m)) < 1e-3 and abs(v.climb - 2.5) < 1e-6  # MSL
 
 
 def test_sim_state_is_the_truth_with_int_lat_lon():
@@ -138,7 +143,9 @@ def fix_row(**kw):
 def test_gps_raw_int_from_a_fix():
     g = roundtrip(m.gps_raw_int(fix_row()))
     assert g.time_usec == 7000000 and g.fix_type == mav.GPS_FIX_TYPE_3D_FIX
-    assert g.lat == 450000000 and g.lon == 60000000 and g.alt == 1000250
+    n_m = geoid_height_egm96(math.radians(45.0), math.radians(6.0))
+    assert g.lat == 450000000 and g.lon == 60000000
+    assert g.alt == round((1000.25 - n_m) * 1000)  # MSL (EGM96)
     assert g.alt_ellipsoid == 1000250
     assert (g.eph, g.epv) == (112, 166)  # DOP x 100
     assert g.vel == 5000 and g.cog == 9000 and g.satellites_visible == 9

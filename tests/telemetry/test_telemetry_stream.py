@@ -16,6 +16,7 @@ import pytest
 from mav_helpers import GroundStation, StreamThread, free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from harness.earth import msl_altitude_m
 from harness.cli import main
 from harness.telemetry.tlog import read_tlog
 
@@ -91,7 +92,7 @@ def test_estimate_messages_match_nav_parquet(replay, run_frames):
         r = at(nav, g.time_boot_ms / 1000)
         assert abs(g.lat * 1e-7 - math.degrees(r.lat_rad)) <= 0.5e-7 + 1e-12
         assert abs(g.lon * 1e-7 - math.degrees(r.lon_rad)) <= 0.5e-7 + 1e-12
-        assert abs(g.alt / 1000 - r.alt_m) <= 0.0005
+        assert abs(g.alt / 1000 - msl_altitude_m(r.lat_rad, r.lon_rad, r.alt_m)) <= 0.0005
         assert abs(g.relative_alt / 1000 - (r.alt_m - home.alt_m)) <= 0.0005
         for v, col in ((g.vx, "vn_m_s"), (g.vy, "ve_m_s"), (g.vz, "vd_m_s")):
             assert abs(v / 100 - r[col]) <= 0.005
@@ -130,7 +131,7 @@ def test_truth_and_sensor_messages_match_parquet(replay, run_frames):
     for k, v in enumerate(hud):  # 4 Hz
         r = at(truth, k * 0.25)
         assert abs(v.airspeed - r.cas_m_s) <= 1e-5 and abs(v.climb + r.vd_m_s) <= 1e-5
-        assert abs(v.alt - r.alt_m) <= 1e-3
+        assert abs(v.alt - msl_altitude_m(r.lat_rad, r.lon_rad, r.alt_m)) <= 1e-3
     for p in gs.of("SCALED_PRESSURE"):
         r = at(truth, p.time_boot_ms / 1000)
         assert abs(p.press_abs * 100 - r.p_static_pa) <= 0.01
@@ -143,7 +144,7 @@ def test_truth_and_sensor_messages_match_parquet(replay, run_frames):
         r = at(gnss, g.time_usec / 1e6)
         assert g.fix_type == 3 and g.satellites_visible == int(r.num_sats)
         assert abs(g.lat * 1e-7 - math.degrees(r.lat_rad)) <= 0.5e-7 + 1e-12
-        assert abs(g.alt / 1000 - r.alt_m) <= 0.0005
+        assert abs(g.alt / 1000 - msl_altitude_m(r.lat_rad, r.lon_rad, r.alt_m)) <= 0.0005
         assert g.eph == round(r.hdop * 100) and g.v_acc == round(r.sigma_d_m * 1000)
         assert g.h_acc == round(math.hypot(r.sigma_n_m, r.sigma_e_m) * 1000)
 
