@@ -63,7 +63,8 @@ def cmd_fly(args) -> int:
     failure = None
     try:
         result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet,
-                     truth_increments=args.truth_increments)
+                     truth_increments=args.truth_increments,
+                     vibration=True if args.vibration else None)
     except TrimError as exc:
         write_json({"status": "failed", "reason": str(exc), "stage": "trim"}, out / "failure.json")
         print(f"harness fly: {exc}", file=sys.stderr)
@@ -324,6 +325,9 @@ def build_parser() -> argparse.ArgumentParser:
                      default="integrated",
                      help="IMU increments integrated from JSBSim at >= 1 kHz (default) or "
                           "solved from the truth samples (JSBSim at the truth rate, faster)")
+    fly.add_argument("--vibration", action="store_true",
+                     help="apply the aircraft's [vibration] table at the IMU mount even if "
+                          "it says enabled = false (integrated truth only)")
     fly.add_argument("--quiet", action="store_true", help="no progress bar")
     fly.set_defaults(func=cmd_fly)
     cmp_ = sub.add_parser("compare", help="fly once, compare IMU classes over seeds")

@@ -106,6 +106,7 @@ class AircraftConfig:
     envelope: dict[str, float]
     start: dict[str, Any]
     gains: dict[str, float]
+    vibration: Any = None  # harness.flight.vibration.VibrationSpec from [vibration], or None
 
     def to_dict(self) -> dict:
         return {
@@ -128,7 +129,7 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
     data = _read_toml(path)
     where = str(path)
     _check_top(data, {"name", "description", "jsbsim_model", "sensors", "envelope", "start",
-                      "autopilot"}, where)
+                      "autopilot", "vibration"}, where)
     for key in ("name", "description", "jsbsim_model"):
         if not isinstance(data.get(key), str):
             raise ValueError(f"{where}: key '{key}' is required and must be a string")
@@ -161,7 +162,15 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
         imu_lever_arm_b_m=tuple(sensors["imu_lever_arm_b"]),
         gnss_antenna_b_m=tuple(sensors["gnss_antenna_b"]),
         envelope=envelope, start=start, gains=gains,
+        vibration=_vibration(data, where),
     )
+
+
+def _vibration(data: dict, where: str):
+    from harness.flight.vibration import parse_vibration
+
+    return parse_vibration(_table(data, "vibration", where, required=False),
+                           f"{where} [vibration]")
 
 
 # ------------------------------------------------------------------------------- profiles

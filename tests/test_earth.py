@@ -236,3 +236,43 @@ def test_transport_rate_vectorized():
     assert w.shape == (3, 3)
     _, r_e = earth.radii(lat)
     np.testing.assert_allclose(w[:, 2], -50.0 * np.tan(lat) / (r_e + 100.0), rtol=1e-14)
+
+
+# ---------------------------------------------------------------- EGM96 geoid
+# NGA's EGM96 check points (geodetic lat, lon in degrees, geoid height N in metres, from the
+# spherical-harmonic model to degree 360), as distributed with the 15-arcminute grid
+# WW15MGH and its interpolation program INTPT (NIMA TR 8350.2 3rd ed. / EGM96 release).
+EGM96_POINTS = [
+    (38.6281550, 269.7791550, -31.628),
+    (-14.6212170, 305.0211140, -2.969),
+    (46.8743190, 102.4487290, -43.575),
+    (-23.6174460, 133.8747120, 15.871),
+    (38.6254730, 359.9995000, 50.066),
+    (-0.4667440, 0.0023000, 17.329),
+]
+
+
+@pytest.mark.parametrize("lat_deg, lon_deg, n_m", EGM96_POINTS)
+def test_egm96_geoid_height_at_published_points(lat_deg, lon_deg, n_m):
+    """Bilinear interpolation in the 15' grid against the model's value. Tolerance: the
+    bilinear error bound (d^2/8)(|N_yy| + |N_xx|) with d^2 N'' estimated by the largest
+    second differences of the 4 x 4 grid nodes around the point, plus the 0.5 mm rounding
+    of the published value (the grid nodes are the model to 1 mm)."""
+    lat0, lon0, dlat, dlon, grid = earth._egm96_grid()
+    i = int((lat_deg - lat0) // dlat)
+    j = int(((lon_deg - lon0) % 360.0) // dlon)
+    nodes = np.take(grid[i - 1:i + 3], np.arange(j - 1, j + 3) % grid.shape[1], axis=1)
+    bound = (np.abs(np.diff(nodes, 2, axis=0)).max() + np.abs(np.diff(nodes, 2, axis=1)).max()) / 8
+    n = earth.geoid_height_egm96(np.radians(lat_deg), np.radians(lon_deg))
+    assert abs(n - n_m) <= bound + 5e-4, (n - n_m, bound)
+
+
+def test_geoid_vector_and_scalar_paths_agree_and_msl_is_h_minus_n():
+    lat = np.radians([45.0, -33.9, 89.99, -89.99, 0.0])
+    lon = np.radians([6.0, 151.2, 10.0, -170.0, -179.999])
+    n_vec = earth.geoid_height_egm96(lat, lon)
+    n_sc = [earth.geoid_height_egm96(a, b) for a, b in zip(lat, lon)]
+    np.testing.assert_allclose(n_vec, n_sc, rtol=0, atol=1e-9)
+    # The geoid lies within -107 m (Indian Ocean low) .. +86 m (New Guinea high) of WGS-84.
+    assert np.all((n_vec > -107.0) & (n_vec < 86.0))
+    np.testing.assert_allclose(earth.msl_altitude_m(lat, lon, 1000.0), 1000.0 - n_vec)

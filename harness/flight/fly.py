@@ -133,15 +133,45 @@ def _check_physical(s: FlightState, env: dict, airborne: bool, stall_t: list) ->
     return None
 
 
+_VIBRATION_STREAM = 0x564942  # "VIB": the mount vibration's own random stream
+
+
+def _mount_vibration(aircraft: AircraftConfig, seed: int, h_s: float, wanted: bool | None):
+    """The aircraft's MountVibration, or None (no active [vibration] table, or ``wanted``
+    False, or None with the table's ``enabled = false``); its noise comes from
+    SeedSequence((seed, "VIB")) so that it never shifts another stream."""
+    from harness.flight.vibration import MountVibration
+
+    spec = aircraft.vibration
+    if wanted and (spec is None or not spec.active):
+        raise ValueError(f"--vibration: {aircraft.path} has no [vibration] table with a "
+                         "non-zero amplitude")
+    if spec is None or not spec.active or not (spec.enabled if wanted is None else wanted):
+        return None
+    rng = np.random.default_rng(np.random.SeedSequence((int(seed), _VIBRATION_STREAM)))
+    return MountVibration(spec, rng, h_s)
+
+
+def _shaft_hz(aircraft: AircraftConfig, rpm_log):
+    """t -> shaft frequency (Hz): the [vibration] table's fixed shaft_hz, or engine 0's RPM
+    logged once per control tick, linearly interpolated."""
+    spec = aircraft.vibration
+    if spec is not None and spec.shaft_hz > 0.0:
+        return lambda t: np.full(np.shape(t), spec.shaft_hz)
+    return lambda t: np.interp(t, rpm_log[0], rpm_log[1]) / 60.0
+
+
 def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None = None,
         seed: int | None = None, progress: bool = False,
-        truth_increments: str = "integrated") -> FlightResult:
+        truth_increments: str = "integrated", vibration: bool | None = None) -> FlightResult:
     """Fly ``profile`` on ``aircraft``; raise FlightFailure (with the partial truth) if the
     flight fails physically, ValueError for bad input, TrimError if JSBSim cannot trim.
 
     ``truth_increments``: "integrated" (JSBSim at >= 1 kHz, increments integrated from its
     body rate and specific force) or "inverted" (JSBSim at the truth rate, increments solved
-    from the sampled trajectory; faster). See harness.flight.truth."""
+    from the sampled trajectory; faster). See harness.flight.truth. ``vibration``: apply the
+    aircraft's [vibration] table at the mount (integrated mode only; None = the table's
+    ``enabled``). See harness.flight.vibration."""
     import time
 
     from tqdm import tqdm
@@ -150,6 +180,9 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     settings = profile.settings
     rate = float(truth_rate_hz or settings["truth_rate"])
     sub = sim_substeps(rate, settings["sim_substeps"], truth_increments)
+    if vibration and truth_increments != "integrated":
+        raise ValueError("--vibration needs --truth-increments integrated (it is applied at "
+                         "JSBSim's internal rate)")
     dt_truth = 1.0 / rate
     ctrl_every = max(1, int(round(rate * sub / settings["control_rate"])))
     if ctrl_every % sub:
@@ -190,9 +223,12 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     ctx = {"heading": s.yaw, "alt": s.alt_m, "cas": s.cas if not on_ground else 0.0,
            "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last}
 
-    hri = None
+    hri, rpm_log = None, ([0.0], [ac.engine_rpm()])
     if truth_increments == "integrated":
-        hri = HighRateIntegrator(sub, ac.dt_s, aircraft.imu_lever_arm_b_m)
+        vib = _mount_vibration(aircraft, seed, ac.dt_s, vibration)
+        hri = HighRateIntegrator(sub, ac.dt_s, aircraft.imu_lever_arm_b_m, vibration=vib,
+                                 shaft_hz=_shaft_hz(aircraft, rpm_log))
+        hri.mass_kg = buf[REC["inertia/mass-slugs"]] * RECORD_SCALE[REC["inertia/mass-slugs"]]
         hri.row()[:] = [g() for g in ac.high_rate_getters]
     hr_getters = ac.high_rate_getters
     rec = _Recorder(len(RECORD_PROPS))
@@ -249,6 +285,11 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                         row[:] = [g() for g in getters]
                         rec.k += 1
                 s = _state(k * dt_truth, (row * RECORD_SCALE).tolist())
+                if hri is not None and hri.vibration is not None:
+                    rpm_log[0].append(s.t_s)
+                    rpm_log[1].append(ac.engine_rpm())
+                    hri.mass_kg = row[REC["inertia/mass-slugs"]] * RECORD_SCALE[
+                        REC["inertia/mass-slugs"]]
                 if k >= next_bar:
                     bar.update(1)
                     next_bar += int(rate)

@@ -137,17 +137,20 @@ class HighRateIntegrator:
 
     Rows of ``HIGH_RATE_PROPS`` (JSBSim units) are written with :meth:`row` after each step;
     every ``block`` truth intervals they are reduced to per-interval integrals, so memory
-    stays O(block) whatever the flight length. ``vibration`` (optional) is a callable
-    ``(t0_s, n_steps, h_s) -> (w_vib (n+1, 3), f_vib (n+1, 3))`` added at the high rate.
+    stays O(block) whatever the flight length. ``vibration`` (optional) is a
+    :class:`harness.flight.vibration.MountVibration` whose case motion is added at the
+    internal rate; it needs ``shaft_hz(t)`` (the engine's shaft frequency at times t) and
+    ``mass_kg`` (kept current by the caller) for the specific force it couples with.
     """
 
-    def __init__(self, sub: int, h_s: float, lever_b_m, block: int = 2000, vibration=None):
+    def __init__(self, sub: int, h_s: float, lever_b_m, block: int = 2000, vibration=None,
+                 shaft_hz=None):
         self.sub, self.h, self.block = int(sub), float(h_s), int(block)
         self.lever = np.asarray(lever_b_m, dtype=float)
         self.buf = np.empty((self.sub * self.block + 1, len(HIGH_RATE_SCALE)))
         self.j = 0  # next row to write
         self.t0 = 0.0  # time of buf[0]
-        self.vibration = vibration
+        self.vibration, self.shaft_hz, self.mass_kg = vibration, shaft_hz, 1.0
         self.out_th: list[np.ndarray] = []
         self.out_f: list[np.ndarray] = []
         self.out_lev: list[np.ndarray] = []
@@ -166,16 +169,19 @@ class HighRateIntegrator:
         x = self.buf[:n_rows] * HIGH_RATE_SCALE
         w, force = x[:, :3], x[:, 3:]
         lev_rate = _cross(w, _cross(w, np.broadcast_to(self.lever, w.shape)))
-        if self.vibration is not None:
-            w_v, f_v = self.vibration(self.t0, n_rows - 1, self.h)
-            w = w + w_v
-            lev_rate = lev_rate + f_v  # the mount's own acceleration, independent of mass
         dth = trapezoid_intervals(w, self.sub, self.h)
         dv_force = trapezoid_intervals(force, self.sub, self.h)
         # integral of wdot x l over the interval = (w_end - w_start) x l, exactly
         dw = w[self.sub::self.sub] - w[: n_rows - 1 : self.sub]
         dv_lev = trapezoid_intervals(lev_rate, self.sub, self.h) + _cross(
             dw, np.broadcast_to(self.lever, dw.shape))
+        if self.vibration is not None:
+            t = self.t0 + self.h * np.arange(n_rows)
+            f = force / self.mass_kg + lev_rate
+            th_v, v_v = self.vibration.block(self.shaft_hz(t), w, f)
+            m = (n_rows - 1) // self.sub
+            dth = dth + th_v.reshape(m, self.sub, 3).sum(axis=1)
+            dv_lev = dv_lev + v_v.reshape(m, self.sub, 3).sum(axis=1)
         self.out_th.append(dth)
         self.out_f.append(dv_force)
         self.out_lev.append(dv_lev)

@@ -257,8 +257,8 @@ def _circle(duration_s, rate_hz, speed=60.0, bank_deg=30.0):
 
 
 def test_gauss_legendre_matches_adaptive_quadrature():
-    """The fixed rule against scipy's adaptive quad (epsabs 1e-15) on sampled intervals of
-    both motions, component by component: agreement at 1e-13 rad (m/s)."""
+    """The fixed rule against scipy's adaptive quad (relative 1e-12) on sampled intervals of
+    both motions, component by component: agreement at 1e-12 relative (1e-15 absolute)."""
     from scipy.integrate import quad
 
     t, r, v, C, dth, dv, (w_fun, f_fun) = _circle(2.0, 100.0)
@@ -266,8 +266,8 @@ def test_gauss_legendre_matches_adaptive_quadrature():
         for j in range(3):
             for inc, fun in ((dth, w_fun), (dv, f_fun)):
                 ref = quad(lambda s: fun(np.array([s]))[0, j], t[k - 1], t[k],
-                           epsabs=1e-15, epsrel=1e-14)[0]
-                assert abs(inc[k, j] - ref) < 1e-13, (k, j, inc[k, j] - ref)
+                           epsabs=0.0, epsrel=1e-12)[0]
+                assert abs(inc[k, j] - ref) <= 1e-12 * abs(ref) + 1e-15, (k, j, inc[k, j] - ref)
 
 
 def test_ideal_coning_motion():
@@ -311,8 +311,8 @@ def test_two_sample_coning_drift_matches_formula(f_cone_hz, rate_hz):
     """Exact increments of classic coning (beta = 0.05 rad) over 20 s; the attitude error
     about the cone axis (n-frame z) grows at the formula's rate. The formula neglects
     O(beta^2) = 0.25 % relative terms; the error's periodic part (amplitude ~ the per-
-    interval error, < 1 % of the 20 s drift) is removed by the least-squares slope, so a
-    2 % tolerance covers both with margin."""
+    interval error) biases a least-squares slope over >= 40 cycles by far less, so 0.5 %
+    covers both. (Measured: within 5e-5 relative at beta = 0.05, 4e-6 at 0.002.)"""
     beta, w_cone = 0.05, 2 * np.pi * f_cone_hz
     t, r, C, dth, dv = _coning(20.0, rate_hz, beta=beta, w_cone=w_cone)
     ins = integrate(t, dth, dv, C[0], np.zeros(3), r[0])
@@ -321,7 +321,7 @@ def test_two_sample_coning_drift_matches_formula(f_cone_hz, rate_hz):
     err = frames.dcm_to_rotvec(C_ne @ ins.C_eb @ np.swapaxes(C, 1, 2) @ C_ne.T)
     slope = np.polyfit(t, err[:, 2], 1)[0]
     expected = _coning_drift_formula(beta, w_cone, 1.0 / rate_hz)
-    assert slope == pytest.approx(expected, rel=0.02), (slope, expected)
+    assert slope == pytest.approx(expected, rel=0.005), (slope, expected)
 
 
 @pytest.mark.parametrize("duration_s, limit_m", [(600.0, 0.01), (3600.0, 1.0)])
