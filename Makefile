@@ -13,6 +13,9 @@ $(BIN)/python:
 
 $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@# EGM96 geoid grid for MSL altitude (harness/earth.py): the PROJ data package
+	@[ -f /usr/share/proj/egm96_15.gtx ] || apt-get install -y -qq proj-data || \
+		{ echo "need /usr/share/proj/egm96_15.gtx: install the proj-data package"; exit 1; }
 	@touch $(STAMP)
 
 demo: $(STAMP)

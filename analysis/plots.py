@@ -28,8 +28,14 @@ def truth_figure(truth: pd.DataFrame, title: str):
     ax.legend(loc="best")
     ax.grid(alpha=0.3)
     a1 = fig.add_subplot(gs[0, 1])
-    a1.plot(t, truth["alt_m"], label="altitude (ellipsoid) [m]")
+    from harness.earth import msl_altitude_m
+
+    msl = msl_altitude_m(truth["lat_rad"].to_numpy(), truth["lon_rad"].to_numpy(),
+                         truth["alt_m"].to_numpy())
+    a1.plot(t, msl, label="altitude MSL (EGM96)")
+    a1.plot(t, truth["alt_m"], lw=0.6, ls="--", color="0.5", label="ellipsoid height")
     a1.set_ylabel("altitude [m]")
+    a1.legend(loc="lower left", fontsize=8)
     a1b = a1.twinx()
     a1b.plot(t, truth["cas_m_s"] / 0.514444, color="C1", lw=0.8)
     a1b.set_ylabel("CAS [kt]", color="C1")

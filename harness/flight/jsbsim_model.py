@@ -137,15 +137,17 @@ INTEGRATORS = {
     "simulation/integrator/rate/rotational": 3,
     "simulation/integrator/position/rotational": 3,
 }
-# For the "integrated" truth (JSBSim at >= 1 kHz, increments integrated from its rates): the
-# attitude by Buss's augmented second-order quaternion method (7, exact for a constant
-# rate), rates and position by AB3 (4). Measured on the acceptance flight (c172x, 1 kHz,
-# 200 Hz ideal IMU): the AB2 attitude drifts 3.6e-7 rad in 600 s from the integrated body
-# rate, Buss2 9e-8 rad; the ideal-chain horizontal error at 600 s drops from 0.14 to 0.04 m.
+# For the "integrated" truth (JSBSim at >= 1 kHz, increments integrated from its rates):
+# the attitude by Buss's augmented second-order quaternion method (7), rates by AB2 (3) as
+# in the inverted mode, position by AB3 (4). Measured on the acceptance flight (c172x,
+# 1 kHz, 200 Hz ideal IMU): with the AB2 attitude JSBSim's attitude drifts 3.6e-7 rad in
+# 600 s from its integrated body rate, with Buss2 about 1e-7 rad. AB3 on the rates was
+# tried and rejected: it makes the gear contact chatter at 1 kHz (0.05 m/s on the runway
+# against 0.003 m/s with AB2).
 INTEGRATORS_HIGH_ORDER = {
-    "simulation/integrator/rate/rotational": 4,
+    "simulation/integrator/rate/rotational": 3,
     "simulation/integrator/position/rotational": 7,
-    "simulation/integrator/rate/translational": 4,
+    "simulation/integrator/rate/translational": 3,
     "simulation/integrator/position/translational": 4,
 }
 

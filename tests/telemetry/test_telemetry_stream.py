@@ -108,7 +108,7 @@ def test_estimate_messages_match_nav_parquet(replay, run_frames):
                            [r.q_nb_w, r.q_nb_x, r.q_nb_y, r.q_nb_z], atol=1e-7)
     h = gs.of("HOME_POSITION")[0]
     assert h.latitude == round(math.degrees(home.lat_rad) * 1e7)
-    assert h.altitude == round(home.alt_m * 1000)
+    assert h.altitude == round(msl_altitude_m(home.lat_rad, home.lon_rad, home.alt_m) * 1000)
     st = gs.of("SYSTEM_TIME")[5]
     r = at(nav, st.time_boot_ms / 1000)
     gps_unix = 315964800 + r.gps_week * 604800 + r.gps_tow_s - 18
