@@ -10,8 +10,10 @@ the mount, before the isolator):
       delta(t) = sum_i |T(w_i)| A_i sin(n_i theta(t) + p_i + arg T(w_i)),
   theta(t) = 2 pi integral f_s dt, w_i = 2 pi n_i f_s, and a linear acceleration
       a(t) = sum_i |T(w_i)| B_i sin(n_i theta(t) + q_i + arg T(w_i));
-* broadband: white angular rate and acceleration of root-PSD ``*_rt_hz`` sampled at the
-  internal rate (so band-limited to its Nyquist frequency), through the same isolator;
+* broadband: angular rate and acceleration of root-PSD ``*_rt_hz``, white at the internal
+  rate (so band-limited to its Nyquist frequency) above ``broadband_low_hz`` (a 2nd-order
+  Butterworth high-pass, so that the case angle and velocity it makes stay bounded, as a
+  vibration's do, instead of random-walking), through the same isolator;
 * isolator (optional): the base-excitation transmissibility of a mass on a spring-damper,
       T(s) = (2 z w_n s + w_n^2) / (s^2 + 2 z w_n s + w_n^2)
   (Harris' Shock and Vibration Handbook, ch. 30), discretised by the bilinear transform
@@ -35,11 +37,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import bilinear, lfilter
+from scipy.signal import bilinear, butter, lfilter
 
 _KEYS = ("enabled", "harmonic_orders", "angle_amplitude_rad", "angle_phase_deg",
          "accel_amplitude_m_s2", "accel_phase_deg", "broadband_rate_rad_s_rt_hz",
-         "broadband_accel_m_s2_rt_hz", "isolator_natural_hz", "isolator_damping",
+         "broadband_accel_m_s2_rt_hz", "broadband_low_hz", "isolator_natural_hz", "isolator_damping",
          "shaft_hz")
 
 
@@ -55,6 +57,7 @@ class VibrationSpec:
     accel_phase_rad: tuple  # (H, 3)
     bb_rate_rad_s_rt_hz: float = 0.0
     bb_accel_m_s2_rt_hz: float = 0.0
+    bb_low_hz: float = 10.0  # high-pass corner of the broadband part
     isolator_hz: float = 0.0  # 0: rigid mount
     isolator_damping: float = 0.1
     shaft_hz: float = 0.0  # > 0: fixed shaft frequency instead of the engine's RPM
@@ -118,6 +121,7 @@ def parse_vibration(table: dict, where: str) -> VibrationSpec | None:
         accel_phase_rad=_radians(_rows(table, "accel_phase_deg", n, where)),
         bb_rate_rad_s_rt_hz=_scalar(table, "broadband_rate_rad_s_rt_hz", 0.0, where, 0, 1.0),
         bb_accel_m_s2_rt_hz=_scalar(table, "broadband_accel_m_s2_rt_hz", 0.0, where, 0, 10.0),
+        bb_low_hz=_scalar(table, "broadband_low_hz", 10.0, where, 0.1, 1e3),
         isolator_hz=_scalar(table, "isolator_natural_hz", 0.0, where, 0, 1e4),
         isolator_damping=_scalar(table, "isolator_damping", 0.1, where, 1e-3, 10.0),
         shaft_hz=_scalar(table, "shaft_hz", 0.0, where, 0, 1e4),
@@ -152,6 +156,8 @@ class MountVibration:
         self.theta = 0.0  # shaft phase at the first sample of the next block
         self.zi = None
         self.ba = None
+        self.hp = butter(2, spec.bb_low_hz, btype="highpass", fs=1.0 / h_s)
+        self.zi_hp = np.zeros((2, 6))
         if spec.isolator_hz > 0.0:
             wn, z = 2 * math.pi * spec.isolator_hz, spec.isolator_damping
             self.ba = bilinear([2 * z * wn, wn**2], [1.0, 2 * z * wn, wn**2], fs=1.0 / h_s)
@@ -159,11 +165,12 @@ class MountVibration:
 
     def _broadband(self, n_new: int) -> np.ndarray:
         """(n_new, 6) rate and acceleration samples, white at the internal rate with
-        variance N^2 / h: the same root-PSD convention as the IMU's ARW/VRW, i.e. their
-        integral over T has variance N^2 T (before the isolator)."""
+        variance N^2 / h (the root-PSD convention of the IMU's ARW/VRW), then high-passed
+        at ``bb_low_hz`` and through the isolator."""
         sp = self.spec
         sig = np.repeat([sp.bb_rate_rad_s_rt_hz, sp.bb_accel_m_s2_rt_hz], 3) / math.sqrt(self.h)
         x = self.rng.standard_normal((n_new, 6)) * sig
+        x, self.zi_hp = lfilter(*self.hp, x, axis=0, zi=self.zi_hp)
         if sp.isolator_hz > 0.0:
             b, a = self.ba
             if self.zi is None:

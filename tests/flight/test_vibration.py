@@ -66,34 +66,39 @@ def test_coning_increments_are_the_closed_form():
     assert np.all(dv == 0.0)
 
 
-def test_broadband_rate_has_the_stated_psd_and_the_isolator_filters_it():
-    """White rate of root-PSD N: the integral over T has variance N^2 T (the IMU's ARW
-    convention). With M = 4000 intervals the sample variance has relative sigma sqrt(2/M)
-    = 2.2 %, so 12 % is over 5 sigma. The isolator (25 Hz) passes the low frequencies (the
-    integral over 0.1 s keeps its variance within the same bound) and shapes the rest: the
-    per-step variance is sigma^2 sum(g_j^2), g the impulse response of the discretised
-    isolator followed by the per-step trapezoid (h/2)(x_j + x_{j+1}), sigma^2 = N^2 / h."""
-    N, h, sub = 1e-3, 1e-3, 100
-    n = 4000 * sub
-    spec = parse_vibration({"broadband_rate_rad_s_rt_hz": N}, "x")
-    dth, _ = MountVibration(spec, np.random.default_rng(1), h).block(
-        np.zeros(n + 1), np.zeros((n + 1, 3)), np.zeros((n + 1, 3)))
-    per = dth.reshape(-1, sub, 3).sum(axis=1)
-    assert np.var(per) == pytest.approx(N**2 * sub * h, rel=0.12)
-    iso = dataclasses.replace(spec, isolator_hz=25.0, isolator_damping=0.7)
-    dth_i, _ = MountVibration(iso, np.random.default_rng(1), h).block(
-        np.zeros(n + 1), np.zeros((n + 1, 3)), np.zeros((n + 1, 3)))
-    per_i = dth_i.reshape(-1, sub, 3).sum(axis=1)
-    assert np.var(per_i) == pytest.approx(N**2 * sub * h, rel=0.12)
+def _chain_response(mv, h, n=40000):
+    """Impulse response of white sample -> high-pass -> isolator -> per-step trapezoid
+    (h/2)(y_j + y_{j+1}), index 0 = the step that ends on the impulse."""
     from scipy.signal import lfilter
 
-    mv = MountVibration(iso, np.random.default_rng(1), h)
-    g = lfilter(*mv.ba, np.r_[1.0, np.zeros(20000)])
-    g = 0.5 * h * (g[1:] + g[:-1])
-    g = np.r_[0.5 * h * 1.0 * lfilter(*mv.ba, [1.0])[0], g]  # first step: (h/2) x_0 term
-    var_theory = N**2 / h * np.sum(g**2)
-    assert np.var(dth_i) == pytest.approx(var_theory, rel=0.12)
-    assert np.var(dth) == pytest.approx(N**2 * h / 2, rel=0.12)  # white: h^2 sigma^2 / 2
+    y = lfilter(*mv.hp, np.r_[1.0, np.zeros(n)])
+    if mv.ba is not None:
+        y = lfilter(*mv.ba, y)
+    return np.r_[0.5 * h * y[0], 0.5 * h * (y[1:] + y[:-1])]
+
+
+@pytest.mark.parametrize("isolator_hz", [0.0, 25.0])
+def test_broadband_rate_has_the_stated_psd_and_a_bounded_angle(isolator_hz):
+    """White rate samples of variance N^2 / h (the IMU's ARW convention), high-passed at
+    10 Hz and (optionally) isolated: each step's dtheta has variance sigma^2 sum(g_j^2) and
+    the case angle (running sum of dtheta) variance sigma^2 sum(G_j^2), G = cumsum(g),
+    finite because the high-pass has no DC gain: the angle stays bounded instead of random
+    walking (a white rate would give N^2 t, 100 times more at t = 400 s). With 4e5 steps
+    (correlated over ~ 1/(2 pi 10 Hz) = 16 ms, so >= 1e4 independent samples) the sample
+    variance has relative sigma <= sqrt(2/1e4) = 1.4 %, the angle's (correlated over ~0.1 s)
+    <= sqrt(2/4e3) = 2.2 %: 12 % is over 5 sigma."""
+    N, h = 1e-3, 1e-3
+    n = 400_000
+    spec = parse_vibration({"broadband_rate_rad_s_rt_hz": N, "isolator_natural_hz": isolator_hz,
+                            "isolator_damping": 0.7}, "x")
+    mv = MountVibration(spec, np.random.default_rng(1), h)
+    dth, _ = mv.block(np.zeros(n + 1), np.zeros((n + 1, 3)), np.zeros((n + 1, 3)))
+    g = _chain_response(MountVibration(spec, np.random.default_rng(1), h), h)
+    sigma2 = N**2 / h
+    assert np.var(dth) == pytest.approx(sigma2 * np.sum(g**2), rel=0.12)
+    angle = np.cumsum(dth, axis=0)[n // 10:]  # past the filters' start-up
+    assert np.var(angle) == pytest.approx(sigma2 * np.sum(np.cumsum(g) ** 2), rel=0.12)
+    assert np.var(angle) < 0.01 * N**2 * n * h
 
 
 def _coning_drift_formula(beta, w_cone, h):
