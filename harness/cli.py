@@ -11,13 +11,15 @@ from harness import __version__
 
 
 def _resolved_config(profile, aircraft, seed: int, rate: float,
-                     truth_increments: str = "integrated") -> dict:
+                     truth_increments: str = "integrated", vibration: bool = False) -> dict:
     """The fully resolved inputs of a run (SI, seeds included) for config.toml."""
     return {
         "harness_version": __version__,
         "seed": seed,
         "truth_rate_hz": rate,
         "truth_increments": truth_increments,
+        "vibration": bool(vibration or (aircraft.vibration is not None
+                                        and aircraft.vibration.enabled)),
         "profile": {
             "name": profile.name, "path": profile.path, "settings": dict(profile.settings),
             "start": dict(profile.start), "environment": dict(profile.environment),
@@ -51,7 +53,12 @@ def cmd_fly(args) -> int:
     rate = float(args.truth_rate_hz or profile.settings["truth_rate"])
     out = Path(args.out or f"runs/{profile.name}-{aircraft.name}")
     out.mkdir(parents=True, exist_ok=True)
-    config = _resolved_config(profile, aircraft, seed, rate, args.truth_increments)
+    if args.vibration and (args.truth_increments != "integrated" or aircraft.vibration is None):
+        print("harness fly: --vibration needs --truth-increments integrated and an aircraft "
+              f"with a [vibration] table ({aircraft.path})", file=sys.stderr)
+        return 2
+    config = _resolved_config(profile, aircraft, seed, rate, args.truth_increments,
+                              args.vibration)
     gnss_cfg = None
     if args.sensors_only:
         gnss_cfg = _gnss_config(profile, args)

@@ -116,6 +116,7 @@ class AircraftConfig:
             "gnss_antenna_b_m": list(self.gnss_antenna_b_m),
             "envelope": dict(self.envelope), "start": dict(self.start),
             "autopilot": dict(self.gains),
+            **({"vibration": _vibration_dict(self.vibration)} if self.vibration else {}),
         }
 
 
@@ -164,6 +165,15 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
         envelope=envelope, start=start, gains=gains,
         vibration=_vibration(data, where),
     )
+
+
+def _vibration_dict(spec) -> dict:
+    """The resolved [vibration] table (SI, phases in radians) for config.toml."""
+    import dataclasses
+
+    return {k: [list(r) for r in v] if isinstance(v, tuple) and v and isinstance(v[0], tuple)
+            else (list(v) if isinstance(v, tuple) else v)
+            for k, v in dataclasses.asdict(spec).items()}
 
 
 def _vibration(data: dict, where: str):
