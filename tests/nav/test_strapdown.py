@@ -256,6 +256,8 @@ def _circle(duration_s, rate_hz, speed=60.0, bank_deg=30.0):
     return t, r, v, C, dth, dv, (w_fun, f_fun)
 
 
+# quad reports reaching machine precision on these 10 ms intervals; the agreement is the test
+@pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
 def test_gauss_legendre_matches_adaptive_quadrature():
     """The fixed rule against scipy's adaptive quad (relative 1e-12) on sampled intervals of
     both motions, component by component: agreement at 1e-12 relative (1e-15 absolute)."""
