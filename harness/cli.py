@@ -10,12 +10,16 @@ from pathlib import Path
 from harness import __version__
 
 
-def _resolved_config(profile, aircraft, seed: int, rate: float) -> dict:
+def _resolved_config(profile, aircraft, seed: int, rate: float,
+                     truth_increments: str = "integrated", vibration: bool = False) -> dict:
     """The fully resolved inputs of a run (SI, seeds included) for config.toml."""
     return {
         "harness_version": __version__,
         "seed": seed,
         "truth_rate_hz": rate,
+        "truth_increments": truth_increments,
+        "vibration": bool(vibration or (aircraft.vibration is not None
+                                        and aircraft.vibration.enabled)),
         "profile": {
             "name": profile.name, "path": profile.path, "settings": dict(profile.settings),
             "start": dict(profile.start), "environment": dict(profile.environment),
@@ -47,6 +51,9 @@ def cmd_fly(args) -> int:
     seed = int(args.seed if args.seed is not None else profile.settings["seed"])
     rate = float(args.truth_rate_hz if args.truth_rate_hz is not None
                  else profile.settings["truth_rate"])
+    if args.vibration and (args.truth_increments != "integrated" or aircraft.vibration is None):
+        raise ValueError(f"--vibration needs --truth-increments integrated and an aircraft "
+                         f"with a [vibration] table ({aircraft.path})")
     gnss_cfg = None
     if args.sensors_only:
         from harness.sensors.presets import load_imu_spec
@@ -76,12 +83,15 @@ def _fly_into(out: Path, profile, aircraft, seed: int, rate: float, gnss_cfg, ar
     from harness.flight.jsbsim_model import TrimError
     from harness.io import write_figure, write_json, write_parquet, write_toml
 
-    config = _resolved_config(profile, aircraft, seed, rate)
+    config = _resolved_config(profile, aircraft, seed, rate, args.truth_increments,
+                              args.vibration)
     write_toml(config, out / "config.toml")
     t0 = time.perf_counter()
     failure = None
     try:
-        result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet)
+        result = fly(profile, aircraft, truth_rate_hz=rate, seed=seed, progress=not args.quiet,
+                     truth_increments=args.truth_increments,
+                     vibration=True if args.vibration else None)
     except TrimError as exc:
         write_json({"status": "failed", "reason": str(exc), "stage": "trim"}, out / "failure.json")
         return 3, f"harness fly: {exc}"
@@ -411,6 +421,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="truth sample rate, 10 to 2000 Hz (default: the profile's, 200)")
     fly.add_argument("--force", action="store_true",
                      help="replace a non-empty --out folder (its old files are removed)")
+    fly.add_argument("--truth-increments", choices=("integrated", "inverted"),
+                     default="integrated",
+                     help="IMU increments integrated from JSBSim at >= 1 kHz (default) or "
+                          "solved from the truth samples (JSBSim at the truth rate, faster)")
+    fly.add_argument("--vibration", action="store_true",
+                     help="apply the aircraft's [vibration] table at the IMU mount even if "
+                          "it says enabled = false (integrated truth only)")
     fly.add_argument("--quiet", action="store_true", help="no progress bar")
     fly.set_defaults(func=cmd_fly)
     cmp_ = sub.add_parser("compare", help="fly once, compare IMU classes over seeds")

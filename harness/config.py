@@ -140,6 +140,7 @@ class AircraftConfig:
     envelope: dict[str, float]
     start: dict[str, Any]
     gains: dict[str, float]
+    vibration: Any = None  # harness.flight.vibration.VibrationSpec from [vibration], or None
 
     def to_dict(self) -> dict:
         return {
@@ -149,6 +150,7 @@ class AircraftConfig:
             "gnss_antenna_b_m": list(self.gnss_antenna_b_m),
             "envelope": dict(self.envelope), "start": dict(self.start),
             "autopilot": dict(self.gains),
+            **({"vibration": _vibration_dict(self.vibration)} if self.vibration else {}),
         }
 
 
@@ -162,7 +164,7 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
     data = _read_toml(path)
     where = str(path)
     _check_top(data, {"name", "description", "jsbsim_model", "sensors", "envelope", "start",
-                      "autopilot"}, where)
+                      "autopilot", "vibration"}, where)
     for key in ("name", "description", "jsbsim_model"):
         if not isinstance(data.get(key), str):
             raise ValueError(f"{where}: key '{key}' is required and must be a string")
@@ -195,7 +197,24 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
         imu_lever_arm_b_m=tuple(sensors["imu_lever_arm_b"]),
         gnss_antenna_b_m=tuple(sensors["gnss_antenna_b"]),
         envelope=envelope, start=start, gains=gains,
+        vibration=_vibration(data, where),
     )
+
+
+def _vibration_dict(spec) -> dict:
+    """The resolved [vibration] table (SI, phases in radians) for config.toml."""
+    import dataclasses
+
+    return {k: [list(r) for r in v] if isinstance(v, tuple) and v and isinstance(v[0], tuple)
+            else (list(v) if isinstance(v, tuple) else v)
+            for k, v in dataclasses.asdict(spec).items()}
+
+
+def _vibration(data: dict, where: str):
+    from harness.flight.vibration import parse_vibration
+
+    return parse_vibration(_table(data, "vibration", where, required=False),
+                           f"{where} [vibration]")
 
 
 # ------------------------------------------------------------------------------- profiles
