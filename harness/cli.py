@@ -79,11 +79,21 @@ def cmd_fly(args) -> int:
         sensors = _write_sensors(truth, aircraft, args, gnss_cfg, seed, out, config)
         if args.scheme:
             _run_scheme(truth, sensors, aircraft, args, out, seed, profile)
+    from harness.flight.grading import report_text
+    from harness.io import write_text
+
+    write_text(report_text(result.segments), out / "maneuvers.txt")
     if failure is not None:
-        write_json({"status": "failed", "reason": failure.reason, "stage": "flight",
-                    "flown_s": sim_s}, out / "failure.json")
+        write_json({"status": "failed", "reason": failure.kind, "detail": failure.reason,
+                    "stage": "flight", "flown_s": sim_s}, out / "failure.json")
         print(f"harness fly: FAILED after {sim_s:.1f} s: {failure.reason}\n"
               f"  the truth flown so far is in {out}/truth.parquet", file=sys.stderr)
+        return 4
+    if result.misses:  # a target missed (not advisory): recorded, and the run fails
+        write_json({"status": "failed", "reason": "targets", "detail": result.misses,
+                    "stage": "grading", "flown_s": sim_s}, out / "failure.json")
+        print("harness fly: targets not met (see maneuvers.txt):\n  "
+              + "\n  ".join(result.misses), file=sys.stderr)
         return 4
     (out / "failure.json").unlink(missing_ok=True)
     print(f"flew {profile.name} on {aircraft.name}: {sim_s:.0f} s simulated in {wall:.1f} s "

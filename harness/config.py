@@ -75,6 +75,8 @@ AIRCRAFT_ENVELOPE = [
     Param("nz_min", "load_factor", required=True),
     Param("max_climb_rate", "speed", required=True),
     Param("max_beta", "angle", required=True, doc="largest sideslip the rudder can hold"),
+    Param("vne_cas", "speed", required=True, doc="never-exceed / max operating speed (CAS); "
+          "the envelope guard ends a flight beyond it"),
 ]
 AIRCRAFT_START = [
     Param("alt", "length", required=True, doc="default start altitude (ellipsoid)"),
@@ -89,7 +91,8 @@ _GAIN_NAMES = (
     "roll_kp", "roll_ki", "roll_kd", "pitch_kp", "pitch_ki", "pitch_kd",
     "heading_kp", "heading_ki", "vs_kp", "vs_ki", "alt_kp",
     "nz_kp", "nz_ki", "nz_kd", "speed_kp", "speed_ki", "beta_kp", "beta_ki", "yaw_damper",
-    "qbar_ref_pa", "steer_kp",
+    "qbar_ref_pa", "steer_kp", "bank_rate_deg_s",
+    "windup_gamma_kp", "windup_gamma_ki", "windup_gamma_rate",
 )
 
 
@@ -226,6 +229,10 @@ def list_profiles() -> list[str]:
     return sorted(p.stem for p in PROFILE_DIR.glob("*.toml") if p.stem != "nightly")
 
 
+ADVISORY_PARAM = Param("advisory", "flag", default=False,
+                       doc="a target missed is reported but does not fail the run")
+
+
 def load_profile(name_or_path: str) -> Profile:
     """Load trajectories/NAME.toml (or a path), validating every table and maneuver."""
     from harness.flight.maneuvers import MANEUVERS
@@ -265,7 +272,8 @@ def load_profile(name_or_path: str) -> Profile:
         if cls is None:
             raise ValueError(f"{mwhere}: unknown maneuver type {item['type']!r}; available: "
                              f"{', '.join(MANEUVERS)}")
-        params = parse_params(item, cls.PARAMS, f"{mwhere} ({item['type']})", ignore=("type",))
+        params = parse_params(item, cls.PARAMS + [ADVISORY_PARAM], f"{mwhere} ({item['type']})",
+                              ignore=("type",))
         specs.append(ManeuverSpec(item["type"], params, i, mwhere))
     if start["mode"] == "airborne" and any(MANEUVERS[s.type].GROUND for s in specs):
         bad = next(s for s in specs if MANEUVERS[s.type].GROUND)

@@ -111,6 +111,7 @@ class Autopilot:
         self.i_vs = pitch
         self.i_nz = elevator
         self.i_heading = 0.0
+        self.bank_c = 0.0
         self.r_lp = 0.0
         self.pitch_cmd = pitch
         self.last = (elevator, aileron, rudder, throttle)
@@ -125,6 +126,14 @@ class Autopilot:
 
     # ------------------------------------------------------------------ loops
     def _bank_cmd(self, s: FlightState, sp: Setpoint) -> float:
+        """The bank command, rate-limited to the aircraft's bank_rate_deg_s so a step in
+        bank is flown as a ramp the roll loop can follow without overshoot."""
+        raw = self._bank_raw(s, sp)
+        step = math.radians(self.g["bank_rate_deg_s"]) * self.dt
+        self.bank_c = _clamp(raw, self.bank_c - step, self.bank_c + step)
+        return self.bank_c
+
+    def _bank_raw(self, s: FlightState, sp: Setpoint) -> float:
         max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
         if sp.bank is not None:
             return _clamp(sp.bank, -max_bank, max_bank)
@@ -140,6 +149,7 @@ class Autopilot:
     def _aileron(self, s: FlightState, sp: Setpoint, k: float) -> float:
         if sp.aileron is not None:
             self.i_roll = sp.aileron
+            self.bank_c = s.roll
             return sp.aileron
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
         if abs(err) < 0.08:  # integrate near the target only: no wind-up during the roll-in

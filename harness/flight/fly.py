@@ -10,6 +10,7 @@ import pandas as pd
 from harness import conventions as c
 from harness.config import TURBULENCE_SEVERITY, AircraftConfig, Profile
 from harness.flight.autopilot import Autopilot, FlightState
+from harness.flight.grading import grade_segment, misses
 from harness.flight.jsbsim_model import (REC, RECORD_PROPS, RECORD_SCALE, JsbsimAircraft,
                                          StartCondition)
 from harness.flight.maneuvers import MANEUVERS, Maneuver, ManeuverTimeout
@@ -21,10 +22,11 @@ _SETTLE_S = 5.0  # runway starts: seconds of settling on the gear before t_s = 0
 class FlightFailure(RuntimeError):
     """The flight failed part-way; ``partial`` holds the truth flown until then."""
 
-    def __init__(self, reason: str, partial: "FlightResult | None"):
+    def __init__(self, reason: str, partial: "FlightResult | None", kind: str = "physical"):
         super().__init__(reason)
         self.reason = reason
         self.partial = partial
+        self.kind = kind  # "envelope", "physical", "timeout" or "input"
 
 
 @dataclass
@@ -32,6 +34,11 @@ class FlightResult:
     truth: pd.DataFrame
     segments: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
+
+    @property
+    def misses(self) -> list[str]:
+        """Targets or envelope limits not met (advisory targets excluded), one line each."""
+        return misses(self.segments)
 
 
 def build_maneuvers(profile: Profile, aircraft: AircraftConfig) -> list[Maneuver]:
@@ -102,6 +109,20 @@ def _state(t_s: float, r: list) -> FlightState:
     )
 
 
+def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
+    """The envelope guard: the aircraft's limits (TOML [envelope]), checked every tick."""
+    if s.cas > env["vne_cas"]:
+        return f"CAS {s.cas:.1f} m/s above Vne/Vmo {env['vne_cas']:.1f} m/s"
+    if not airborne:
+        return None
+    if not env["nz_min"] <= s.nz_g <= env["nz_max"]:
+        return (f"load factor {s.nz_g:.2f} g outside [{env['nz_min']:g}, {env['nz_max']:g}] g")
+    if abs(s.roll) > env["max_bank"]:
+        return (f"bank {math.degrees(s.roll):.1f} deg beyond max_bank "
+                f"{math.degrees(env['max_bank']):.0f} deg")
+    return None
+
+
 def _check_physical(s: FlightState, env: dict, airborne: bool, stall_t: list) -> str | None:
     if not all(math.isfinite(x) for x in (s.alt_m, s.vn, s.roll, s.pitch, s.cas)):
         return "the simulation produced NaN/inf values"
@@ -165,9 +186,12 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     ap.reset(0.0, 0.0, 0.0, ac.throttle(), 0.0)
     ac.read_raw(buf)
     s = _state(0.0, (buf * RECORD_SCALE).tolist())
-    ap.reset(0.0, 0.0, 0.0, ac.throttle(), s.pitch)
+    # Seed the loops with the trimmed surfaces so the first maneuver starts without a bump.
+    ap.reset(buf[REC["fcs/elevator-cmd-norm"]], buf[REC["fcs/aileron-cmd-norm"]],
+             buf[REC["fcs/rudder-cmd-norm"]], ac.throttle(), s.pitch)
     ctx = {"heading": s.yaw, "alt": s.alt_m, "cas": s.cas if not on_ground else 0.0,
-           "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last}
+           "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last,
+           "gains": aircraft.gains, "dt_s": ap.dt, "throttle": lambda: ap.last[3]}
 
     rec = _Recorder(len(RECORD_PROPS))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
@@ -188,6 +212,10 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
         raw, man = rec.arrays()
         t = np.arange(len(raw)) * dt_truth
         truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m)
+        for seg, m in zip(segments, maneuvers):
+            if "t_end_s" in seg:  # graded from the truth, not from the controllers
+                seg["grades"] = grade_segment(seg, truth, aircraft.envelope,
+                                              bool(m.p.get("advisory")), m.GROUND)
         return FlightResult(truth, segments, time.perf_counter() - wall0)
 
     try:
@@ -232,12 +260,18 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 why = _check_physical(s, aircraft.envelope, airborne and not m.GROUND, stall_t)
                 if why:
                     raise FlightFailure(f"{why} during maneuver #{i + 1} '{m.NAME}'", None)
+                why = _check_envelope(s, aircraft.envelope, airborne and not m.GROUND)
+                if why:
+                    raise FlightFailure(f"envelope: {why} at t = {s.t_s:.2f} s during "
+                                        f"maneuver #{i + 1} '{m.NAME}'", None, "envelope")
             ctx["last_controls"] = ap.last
             m.finish(s, ctx)
             seg["t_end_s"] = s.t_s
             seg["targets"] = m.targets()
     except (FlightFailure, ManeuverTimeout, ValueError) as exc:
         bar.close()
-        raise FlightFailure(str(exc), result()) from exc
+        kind = (exc.kind if isinstance(exc, FlightFailure) else
+                "timeout" if isinstance(exc, ManeuverTimeout) else "input")
+        raise FlightFailure(str(exc), result(), kind) from exc
     bar.close()
     return result()

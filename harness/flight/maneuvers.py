@@ -452,7 +452,8 @@ class RollerCoaster(Maneuver):
 
 class WindupTurn(Maneuver):
     NAME = "windup_turn"
-    DESCRIPTION = "wind-up turn: load factor ramped up at constant throttle, altitude traded"
+    DESCRIPTION = ("wind-up turn: load factor ramped up at constant throttle and airspeed, "
+                   "altitude traded")
     PARAMS = [Param("nz_start", "load_factor", default=1.2),
               Param("nz_end", "load_factor", required=True),
               Param("duration", "time", default=30.0),
@@ -463,21 +464,44 @@ class WindupTurn(Maneuver):
         if self.p["nz_end"] > self.env["nz_max"]:
             raise ValueError(f"windup_turn: nz_end_g = {self.p['nz_end']} exceeds the "
                              f"aircraft's nz_max {self.env['nz_max']}")
+        if not 1.0 <= self.p["nz_start"] <= self.p["nz_end"]:
+            raise ValueError(f"windup_turn: need 1 <= nz_start_g <= nz_end_g, got "
+                             f"{self.p['nz_start']} and {self.p['nz_end']}")
         self.sign = 1.0 if self.p["direction"] == "right" else -1.0
-        self.entry = None
         self.ramp_t0 = None
         self.t_end = None
+        self.i_gamma = 0.0
+        self.throttle = None
 
     def nz_cmd(self, s) -> float:
         te = s.t_s - self.ramp_t0
         frac = min(max(te / self.p["duration"], 0.0), 1.0)
         return self.p["nz_start"] + frac * (self.p["nz_end"] - self.p["nz_start"])
 
+    def _bank(self, s, nz_c: float) -> float:
+        """Bank for the commanded load factor that holds the airspeed by the flight path.
+
+        Vertical balance of a turn (Stevens & Lewis, ch. 2): V gamma_dot / g = nz cos(phi)
+        - cos(gamma). Airspeed is held at constant throttle by the flight-path angle (too slow:
+        descend), gamma_c from a PI on the CAS error; gamma is driven to gamma_c at a rate
+        gamma_dot = k (gamma_c - gamma), giving cos(phi) = (cos(gamma) + V gamma_dot / g) / nz.
+        """
+        g = self.ctx["gains"]
+        err = s.cas - self.cas  # m/s, positive = too fast -> climb
+        self.i_gamma = min(max(self.i_gamma + g["windup_gamma_ki"] * err * self.ctx["dt_s"],
+                               -0.5), 0.3)
+        gamma_c = min(max(g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
+        gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
+        c = (math.cos(s.gamma) + max(s.tas, 10.0) * gdot / 9.80665) / nz_c
+        return min(math.acos(min(max(c, 0.0), 1.0)), self.env["max_bank"] - 1 * DEG)
+
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
         if self.ramp_t0 is None:  # roll into the entry bank with the attitude loops
             if abs(s.roll - self.sign * entry_bank) < 3 * DEG:
                 self.ramp_t0 = s.t_s
+                self.throttle = self.ctx["throttle"]()
+                self.entry_cas = s.cas
             return Setpoint(bank=self.sign * entry_bank, alt=self.alt, cas=self.cas)
         if self.t_end is None and s.t_s - self.ramp_t0 >= self.p["duration"]:
             self.t_end = s.t_s
@@ -485,8 +509,7 @@ class WindupTurn(Maneuver):
         if self.t_end is not None:
             return self.hold()
         nz = self.nz_cmd(s)
-        bank = min(math.acos(min(0.97 / nz, 1.0)), self.env["max_bank"])
-        return Setpoint(bank=self.sign * bank, nz_g=nz, throttle=1.0)
+        return Setpoint(bank=self.sign * self._bank(s, nz), nz_g=nz, throttle=self.throttle)
 
     def done(self, s):
         return self.t_end is not None and s.t_s - self.t_end > 10.0 and abs(s.roll) < 3 * DEG
@@ -496,7 +519,8 @@ class WindupTurn(Maneuver):
 
     def targets(self):
         return {"nz_start_g": self.p["nz_start"], "nz_end_g": self.p["nz_end"],
-                "ramp_from_t_s": self.ramp_t0, "duration_s": self.p["duration"]}
+                "ramp_from_t_s": self.ramp_t0, "duration_s": self.p["duration"],
+                "cas_m_s": self.cas}
 
 
 class Accelerate(Maneuver):
@@ -512,10 +536,11 @@ class Accelerate(Maneuver):
             raise ValueError(f"{self.NAME}: give exactly one of cas_<unit> and cas_change_<unit>")
         if self.p["cas_change"] is not None:
             self.cas = ctx["cas"] + self.p["cas_change"]
-        lo, hi = 1.25 * self.env["stall_cas"], 1.3 * self.env["cruise_cas"]
+        lo = 1.25 * self.env["stall_cas"]
+        hi = min(1.3 * self.env["cruise_cas"], 0.95 * self.env["vne_cas"])
         if not lo <= self.cas <= hi:
             raise ValueError(f"{self.NAME}: cas {self.cas:.1f} m/s outside [{lo:.1f}, {hi:.1f}] "
-                             "m/s (1.25 x stall to 1.3 x cruise)")
+                             "m/s (1.25 x stall to the lower of 1.3 x cruise and 0.95 x Vne)")
         self.t_ok = None
 
     def command(self, s):
