@@ -18,6 +18,9 @@ from dataclasses import dataclass
 from harness.conventions import G0_M_S2
 
 
+_BANK_TAU_S = 0.8  # s, bank command smoothing near the target
+
+
 def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
@@ -112,9 +115,15 @@ class Autopilot:
         self.i_nz = elevator
         self.i_heading = 0.0
         self.bank_c = 0.0
+        self.bank_rate_c = 0.0
         self.r_lp = 0.0
         self.pitch_cmd = pitch
         self.last = (elevator, aileron, rudder, throttle)
+
+    def trim_estimate(self) -> tuple[float, float, float, float]:
+        """The loops' integrators: the surfaces that hold the present condition, without the
+        proportional and damping terms of a transient (the base of open-loop inputs)."""
+        return (self.i_pitch, self.i_roll, self.i_beta, self.i_speed)
 
     def sync_pitch(self, pitch: float, elevator: float) -> None:
         """Hand over from a direct/nz mode to the attitude loops without a bump."""
@@ -129,9 +138,16 @@ class Autopilot:
         """The bank command, rate-limited to the aircraft's bank_rate_deg_s so a step in
         bank is flown as a ramp the roll loop can follow without overshoot."""
         raw = self._bank_raw(s, sp)
-        step = math.radians(self.g["bank_rate_deg_s"]) * self.dt
-        self.bank_c = _clamp(raw, self.bank_c - step, self.bank_c + step)
-        return self.bank_c
+        rate_max = math.radians(self.g["bank_rate_deg_s"])
+        # First-order approach (time constant _BANK_TAU_S) inside the rate limit: the roll
+        # rate asked for falls smoothly to zero at the target instead of stopping abruptly.
+        rate = _clamp((raw - self.bank_c) / _BANK_TAU_S, -rate_max, rate_max)
+        new = self.bank_c + rate * self.dt
+        if (raw - new) * (raw - self.bank_c) < 0.0:
+            new = raw
+        self.bank_rate_c = (new - self.bank_c) / self.dt
+        self.bank_c = new
+        return new
 
     def _bank_raw(self, s: FlightState, sp: Setpoint) -> float:
         max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
@@ -149,13 +165,17 @@ class Autopilot:
     def _aileron(self, s: FlightState, sp: Setpoint, k: float) -> float:
         if sp.aileron is not None:
             self.i_roll = sp.aileron
-            self.bank_c = s.roll
+            self.bank_c, self.bank_rate_c = s.roll, 0.0
             return sp.aileron
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
-        if abs(err) < 0.08:  # integrate near the target only: no wind-up during the roll-in
+        # Integrate near the target and once the roll has (nearly) stopped: no wind-up during
+        # the roll-in, which would carry the bank through the target.
+        if abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(3.0):
             self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * err * self.dt, -0.5, 0.5)
-        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * s.p) + self.i_roll,
-                      -1.0, 1.0)
+        # Rate damping about the commanded roll rate: a ramped bank command is followed
+        # without lag, so the integrator does not wind up on the way and overshoot.
+        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * (s.p - self.bank_rate_c))
+                      + self.i_roll, -1.0, 1.0)
 
     def _pitch_cmd(self, s: FlightState, sp: Setpoint) -> float:
         if sp.pitch is not None:

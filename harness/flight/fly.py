@@ -264,7 +264,7 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 if why:
                     raise FlightFailure(f"envelope: {why} at t = {s.t_s:.2f} s during "
                                         f"maneuver #{i + 1} '{m.NAME}'", None, "envelope")
-            ctx["last_controls"] = ap.last
+            ctx["last_controls"] = ap.trim_estimate()
             m.finish(s, ctx)
             seg["t_end_s"] = s.t_s
             seg["targets"] = m.targets()

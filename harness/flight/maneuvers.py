@@ -289,7 +289,8 @@ class BankToBank(Maneuver):
         return self.hold()
 
     def done(self, s):
-        return self.i >= len(self.seq) and abs(s.roll) < 2 * DEG
+        level = abs(s.roll) < 2 * DEG and abs(s.p) < 2 * DEG
+        return self.settled(self.i >= len(self.seq) and level, s, 2.0)
 
     def expected_duration_s(self):
         return 2 * self.p["cycles"] * (self.p["hold"] + 6.0) + 10.0
@@ -472,6 +473,7 @@ class WindupTurn(Maneuver):
         self.t_end = None
         self.i_gamma = 0.0
         self.throttle = None
+        self.recovered = False
 
     def nz_cmd(self, s) -> float:
         te = s.t_s - self.ramp_t0
@@ -505,14 +507,25 @@ class WindupTurn(Maneuver):
             return Setpoint(bank=self.sign * entry_bank, alt=self.alt, cas=self.cas)
         if self.t_end is None and s.t_s - self.ramp_t0 >= self.p["duration"]:
             self.t_end = s.t_s
-            self.heading, self.alt = s.yaw, s.alt_m
         if self.t_end is not None:
-            return self.hold()
+            return self._recover(s)
         nz = self.nz_cmd(s)
         return Setpoint(bank=self.sign * self._bank(s, nz), nz_g=nz, throttle=self.throttle)
 
+    def _recover(self, s):
+        """Roll out keeping the vertical balance (nz = cos(gamma) / cos(phi)) so the load
+        factor falls with the bank instead of spiking, then hold the new altitude."""
+        if not self.recovered and abs(s.roll) < 5 * DEG:
+            self.recovered = True
+            self.heading, self.alt = s.yaw, s.alt_m
+        if self.recovered:
+            return self.hold()
+        nz = min(max(math.cos(s.gamma) / math.cos(s.roll), 1.0), self.p["nz_end"])
+        return Setpoint(bank=0.0, nz_g=nz, throttle=self.throttle)
+
     def done(self, s):
-        return self.t_end is not None and s.t_s - self.t_end > 10.0 and abs(s.roll) < 3 * DEG
+        return (self.t_end is not None and self.recovered and s.t_s - self.t_end > 10.0
+                and abs(s.roll) < 3 * DEG)
 
     def expected_duration_s(self):
         return self.p["duration"] + 25.0
