@@ -66,6 +66,12 @@ class Maneuver:
     def elapsed(self, s: FlightState) -> float:
         return s.t_s - self.t0
 
+    def steady(self, s: FlightState) -> bool:
+        """Back in steady level flight on the held references (wings level, heading within
+        1 deg, vertical speed under 1 m/s, CAS within 1 m/s): the next maneuver starts clean."""
+        return (abs(s.roll) < 2 * DEG and abs(s.p) < 2 * DEG and abs(s.vd) < 1.0
+                and abs(wrap(self.heading - s.yaw)) < 1 * DEG and abs(s.cas - self.cas) < 1.0)
+
     def settled(self, ok: bool, s: FlightState, hold_s: float) -> bool:
         """True once ``ok`` has held continuously for ``hold_s`` seconds."""
         if not ok:
@@ -289,8 +295,7 @@ class BankToBank(Maneuver):
         return self.hold()
 
     def done(self, s):
-        level = abs(s.roll) < 2 * DEG and abs(s.p) < 2 * DEG
-        return self.settled(self.i >= len(self.seq) and level, s, 2.0)
+        return self.settled(self.i >= len(self.seq) and self.steady(s), s, 2.0)
 
     def expected_duration_s(self):
         return 2 * self.p["cycles"] * (self.p["hold"] + 6.0) + 10.0
@@ -340,13 +345,14 @@ class _Excitation(Maneuver):
         return sp
 
     def done(self, s):
-        return self.elapsed(s) >= self.t_input + self.p["recovery"]
+        return (self.elapsed(s) >= self.t_input + self.p["recovery"]
+                and self.settled(self.steady(s), s, 1.0))
 
     def expected_duration_s(self):
         return sum(u for u, _ in self.PATTERN) * self.p["pulse"] + self.p["recovery"]
 
     def time_limit_s(self):
-        return self.expected_duration_s() + 1.0
+        return self.expected_duration_s() + 60.0
 
     def targets(self):
         return {"axis": self.p["axis"], "amplitude_norm": self.p["amplitude"],
@@ -441,7 +447,7 @@ class RollerCoaster(Maneuver):
 
     def done(self, s):
         return (self.recover_t is not None and s.t_s - self.recover_t > 5.0
-                and abs(s.vd) < 2.0)
+                and self.settled(self.steady(s), s, 2.0))
 
     def expected_duration_s(self):
         return 12.0 * self.p["cycles"] + 30.0
@@ -494,8 +500,10 @@ class WindupTurn(Maneuver):
                                -0.5), 0.3)
         gamma_c = min(max(g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
         gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
-        c = (math.cos(s.gamma) + max(s.tas, 10.0) * gdot / 9.80665) / nz_c
-        return min(math.acos(min(max(c, 0.0), 1.0)), self.env["max_bank"] - 1 * DEG)
+        pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -0.3), 0.3)  # g, bounded
+        c = (math.cos(s.gamma) + pull) / nz_c
+        # A 3 deg margin under the envelope's bank for the roll loop's tracking error.
+        return min(math.acos(min(max(c, 0.0), 1.0)), self.env["max_bank"] - 3 * DEG)
 
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
@@ -525,7 +533,7 @@ class WindupTurn(Maneuver):
 
     def done(self, s):
         return (self.t_end is not None and self.recovered and s.t_s - self.t_end > 10.0
-                and abs(s.roll) < 3 * DEG)
+                and self.settled(self.steady(s), s, 2.0))
 
     def expected_duration_s(self):
         return self.p["duration"] + 25.0
