@@ -168,10 +168,13 @@ class Autopilot:
             self.bank_c, self.bank_rate_c = s.roll, 0.0
             return sp.aileron
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
-        # Integrate near the target and once the roll has (nearly) stopped: no wind-up during
-        # the roll-in, which would carry the bank through the target.
-        if abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(3.0):
-            self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * err * self.dt, -0.5, 0.5)
+        # Integrate only once the roll has (nearly) stopped: no wind-up during the roll-in,
+        # which would carry the bank through the target; a bank stuck short of it is pulled in.
+        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(3.0)
+        stuck = abs(s.p) < math.radians(1.0) and abs(self.bank_rate_c) < math.radians(0.5)
+        if near or stuck:
+            self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * _clamp(err, -0.08, 0.08)
+                                 * self.dt, -0.5, 0.5)
         # Rate damping about the commanded roll rate: a ramped bank command is followed
         # without lag, so the integrator does not wind up on the way and overshoot.
         return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * (s.p - self.bank_rate_c))

@@ -232,6 +232,7 @@ class Turn(Maneuver):
     def start(self, s, ctx):
         super().start(s, ctx)
         self.sign = 1.0 if self.p["heading_change"] >= 0 else -1.0
+        self.v_start = max(s.tas, 10.0)
         self.final = wrap(self.heading + self.p["heading_change"])
         self.turned = wrap(s.yaw - self.heading) * 0.0
         self.last_yaw = s.yaw
@@ -259,7 +260,7 @@ class Turn(Maneuver):
         super().finish(s, ctx)
 
     def expected_duration_s(self):
-        v = 60.0
+        v = getattr(self, "v_start", 60.0)  # TAS at the start once flown (60 m/s: a guess)
         rate = 9.80665 * math.tan(max(abs(self.p["bank"]), 5 * DEG)) / v
         return abs(self.p["heading_change"]) / rate + 15.0
 
@@ -374,11 +375,21 @@ class Input3211(_Excitation):
 class Sideslip(Maneuver):
     NAME = "sideslip"
     DESCRIPTION = "steady-heading sideslip: rudder holds the sideslip, bank holds the heading"
-    PARAMS = [Param("beta", "angle", required=True), Param("duration", "time", default=20.0),
-              Param("ramp", "time", default=8.0)]
+    PARAMS = [Param("beta", "angle", doc="sideslip to hold (+ = wind from the right)"),
+              Param("beta_fraction", "norm", doc="or: signed fraction of the aircraft's "
+                    "max_beta (one card for every aircraft)"),
+              Param("duration", "time", default=20.0), Param("ramp", "time", default=8.0)]
 
     def start(self, s, ctx):
         super().start(s, ctx)
+        if (self.p["beta"] is None) == (self.p["beta_fraction"] is None):
+            raise ValueError(f"{self.NAME}: give exactly one of beta_<unit> and "
+                             "beta_fraction_norm")
+        if self.p["beta"] is None:
+            if not -1.0 <= self.p["beta_fraction"] <= 1.0:
+                raise ValueError(f"sideslip: beta_fraction_norm = {self.p['beta_fraction']} "
+                                 "outside [-1, 1]")
+            self.p["beta"] = self.p["beta_fraction"] * self.env["max_beta"]
         if abs(self.p["beta"]) > self.env["max_beta"]:
             raise ValueError(f"sideslip: beta {self.p['beta'] / DEG:.1f} deg exceeds the "
                              f"aircraft's max_beta {self.env['max_beta'] / DEG:.1f} deg")
@@ -508,7 +519,7 @@ class WindupTurn(Maneuver):
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
         if self.ramp_t0 is None:  # roll into the entry bank with the attitude loops
-            if abs(s.roll - self.sign * entry_bank) < 3 * DEG:
+            if abs(s.roll - self.sign * entry_bank) < 2 * DEG and abs(s.p) < 1 * DEG:
                 self.ramp_t0 = s.t_s
                 self.throttle = self.ctx["throttle"]()
                 self.entry_cas = s.cas
