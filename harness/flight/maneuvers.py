@@ -423,7 +423,9 @@ class RollerCoaster(Maneuver):
               Param("nz_max", "load_factor", required=True),
               Param("cycles", "count", default=2),
               Param("gamma_limit", "angle", default=10 * DEG, doc="flight-path angle at which "
-                    "the load factor is reversed")]
+                    "the load factor is reversed"),
+              Param("min_phase", "time", default=3.0, doc="shortest push or pull, so the load "
+                    "factor settles on its target even on a slow aircraft")]
 
     def start(self, s, ctx):
         super().start(s, ctx)
@@ -442,8 +444,10 @@ class RollerCoaster(Maneuver):
             return self.hold()
         phase = self.phases[self.i]
         lim = self.p["gamma_limit"]
-        switch = (phase == "pull" and s.gamma > lim) or (phase == "push" and s.gamma < -lim) \
-            or (phase == "level" and s.gamma > 0.0)
+        long_enough = s.t_s - self.t_phase >= self.p["min_phase"] or phase == "level"
+        switch = long_enough and ((phase == "pull" and s.gamma > lim)
+                                  or (phase == "push" and s.gamma < -lim)
+                                  or (phase == "level" and s.gamma > 0.0))
         if switch:
             self.phase_log.append((phase, self.t_phase, s.t_s))
             self.t_phase = s.t_s
