@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from harness.conventions import G0_M_S2
 
 
+_HEADING_BANK = math.radians(30.0)  # default bank limit of the heading loop
 _BANK_TAU_S = 0.8  # s, bank command smoothing near the target
 
 
@@ -150,9 +151,12 @@ class Autopilot:
         return new
 
     def _bank_raw(self, s: FlightState, sp: Setpoint) -> float:
-        max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
         if sp.bank is not None:
+            max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
             return _clamp(sp.bank, -max_bank, max_bank)
+        # Heading changes are flown at a normal bank, not at the envelope's limit.
+        max_bank = sp.max_bank if sp.max_bank is not None else min(self.env["max_bank"],
+                                                                   _HEADING_BANK)
         if sp.heading is None:
             self.i_heading = 0.0
             return 0.0
@@ -163,8 +167,7 @@ class Autopilot:
         return _clamp(raw, -max_bank, max_bank)
 
     def _aileron(self, s: FlightState, sp: Setpoint, k: float) -> float:
-        if sp.aileron is not None:
-            self.i_roll = sp.aileron
+        if sp.aileron is not None:  # direct input: the integrator keeps its trim value
             self.bank_c, self.bank_rate_c = s.roll, 0.0
             return sp.aileron
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
@@ -201,9 +204,7 @@ class Autopilot:
 
     def _elevator(self, s: FlightState, sp: Setpoint, k: float) -> float:
         g = self.g
-        if sp.elevator is not None:
-            self.sync_pitch(s.pitch, sp.elevator)
-            self.i_nz = sp.elevator
+        if sp.elevator is not None:  # direct input: the integrators keep their trim values
             return sp.elevator
         if sp.nz_g is not None:
             err = _clamp(sp.nz_g - s.nz_g, -1.0, 1.0)
@@ -236,8 +237,7 @@ class Autopilot:
     def _rudder(self, s: FlightState, sp: Setpoint, k: float) -> float:
         tau = 2.0  # s, washout of the yaw damper so steady turns are not opposed
         self.r_lp += (s.r - self.r_lp) * self.dt / tau
-        if sp.rudder is not None:
-            self.i_beta = sp.rudder
+        if sp.rudder is not None:  # direct input: the integrator keeps its trim value
             return sp.rudder
         err = _clamp(sp.beta - s.beta, -0.2, 0.2)
         self.i_beta = _clamp(self.i_beta + k * self.g["beta_ki"] * err * self.dt, -0.8, 0.8)

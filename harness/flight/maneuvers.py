@@ -501,8 +501,9 @@ class WindupTurn(Maneuver):
         frac = min(max(te / self.p["duration"], 0.0), 1.0)
         return self.p["nz_start"] + frac * (self.p["nz_end"] - self.p["nz_start"])
 
-    def _bank(self, s, nz_c: float) -> float:
-        """Bank for the commanded load factor that holds the airspeed by the flight path.
+    def _bank(self, s, nz_c: float) -> tuple[float, float]:
+        """(bank, load factor) for the commanded load factor, holding the airspeed by the
+        flight path.
 
         Vertical balance of a turn (Stevens & Lewis, ch. 2): V gamma_dot / g = nz cos(phi)
         - cos(gamma). Airspeed is held at constant throttle by the flight-path angle (too slow:
@@ -516,9 +517,13 @@ class WindupTurn(Maneuver):
         gamma_c = min(max(g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
         gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
         pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -0.3), 0.3)  # g, bounded
-        c = (math.cos(s.gamma) + pull) / nz_c
-        # A 3 deg margin under the envelope's bank for the roll loop's tracking error.
-        return min(math.acos(min(max(c, 0.0), 1.0)), self.env["max_bank"] - 3 * DEG)
+        vertical = math.cos(s.gamma) + pull
+        # A 3 deg margin under the envelope's bank for the roll loop's tracking error. At that
+        # bank the load factor is capped where the airspeed can still be held: the card's nz
+        # is then not reached, and the grading records the miss.
+        bank_lim = self.env["max_bank"] - 3 * DEG
+        nz = min(nz_c, vertical / math.cos(bank_lim))
+        return math.acos(min(max(vertical / nz, 0.0), 1.0)), nz
 
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
@@ -532,8 +537,8 @@ class WindupTurn(Maneuver):
             self.t_end = s.t_s
         if self.t_end is not None:
             return self._recover(s)
-        nz = self.nz_cmd(s)
-        return Setpoint(bank=self.sign * self._bank(s, nz), nz_g=nz, throttle=self.throttle)
+        bank, nz = self._bank(s, self.nz_cmd(s))
+        return Setpoint(bank=self.sign * bank, nz_g=nz, throttle=self.throttle)
 
     def _recover(self, s):
         """Roll out keeping the vertical balance (nz = cos(gamma) / cos(phi)) so the load
@@ -639,7 +644,8 @@ class Waypoints(Maneuver):
         return 600.0 * len(self.p["points"])
 
     def targets(self):
-        return {"points": self.p["points"], "captures": getattr(self, "captures", [])}
+        return {"points": self.p["points"], "captures": getattr(self, "captures", []),
+                "capture_radius_m": self.p["capture_radius"]}
 
 
 MANEUVERS: dict[str, type[Maneuver]] = {
