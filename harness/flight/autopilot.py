@@ -173,7 +173,7 @@ class Autopilot:
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
         # Integrate only once the roll has (nearly) stopped: no wind-up during the roll-in,
         # which would carry the bank through the target; a bank stuck short of it is pulled in.
-        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(3.0)
+        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(1.0)
         stuck = abs(s.p) < math.radians(1.0) and abs(self.bank_rate_c) < math.radians(0.5)
         if near or stuck:
             self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * _clamp(err, -0.08, 0.08)

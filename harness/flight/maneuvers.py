@@ -607,7 +607,9 @@ class Waypoints(Maneuver):
     NAME = "waypoints"
     DESCRIPTION = "legs direct to a list of [lat_deg, lon_deg, alt_m] waypoints"
     PARAMS = [Param("points", "points", required=True),
-              Param("capture_radius", "length", default=300.0), Param("cas", "speed")]
+              Param("capture_radius", "length", default=300.0), Param("cas", "speed"),
+              Param("max_bank", "angle", default=45 * DEG, doc="bank limit on the legs (at "
+                    "most the aircraft's max_bank less 5 deg)")]
 
     def start(self, s, ctx):
         super().start(s, ctx)
@@ -632,10 +634,10 @@ class Waypoints(Maneuver):
             self.heading = s.yaw
             return self.command(s)
         self.heading, self.alt = brg, wp[2]
-        return self.hold()
+        return self.hold(max_bank=min(self.p["max_bank"], self.env["max_bank"] - 5 * DEG))
 
     def done(self, s):
-        return self.i >= len(self.pts)
+        return self.i >= len(self.pts) and self.settled(self.steady(s), s, 1.0)
 
     def expected_duration_s(self):
         return 120.0 * len(self.p["points"])
