@@ -106,6 +106,8 @@ def _bank_to_bank(d, tg, adv):
 def _sideslip(d, tg, adv):
     t0 = d.index[0]
     st = d.loc[t0 + tg["steady_from_s"]:t0 + tg["steady_to_s"]]
+    if len(st) == 0:
+        return [_grade("beta_rad", tg["beta_rad"], np.nan, TOLERANCES["beta_rad"], adv)]
     return [_grade("beta_rad", tg["beta_rad"], np.median(st.beta_rad), TOLERANCES["beta_rad"],
                    adv),
             _grade("max_heading_dev_rad", 0.0,

@@ -413,7 +413,8 @@ class Sideslip(Maneuver):
 
     def targets(self):
         return {"beta_rad": self.p["beta"], "heading_rad": self.heading,
-                "steady_from_s": self.p["ramp"] + 10.0, "steady_to_s": self.p["ramp"] + self.p["duration"]}
+                "steady_from_s": self.p["ramp"] + min(10.0, 0.5 * self.p["duration"]),
+                "steady_to_s": self.p["ramp"] + self.p["duration"]}
 
 
 class RollerCoaster(Maneuver):
@@ -633,8 +634,15 @@ class Waypoints(Maneuver):
             self.i += 1
             self.heading = s.yaw
             return self.command(s)
+        bank = min(self.p["max_bank"], self.env["max_bank"] - 5 * DEG)
+        radius = s.tas ** 2 / (9.80665 * math.tan(bank))  # level-turn radius at that bank
+        if abs(wrap(brg - s.yaw)) > 60 * DEG and d < 2.0 * radius:
+            # The waypoint is inside the turn circle: pursuing it would orbit it. Fly on
+            # straight until it is far enough to turn onto it.
+            self.alt = wp[2]
+            return self.hold(heading=s.yaw, max_bank=bank)
         self.heading, self.alt = brg, wp[2]
-        return self.hold(max_bank=min(self.p["max_bank"], self.env["max_bank"] - 5 * DEG))
+        return self.hold(max_bank=bank)
 
     def done(self, s):
         return self.i >= len(self.pts) and self.settled(self.steady(s), s, 1.0)

@@ -107,7 +107,7 @@ def _check(aircraft: str, maneuvers: list[str]) -> None:
 _COMMON = dict(derandomize=True, deadline=None, database=None,
                phases=[Phase.explicit, Phase.generate],
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-_CI = settings(max_examples=3, **_COMMON)
+_CI = settings(max_examples=6, **_COMMON)
 _SLOW = settings(max_examples=25, **_COMMON)
 
 
