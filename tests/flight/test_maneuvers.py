@@ -9,7 +9,7 @@ from flight_cache import flown
 
 from harness.frames import wrap_pi
 
-AIRCRAFT = ["c172x", "global5000", "737"]
+AIRCRAFT = ["c172x", "global5000", "737", "f16", "j3cub"]
 DEG = math.pi / 180
 
 
@@ -37,6 +37,13 @@ def test_every_maneuver_flown(acceptance):
             "roller_coaster", "bank_to_bank", "accelerate", "decelerate",
             "windup_turn"} <= kinds
     assert all("t_end_s" in s for s in res.segments)
+
+
+def test_every_target_met_and_envelope_kept(acceptance):
+    """The grader (from the truth) finds no target missed and no envelope limit crossed."""
+    name, res = acceptance
+    assert res.misses == [], (name, res.misses)
+    assert all(s["grades"]["met"] for s in res.segments)
 
 
 def test_turns_bank_and_heading(acceptance):
@@ -135,7 +142,7 @@ def test_waypoint_legs_captured(aircraft):
     assert all(c["dist_m"] < 1000.0 for c in caps)
 
 
-@pytest.mark.parametrize("aircraft", ["c172x", "global5000"])
+@pytest.mark.parametrize("aircraft", ["c172x", "global5000", "737"])
 def test_hold_ground_and_takeoff(aircraft):
     res = flown("takeoff_short", aircraft)
     (seg, d), = _segments(res, "hold_ground")
@@ -147,6 +154,8 @@ def test_hold_ground_and_takeoff(aircraft):
     agl0 = res.truth.alt_m.iloc[0]
     assert d.alt_m.iloc[-1] - agl0 > seg["targets"]["climb_to_agl_m"] - 5.0
     # c172x veers up to ~10 deg early in the roll (propeller effects, weak low-speed
-    # rudder; JSBSim c172x has no nose-wheel steering), then recovers the centre line.
-    assert abs(wrap_pi(d.yaw_rad - d.yaw_rad.iloc[0])).max() < 12 * DEG, "tracks the runway"
+    # rudder; JSBSim c172x has no nose-wheel steering), then recovers the centre line: a
+    # known miss, recorded by the grader. The jets steer with the nose wheel (2 deg).
+    veer = 12 * DEG if aircraft == "c172x" else 2 * DEG
+    assert abs(wrap_pi(d.yaw_rad - d.yaw_rad.iloc[0])).max() < veer, "tracks the runway"
     assert abs(wrap_pi(d.yaw_rad.iloc[-1] - d.yaw_rad.iloc[0])) < 3 * DEG

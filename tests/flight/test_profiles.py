@@ -24,9 +24,23 @@ def test_profile_flies_on_default_aircraft(profile):
 @pytest.mark.parametrize("profile", list_profiles())
 def test_profile_flies_on_every_aircraft(profile, aircraft):
     prof = load_profile(profile)
-    if aircraft == "737" and prof.start["mode"] == "runway":
-        pytest.skip("737 takeoff does not reach rotation in JSBSim's model yet (see notes)")
     res = flown(profile, aircraft)
     assert all("t_end_s" in s for s in res.segments)
     if profile == "cruise_1h":
         assert res.truth.index[-1] > 3500.0
+
+
+@pytest.mark.parametrize("aircraft", [pytest.param(a, marks=[] if a in ("c172x", "f16")
+                                                   else [pytest.mark.slow])
+                                      for a in list_aircraft()])
+def test_issue_card_flown_within_targets(aircraft):
+    """The issue's card (61 N westbound: climb, rudder 3211, sideslips both ways, wind-up
+    turn to 1.8 g, pushover-pullup 0.5-1.5 g, 270 deg turn, descent) on every aircraft:
+    every target met within its tolerance and the envelope kept, graded from the truth."""
+    res = flown("test_card_61n", aircraft)
+    assert res.misses == [], (aircraft, res.misses)
+    kinds = [s["type"] for s in res.segments]
+    assert kinds.count("sideslip") == 2 and "windup_turn" in kinds and "3211" in kinds
+    windup = next(s for s in res.segments if s["type"] == "windup_turn")
+    final = next(g for g in windup["grades"]["targets"] if g["quantity"] == "final_nz_g")
+    assert final["target"] == 1.8 and abs(final["achieved"] - 1.8) <= 0.1
