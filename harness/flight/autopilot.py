@@ -19,7 +19,6 @@ from harness.conventions import G0_M_S2
 
 
 _HEADING_BANK = math.radians(30.0)  # default bank limit of the heading loop
-_BANK_TAU_S = 0.8  # s, bank command smoothing near the target
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -139,13 +138,8 @@ class Autopilot:
         """The bank command, rate-limited to the aircraft's bank_rate_deg_s so a step in
         bank is flown as a ramp the roll loop can follow without overshoot."""
         raw = self._bank_raw(s, sp)
-        rate_max = math.radians(self.g["bank_rate_deg_s"])
-        # First-order approach (time constant _BANK_TAU_S) inside the rate limit: the roll
-        # rate asked for falls smoothly to zero at the target instead of stopping abruptly.
-        rate = _clamp((raw - self.bank_c) / _BANK_TAU_S, -rate_max, rate_max)
-        new = self.bank_c + rate * self.dt
-        if (raw - new) * (raw - self.bank_c) < 0.0:
-            new = raw
+        step = math.radians(self.g["bank_rate_deg_s"]) * self.dt
+        new = _clamp(raw, self.bank_c - step, self.bank_c + step)
         self.bank_rate_c = (new - self.bank_c) / self.dt
         self.bank_c = new
         return new
