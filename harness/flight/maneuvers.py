@@ -180,7 +180,11 @@ class Climb(Maneuver):
         self.dh = abs(self.alt - s.alt_m)
 
     def command(self, s):
-        return self.hold(climb_rate=self.rate, max_climb_rate=self.rate)
+        # Airspeed first: when the throttle cannot hold the CAS, the climb rate is cut (to
+        # 20 % at 5 m/s slow) rather than trading the speed margin to the stall.
+        slow = self.cas - s.cas if -s.vd * (self.alt - s.alt_m) > 0.0 else 0.0
+        rate = self.rate * min(max(1.0 - 0.16 * slow, 0.2), 1.0)
+        return self.hold(climb_rate=rate, max_climb_rate=rate)
 
     def done(self, s):
         ok = abs(s.alt_m - self.alt) < 4.0 and abs(s.vd) < 1.0
@@ -445,7 +449,9 @@ class RollerCoaster(Maneuver):
             return self.hold()
         phase = self.phases[self.i]
         lim = self.p["gamma_limit"]
-        long_enough = s.t_s - self.t_phase >= self.p["min_phase"] or phase == "level"
+        # A phase lasts min_phase unless the flight path reaches twice the limit first.
+        long_enough = (s.t_s - self.t_phase >= self.p["min_phase"] or phase == "level"
+                       or abs(s.gamma) > 2.0 * lim)
         switch = long_enough and ((phase == "pull" and s.gamma > lim)
                                   or (phase == "push" and s.gamma < -lim)
                                   or (phase == "level" and s.gamma > 0.0))

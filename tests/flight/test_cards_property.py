@@ -11,7 +11,9 @@ Parameters are drawn inside limits derived from the aircraft's TOML:
 - roller-coaster load factors between max(nz_min, 0.4) and min(nz_max, 1.6) g, so the
   pull-up stays clear of alpha_max at the start airspeed (1.6 g < (V/Vstall)^2 for every
   aircraft's start speed);
-- airspeed changes inside [1.3 x stall, the lower of 1.25 x cruise and 0.9 x Vne].
+- airspeed changes inside [1.5 x stall, the lower of 1.25 x cruise and 0.9 x Vne] (1.5 x
+  stall: the 737 and Global 5000 models reach their alpha_max in a climb at 1.35 x the
+  TOML's stall speed, so lower speeds are not inside the envelope for a whole card).
 The grader (harness.flight.grading) measures every achieved value from the truth.
 """
 from __future__ import annotations
@@ -45,7 +47,7 @@ def _maneuver(lim: dict):
     bank = st.floats(10.0, lim["bank_deg"]).map(lambda x: round(x, 1))
     sign = st.sampled_from([-1, 1])
     env = lim["env"]
-    cas_lo = 1.3 * env["stall_cas"] / KT
+    cas_lo = 1.5 * env["stall_cas"] / KT
     cas_hi = min(1.25 * env["cruise_cas"], 0.9 * env["vne_cas"]) / KT
     return st.one_of(
         st.builds(lambda d: f'type = "level"\nduration_s = {d}', st.integers(5, 15)),
