@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from harness.conventions import G0_M_S2
 
 
-_HEADING_BANK = math.radians(30.0)  # default bank limit of the heading loop
+_HEADING_BANK = math.radians(30.0)
+_ALPHA_MARGIN = math.radians(3.0)  # alpha protection starts this far below alpha_max  # default bank limit of the heading loop
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -200,13 +201,20 @@ class Autopilot:
         g = self.g
         if sp.elevator is not None:  # direct input: the integrators keep their trim values
             return sp.elevator
+        alpha_lim = self.env["alpha_max"] - _ALPHA_MARGIN
         if sp.nz_g is not None:
-            err = _clamp(sp.nz_g - s.nz_g, -1.0, 1.0)
+            nz_c = sp.nz_g
+            if s.alpha > alpha_lim:  # alpha protection: no more pull than now
+                nz_c = min(nz_c, s.nz_g - 2.0 * (s.alpha - alpha_lim))
+            err = _clamp(nz_c - s.nz_g, -1.0, 1.0)
             self.i_nz = _clamp(self.i_nz - k * g["nz_ki"] * err * self.dt, -1.0, 1.0)
             out = self.i_nz - k * (g["nz_kp"] * err - g["nz_kd"] * s.q)
             self.sync_pitch(s.pitch, self.i_nz)
             return _clamp(out, -1.0, 1.0)
         theta_c = self._pitch_cmd(s, sp)
+        if s.alpha > alpha_lim:  # alpha protection: lower the nose by the excess alpha
+            theta_c = min(theta_c, s.pitch - (s.alpha - alpha_lim))
+            self.i_vs = min(self.i_vs, theta_c)
         self.pitch_cmd = theta_c
         # In a banked turn the nose must keep rising at q = g tan(phi) sin(phi) / V.
         q_turn = G0_M_S2 * math.sin(s.roll) * math.tan(_clamp(s.roll, -1.3, 1.3)) / max(s.tas, 10.0)
