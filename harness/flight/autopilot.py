@@ -94,6 +94,7 @@ class Setpoint:
     rudder: float | None = None
     max_bank: float | None = None
     max_climb_rate: float | None = None
+    brake_diff: float | None = None  # runway only: + brakes the right wheel, - the left
 
 
 class Autopilot:

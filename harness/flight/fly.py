@@ -234,7 +234,10 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 # every sub-th step as a truth sample.
                 sp = m.command(s)
                 controls = ap.update(s, sp, ac.qbar_pa())
-                ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
+                if sp.brake_diff is not None:
+                    ac.set_brakes_lr(max(0.0, -sp.brake_diff), max(0.0, sp.brake_diff))
+                else:
+                    ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
                 ac.set_controls(*controls)
                 for _ in range(ctrl_every):
                     step()

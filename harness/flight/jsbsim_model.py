@@ -246,6 +246,13 @@ class JsbsimAircraft:
             with contextlib.suppress(KeyError):
                 self.fdm[name] = value
 
+    def set_brakes_lr(self, left: float, right: float) -> None:
+        """Differential braking (steering on the runway before the rudder bites)."""
+        self._brakes = None
+        for name, v in (("fcs/left-brake-cmd-norm", left), ("fcs/right-brake-cmd-norm", right)):
+            with contextlib.suppress(KeyError):
+                self.fdm[name] = v
+
     def set_gear(self, down: bool) -> None:
         self.fdm["gear/gear-cmd-norm"] = 1.0 if down else 0.0
 

@@ -139,7 +139,14 @@ class Takeoff(Maneuver):
             rudder = max(-1.0, min(1.0, -self.steer_kp * wrap(self.runway_heading - s.yaw)
                                    + 0.5 * self.steer_kp * s.r))
         if self.phase == "roll":
-            return Setpoint(aileron=0.0, elevator=0.0, rudder=rudder, throttle=1.0)
+            # Differential braking holds the centre line while the rudder is still weak (a
+            # pilot's toe brakes); faded out by 70 % of the rotation speed.
+            brake = None
+            if s.cas < 0.7 * self.rotate:
+                err = wrap(self.runway_heading - s.yaw)
+                brake = max(-0.5, min(0.5, 4.0 * err - 2.0 * s.r))
+            return Setpoint(aileron=0.0, elevator=0.0, rudder=rudder, throttle=1.0,
+                            brake_diff=brake)
         pitch = min(self.env["takeoff_pitch"], 2.5 * DEG * (s.t_s - self.t_rot))
         bank = 0.0 if s.on_ground else None
         return Setpoint(heading=self.runway_heading, bank=bank, pitch=pitch, rudder=rudder,

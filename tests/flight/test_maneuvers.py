@@ -153,9 +153,8 @@ def test_hold_ground_and_takeoff(aircraft):
     assert d.on_ground.iloc[0] and not d.on_ground.iloc[-1]
     agl0 = res.truth.alt_m.iloc[0]
     assert d.alt_m.iloc[-1] - agl0 > seg["targets"]["climb_to_agl_m"] - 5.0
-    # c172x veers up to ~10 deg early in the roll (propeller effects, weak low-speed
-    # rudder; JSBSim c172x has no nose-wheel steering), then recovers the centre line: a
-    # known miss, recorded by the grader. The jets steer with the nose wheel (2 deg).
-    veer = 12 * DEG if aircraft == "c172x" else 2 * DEG
-    assert abs(wrap_pi(d.yaw_rad - d.yaw_rad.iloc[0])).max() < veer, "tracks the runway"
+    # The jets steer with the nose wheel; JSBSim's c172x has no nose-wheel steering and
+    # holds the centre line with differential braking until the rudder bites: 2 deg, the
+    # heading tolerance.
+    assert abs(wrap_pi(d.yaw_rad - d.yaw_rad.iloc[0])).max() < 2 * DEG, "tracks the runway"
     assert abs(wrap_pi(d.yaw_rad.iloc[-1] - d.yaw_rad.iloc[0])) < 3 * DEG
