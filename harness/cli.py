@@ -105,9 +105,13 @@ def _fly_into(out: Path, profile, aircraft, seed: int, rate: float, gnss_cfg, ar
     write_figure(fig, out / "truth.png")
     sim_s = float(truth.index[-1]) if len(truth) else 0.0
     wall = time.perf_counter() - t0
+    from harness.flight.grading import report_text
+    from harness.io import write_text
+
+    write_text(report_text(result.segments), out / "maneuvers.txt")
     if failure is not None:
-        write_json({"status": "failed", "reason": failure.reason, "stage": "flight",
-                    "flown_s": sim_s}, out / "failure.json")
+        write_json({"status": "failed", "reason": failure.kind, "detail": failure.reason,
+                    "stage": "flight", "flown_s": sim_s}, out / "failure.json")
         return 4, (f"harness fly: FAILED after {sim_s:.1f} s: {failure.reason}\n"
                    "  the truth flown so far is in {out}/truth.parquet")
     if args.sensors_only:
@@ -115,6 +119,11 @@ def _fly_into(out: Path, profile, aircraft, seed: int, rate: float, gnss_cfg, ar
         sensors = _write_sensors(truth, aircraft, args, gnss_cfg, seed, out, config)
         if args.scheme:
             _run_scheme(truth, sensors, aircraft, args, out, seed, profile)
+    if result.misses:  # a target missed (not advisory): recorded, and the run fails
+        write_json({"status": "failed", "reason": "targets", "detail": result.misses,
+                    "stage": "grading", "flown_s": sim_s}, out / "failure.json")
+        return 4, ("harness fly: targets not met (see {out}/maneuvers.txt):\n  "
+                   + "\n  ".join(result.misses))
     return 0, (f"flew {profile.name} on {aircraft.name}: {sim_s:.0f} s simulated in "
                f"{wall:.1f} s ({sim_s / max(wall, 1e-9):.0f}x real time) -> {{out}}")
 

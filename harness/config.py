@@ -95,8 +95,6 @@ AIRCRAFT_SENSORS = [
 _ACUTE = Range(0.0, 90 * DEG_TO_RAD, lo_open=True, hi_open=True)
 AIRCRAFT_ENVELOPE = [
     Param("cruise_cas", "speed", required=True, range=POSITIVE),
-    Param("max_cas", "speed", range=POSITIVE,
-          doc="never-exceed / maximum operating airspeed (default: 1.3 x cruise)"),
     Param("stall_cas", "speed", required=True, doc="clean stall speed (CAS)", range=POSITIVE),
     Param("rotate_cas", "speed", required=True, doc="rotation speed on takeoff", range=POSITIVE),
     Param("climb_cas", "speed", required=True, doc="climb-out speed", range=POSITIVE),
@@ -109,6 +107,9 @@ AIRCRAFT_ENVELOPE = [
     Param("max_climb_rate", "speed", required=True, range=POSITIVE),
     Param("max_beta", "angle", required=True, doc="largest sideslip the rudder can hold",
           range=_ACUTE),
+    Param("vne_cas", "speed", required=True, range=POSITIVE,
+          doc="never-exceed / max operating speed (CAS): the envelope limit of a profile "
+          "at load, and the envelope guard ends a flight beyond it"),
 ]
 AIRCRAFT_START = [
     Param("alt", "length", required=True, doc="default start altitude (ellipsoid)"),
@@ -123,7 +124,8 @@ _GAIN_NAMES = (
     "roll_kp", "roll_ki", "roll_kd", "pitch_kp", "pitch_ki", "pitch_kd",
     "heading_kp", "heading_ki", "vs_kp", "vs_ki", "alt_kp",
     "nz_kp", "nz_ki", "nz_kd", "speed_kp", "speed_ki", "beta_kp", "beta_ki", "yaw_damper",
-    "qbar_ref_pa", "steer_kp",
+    "qbar_ref_pa", "steer_kp", "bank_rate_deg_s",
+    "windup_gamma_kp", "windup_gamma_ki", "windup_gamma_rate",
 )
 
 
@@ -297,6 +299,10 @@ def list_profiles() -> list[str]:
     return [n for n in _names("profile") if n != "nightly"]
 
 
+ADVISORY_PARAM = Param("advisory", "flag", default=False,
+                       doc="a target missed is reported but does not fail the run")
+
+
 def load_profile(name_or_path: str) -> Profile:
     """Load trajectories/NAME.toml (or a path), validating every table and maneuver."""
     from harness.flight.maneuvers import MANEUVERS
@@ -334,7 +340,8 @@ def load_profile(name_or_path: str) -> Profile:
         if cls is None:
             raise ValueError(f"{mwhere}: unknown maneuver type {item['type']!r}; available: "
                              f"{', '.join(MANEUVERS)}")
-        params = parse_params(item, cls.PARAMS, f"{mwhere} ({item['type']})", ignore=("type",))
+        params = parse_params(item, cls.PARAMS + [ADVISORY_PARAM], f"{mwhere} ({item['type']})",
+                              ignore=("type",))
         specs.append(ManeuverSpec(item["type"], params, i, mwhere))
     if start["mode"] == "airborne" and any(MANEUVERS[s.type].GROUND for s in specs):
         bad = next(s for s in specs if MANEUVERS[s.type].GROUND)
@@ -352,19 +359,19 @@ def load_profile(name_or_path: str) -> Profile:
 # ------------------------------------------------------------------------------- envelope
 def check_envelope(profile: Profile, aircraft: AircraftConfig) -> None:
     """Refuse (ValueError) a profile that asks ``aircraft`` for more than its envelope: an
-    airspeed outside stall..max_cas, an altitude above the ceiling, a bank beyond max_bank,
+    airspeed outside stall..vne_cas, an altitude above the ceiling, a bank beyond max_bank,
     a sideslip beyond max_beta or a load factor outside nz_min..nz_max. Called before
     anything flies, so an impossible request is bad input, not a trim or flight failure."""
     from harness.conventions import M_S_TO_KT
 
     env, name = aircraft.envelope, f"{aircraft.name} ({aircraft.path})"
-    vmax = env["max_cas"] if env.get("max_cas") is not None else 1.3 * env["cruise_cas"]
+    vmax = env["vne_cas"]
 
     def speed(v, what):
         if v is not None and not env["stall_cas"] <= v <= vmax:
             raise ValueError(f"{what} = {v * M_S_TO_KT:.1f} kt is outside the envelope of "
                              f"{name}: allowed {env['stall_cas'] * M_S_TO_KT:.1f} (stall_cas) "
-                             f"to {vmax * M_S_TO_KT:.1f} kt (max_cas)")
+                             f"to {vmax * M_S_TO_KT:.1f} kt (vne_cas)")
 
     def alt(v, what):
         if v is not None and v > env["ceiling"]:

@@ -18,6 +18,10 @@ from dataclasses import dataclass
 from harness.conventions import G0_M_S2
 
 
+_HEADING_BANK = math.radians(30.0)
+_ALPHA_MARGIN = math.radians(3.0)  # alpha protection starts this far below alpha_max  # default bank limit of the heading loop
+
+
 def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
@@ -90,6 +94,7 @@ class Setpoint:
     rudder: float | None = None
     max_bank: float | None = None
     max_climb_rate: float | None = None
+    brake_diff: float | None = None  # runway only: + brakes the right wheel, - the left
 
 
 class Autopilot:
@@ -111,9 +116,16 @@ class Autopilot:
         self.i_vs = pitch
         self.i_nz = elevator
         self.i_heading = 0.0
+        self.bank_c = 0.0
+        self.bank_rate_c = 0.0
         self.r_lp = 0.0
         self.pitch_cmd = pitch
         self.last = (elevator, aileron, rudder, throttle)
+
+    def trim_estimate(self) -> tuple[float, float, float, float]:
+        """The loops' integrators: the surfaces that hold the present condition, without the
+        proportional and damping terms of a transient (the base of open-loop inputs)."""
+        return (self.i_pitch, self.i_roll, self.i_beta, self.i_speed)
 
     def sync_pitch(self, pitch: float, elevator: float) -> None:
         """Hand over from a direct/nz mode to the attitude loops without a bump."""
@@ -125,9 +137,22 @@ class Autopilot:
 
     # ------------------------------------------------------------------ loops
     def _bank_cmd(self, s: FlightState, sp: Setpoint) -> float:
-        max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
+        """The bank command, rate-limited to the aircraft's bank_rate_deg_s so a step in
+        bank is flown as a ramp the roll loop can follow without overshoot."""
+        raw = self._bank_raw(s, sp)
+        step = math.radians(self.g["bank_rate_deg_s"]) * self.dt
+        new = _clamp(raw, self.bank_c - step, self.bank_c + step)
+        self.bank_rate_c = (new - self.bank_c) / self.dt
+        self.bank_c = new
+        return new
+
+    def _bank_raw(self, s: FlightState, sp: Setpoint) -> float:
         if sp.bank is not None:
+            max_bank = sp.max_bank if sp.max_bank is not None else self.env["max_bank"]
             return _clamp(sp.bank, -max_bank, max_bank)
+        # Heading changes are flown at a normal bank, not at the envelope's limit.
+        max_bank = sp.max_bank if sp.max_bank is not None else min(self.env["max_bank"],
+                                                                   _HEADING_BANK)
         if sp.heading is None:
             self.i_heading = 0.0
             return 0.0
@@ -138,14 +163,21 @@ class Autopilot:
         return _clamp(raw, -max_bank, max_bank)
 
     def _aileron(self, s: FlightState, sp: Setpoint, k: float) -> float:
-        if sp.aileron is not None:
-            self.i_roll = sp.aileron
+        if sp.aileron is not None:  # direct input: the integrator keeps its trim value
+            self.bank_c, self.bank_rate_c = s.roll, 0.0
             return sp.aileron
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
-        if abs(err) < 0.08:  # integrate near the target only: no wind-up during the roll-in
-            self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * err * self.dt, -0.5, 0.5)
-        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * s.p) + self.i_roll,
-                      -1.0, 1.0)
+        # Integrate only once the roll has (nearly) stopped: no wind-up during the roll-in,
+        # which would carry the bank through the target; a bank stuck short of it is pulled in.
+        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(1.0)
+        stuck = abs(s.p) < math.radians(1.0) and abs(self.bank_rate_c) < math.radians(0.5)
+        if near or stuck:
+            self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * _clamp(err, -0.08, 0.08)
+                                 * self.dt, -0.5, 0.5)
+        # Rate damping about the commanded roll rate: a ramped bank command is followed
+        # without lag, so the integrator does not wind up on the way and overshoot.
+        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * (s.p - self.bank_rate_c))
+                      + self.i_roll, -1.0, 1.0)
 
     def _pitch_cmd(self, s: FlightState, sp: Setpoint) -> float:
         if sp.pitch is not None:
@@ -168,17 +200,22 @@ class Autopilot:
 
     def _elevator(self, s: FlightState, sp: Setpoint, k: float) -> float:
         g = self.g
-        if sp.elevator is not None:
-            self.sync_pitch(s.pitch, sp.elevator)
-            self.i_nz = sp.elevator
+        if sp.elevator is not None:  # direct input: the integrators keep their trim values
             return sp.elevator
+        alpha_lim = self.env["alpha_max"] - _ALPHA_MARGIN
         if sp.nz_g is not None:
-            err = _clamp(sp.nz_g - s.nz_g, -1.0, 1.0)
+            nz_c = sp.nz_g
+            if s.alpha > alpha_lim:  # alpha protection: no more pull than now
+                nz_c = min(nz_c, s.nz_g - 2.0 * (s.alpha - alpha_lim))
+            err = _clamp(nz_c - s.nz_g, -1.0, 1.0)
             self.i_nz = _clamp(self.i_nz - k * g["nz_ki"] * err * self.dt, -1.0, 1.0)
             out = self.i_nz - k * (g["nz_kp"] * err - g["nz_kd"] * s.q)
             self.sync_pitch(s.pitch, self.i_nz)
             return _clamp(out, -1.0, 1.0)
         theta_c = self._pitch_cmd(s, sp)
+        if s.alpha > alpha_lim:  # alpha protection: lower the nose by the excess alpha
+            theta_c = min(theta_c, s.pitch - (s.alpha - alpha_lim))
+            self.i_vs = min(self.i_vs, theta_c)
         self.pitch_cmd = theta_c
         # In a banked turn the nose must keep rising at q = g tan(phi) sin(phi) / V.
         q_turn = G0_M_S2 * math.sin(s.roll) * math.tan(_clamp(s.roll, -1.3, 1.3)) / max(s.tas, 10.0)
@@ -203,8 +240,7 @@ class Autopilot:
     def _rudder(self, s: FlightState, sp: Setpoint, k: float) -> float:
         tau = 2.0  # s, washout of the yaw damper so steady turns are not opposed
         self.r_lp += (s.r - self.r_lp) * self.dt / tau
-        if sp.rudder is not None:
-            self.i_beta = sp.rudder
+        if sp.rudder is not None:  # direct input: the integrator keeps its trim value
             return sp.rudder
         err = _clamp(sp.beta - s.beta, -0.2, 0.2)
         self.i_beta = _clamp(self.i_beta + k * self.g["beta_ki"] * err * self.dt, -0.8, 0.8)

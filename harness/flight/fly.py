@@ -10,6 +10,7 @@ import pandas as pd
 from harness import conventions as c
 from harness.config import TURBULENCE_SEVERITY, AircraftConfig, Profile
 from harness.flight.autopilot import Autopilot, FlightState
+from harness.flight.grading import grade_segment, misses
 from harness.flight.jsbsim_model import (INTEGRATORS_HIGH_ORDER, REC, RECORD_PROPS,
                                          RECORD_SCALE, JsbsimAircraft, StartCondition)
 from harness.flight.maneuvers import MANEUVERS, Maneuver, ManeuverTimeout
@@ -36,10 +37,11 @@ def sim_substeps(truth_rate_hz: float, setting: int, truth_increments: str) -> i
 class FlightFailure(RuntimeError):
     """The flight failed part-way; ``partial`` holds the truth flown until then."""
 
-    def __init__(self, reason: str, partial: "FlightResult | None"):
+    def __init__(self, reason: str, partial: "FlightResult | None", kind: str = "physical"):
         super().__init__(reason)
         self.reason = reason
         self.partial = partial
+        self.kind = kind  # "envelope", "physical", "timeout" or "input"
 
 
 @dataclass
@@ -47,6 +49,11 @@ class FlightResult:
     truth: pd.DataFrame
     segments: list[dict] = field(default_factory=list)
     wall_s: float = 0.0
+
+    @property
+    def misses(self) -> list[str]:
+        """Targets or envelope limits not met (advisory targets excluded), one line each."""
+        return misses(self.segments)
 
 
 def build_maneuvers(profile: Profile, aircraft: AircraftConfig) -> list[Maneuver]:
@@ -115,6 +122,20 @@ def _state(t_s: float, r: list) -> FlightState:
         nz_g=-r[REC["forces/fbz-total-lbs"]] / r[REC["inertia/mass-slugs"]] / c.G0_M_S2,
         on_ground=r[REC["gear/wow"]] > 0.5,
     )
+
+
+def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
+    """The envelope guard: the aircraft's limits (TOML [envelope]), checked every tick."""
+    if s.cas > env["vne_cas"]:
+        return f"CAS {s.cas:.1f} m/s above Vne/Vmo {env['vne_cas']:.1f} m/s"
+    if not airborne:
+        return None
+    if not env["nz_min"] <= s.nz_g <= env["nz_max"]:
+        return (f"load factor {s.nz_g:.2f} g outside [{env['nz_min']:g}, {env['nz_max']:g}] g")
+    if abs(s.roll) > env["max_bank"]:
+        return (f"bank {math.degrees(s.roll):.1f} deg beyond max_bank "
+                f"{math.degrees(env['max_bank']):.0f} deg")
+    return None
 
 
 def _check_physical(s: FlightState, env: dict, airborne: bool, stall_t: list) -> str | None:
@@ -219,9 +240,12 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     ap.reset(0.0, 0.0, 0.0, ac.throttle(), 0.0)
     ac.read_raw(buf)
     s = _state(0.0, (buf * RECORD_SCALE).tolist())
-    ap.reset(0.0, 0.0, 0.0, ac.throttle(), s.pitch)
+    # Seed the loops with the trimmed surfaces so the first maneuver starts without a bump.
+    ap.reset(buf[REC["fcs/elevator-cmd-norm"]], buf[REC["fcs/aileron-cmd-norm"]],
+             buf[REC["fcs/rudder-cmd-norm"]], ac.throttle(), s.pitch)
     ctx = {"heading": s.yaw, "alt": s.alt_m, "cas": s.cas if not on_ground else 0.0,
-           "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last}
+           "steer_kp": aircraft.gains["steer_kp"], "last_controls": ap.last,
+           "gains": aircraft.gains, "dt_s": ap.dt, "throttle": lambda: ap.last[3]}
 
     hri, rpm_log = None, ([0.0], [ac.engine_rpm()])
     if truth_increments == "integrated":
@@ -251,6 +275,10 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
         t = np.arange(len(raw)) * dt_truth
         integ = hri.finish() if hri is not None else None
         truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m, integ)
+        for seg, m in zip(segments, maneuvers):
+            if "t_end_s" in seg:  # graded from the truth, not from the controllers
+                seg["grades"] = grade_segment(seg, truth, aircraft.envelope,
+                                              bool(m.p.get("advisory")), m.GROUND)
         return FlightResult(truth, segments, time.perf_counter() - wall0)
 
     try:
@@ -269,7 +297,10 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 # every sub-th step as a truth sample.
                 sp = m.command(s)
                 controls = ap.update(s, sp, ac.qbar_pa())
-                ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
+                if sp.brake_diff is not None:
+                    ac.set_brakes_lr(max(0.0, -sp.brake_diff), max(0.0, sp.brake_diff))
+                else:
+                    ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
                 ac.set_controls(*controls)
                 for _ in range(ctrl_every):
                     step()
@@ -302,12 +333,18 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 why = _check_physical(s, aircraft.envelope, airborne and not m.GROUND, stall_t)
                 if why:
                     raise FlightFailure(f"{why} during maneuver #{i + 1} '{m.NAME}'", None)
-            ctx["last_controls"] = ap.last
+                why = _check_envelope(s, aircraft.envelope, airborne and not m.GROUND)
+                if why:
+                    raise FlightFailure(f"envelope: {why} at t = {s.t_s:.2f} s during "
+                                        f"maneuver #{i + 1} '{m.NAME}'", None, "envelope")
+            ctx["last_controls"] = ap.trim_estimate()
             m.finish(s, ctx)
             seg["t_end_s"] = s.t_s
             seg["targets"] = m.targets()
     except (FlightFailure, ManeuverTimeout, ValueError) as exc:
         bar.close()
-        raise FlightFailure(str(exc), result()) from exc
+        kind = (exc.kind if isinstance(exc, FlightFailure) else
+                "timeout" if isinstance(exc, ManeuverTimeout) else "input")
+        raise FlightFailure(str(exc), result(), kind) from exc
     bar.close()
     return result()

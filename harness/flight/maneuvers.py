@@ -69,6 +69,12 @@ class Maneuver:
     def elapsed(self, s: FlightState) -> float:
         return s.t_s - self.t0
 
+    def steady(self, s: FlightState) -> bool:
+        """Back in steady level flight on the held references (wings level, heading within
+        1 deg, vertical speed under 1 m/s, CAS within 1 m/s): the next maneuver starts clean."""
+        return (abs(s.roll) < 2 * DEG and abs(s.p) < 2 * DEG and abs(s.vd) < 1.0
+                and abs(wrap(self.heading - s.yaw)) < 1 * DEG and abs(s.cas - self.cas) < 1.0)
+
     def settled(self, ok: bool, s: FlightState, hold_s: float) -> bool:
         """True once ``ok`` has held continuously for ``hold_s`` seconds."""
         if not ok:
@@ -136,7 +142,14 @@ class Takeoff(Maneuver):
             rudder = max(-1.0, min(1.0, -self.steer_kp * wrap(self.runway_heading - s.yaw)
                                    + 0.5 * self.steer_kp * s.r))
         if self.phase == "roll":
-            return Setpoint(aileron=0.0, elevator=0.0, rudder=rudder, throttle=1.0)
+            # Differential braking holds the centre line while the rudder is still weak (a
+            # pilot's toe brakes); faded out by 70 % of the rotation speed.
+            brake = None
+            if s.cas < 0.7 * self.rotate:
+                err = wrap(self.runway_heading - s.yaw)
+                brake = max(-0.5, min(0.5, 4.0 * err - 2.0 * s.r))
+            return Setpoint(aileron=0.0, elevator=0.0, rudder=rudder, throttle=1.0,
+                            brake_diff=brake)
         pitch = min(self.env["takeoff_pitch"], 2.5 * DEG * (s.t_s - self.t_rot))
         bank = 0.0 if s.on_ground else None
         return Setpoint(heading=self.runway_heading, bank=bank, pitch=pitch, rudder=rudder,
@@ -178,7 +191,11 @@ class Climb(Maneuver):
         self.dh = abs(self.alt - s.alt_m)
 
     def command(self, s):
-        return self.hold(climb_rate=self.rate, max_climb_rate=self.rate)
+        # Airspeed first: when the throttle cannot hold the CAS, the climb rate is cut (to
+        # 20 % at 5 m/s slow) rather than trading the speed margin to the stall.
+        slow = self.cas - s.cas if -s.vd * (self.alt - s.alt_m) > 0.0 else 0.0
+        rate = self.rate * min(max(1.0 - 0.16 * slow, 0.2), 1.0)
+        return self.hold(climb_rate=rate, max_climb_rate=rate)
 
     def done(self, s):
         ok = abs(s.alt_m - self.alt) < 4.0 and abs(s.vd) < 1.0
@@ -230,6 +247,7 @@ class Turn(Maneuver):
     def start(self, s, ctx):
         super().start(s, ctx)
         self.sign = 1.0 if self.p["heading_change"] >= 0 else -1.0
+        self.v_start = max(s.tas, 10.0)
         self.final = wrap(self.heading + self.p["heading_change"])
         self.turned = wrap(s.yaw - self.heading) * 0.0
         self.last_yaw = s.yaw
@@ -257,7 +275,7 @@ class Turn(Maneuver):
         super().finish(s, ctx)
 
     def expected_duration_s(self):
-        v = 60.0
+        v = getattr(self, "v_start", 60.0)  # TAS at the start once flown (60 m/s: a guess)
         rate = 9.80665 * math.tan(max(abs(self.p["bank"]), 5 * DEG)) / v
         return abs(self.p["heading_change"]) / rate + 15.0
 
@@ -294,7 +312,7 @@ class BankToBank(Maneuver):
         return self.hold()
 
     def done(self, s):
-        return self.i >= len(self.seq) and abs(s.roll) < 2 * DEG
+        return self.settled(self.i >= len(self.seq) and self.steady(s), s, 2.0)
 
     def expected_duration_s(self):
         return 2 * self.p["cycles"] * (self.p["hold"] + 6.0) + 10.0
@@ -344,13 +362,14 @@ class _Excitation(Maneuver):
         return sp
 
     def done(self, s):
-        return self.elapsed(s) >= self.t_input + self.p["recovery"]
+        return (self.elapsed(s) >= self.t_input + self.p["recovery"]
+                and self.settled(self.steady(s), s, 1.0))
 
     def expected_duration_s(self):
         return sum(u for u, _ in self.PATTERN) * self.p["pulse"] + self.p["recovery"]
 
     def time_limit_s(self):
-        return self.expected_duration_s() + 1.0
+        return self.expected_duration_s() + 60.0
 
     def targets(self):
         return {"axis": self.p["axis"], "amplitude_norm": self.p["amplitude"],
@@ -372,11 +391,21 @@ class Input3211(_Excitation):
 class Sideslip(Maneuver):
     NAME = "sideslip"
     DESCRIPTION = "steady-heading sideslip: rudder holds the sideslip, bank holds the heading"
-    PARAMS = [Param("beta", "angle", required=True), Param("duration", "time", default=20.0),
-              Param("ramp", "time", default=8.0)]
+    PARAMS = [Param("beta", "angle", doc="sideslip to hold (+ = wind from the right)"),
+              Param("beta_fraction", "norm", doc="or: signed fraction of the aircraft's "
+                    "max_beta (one card for every aircraft)"),
+              Param("duration", "time", default=20.0), Param("ramp", "time", default=8.0)]
 
     def start(self, s, ctx):
         super().start(s, ctx)
+        if (self.p["beta"] is None) == (self.p["beta_fraction"] is None):
+            raise ValueError(f"{self.NAME}: give exactly one of beta_<unit> and "
+                             "beta_fraction_norm")
+        if self.p["beta"] is None:
+            if not -1.0 <= self.p["beta_fraction"] <= 1.0:
+                raise ValueError(f"sideslip: beta_fraction_norm = {self.p['beta_fraction']} "
+                                 "outside [-1, 1]")
+            self.p["beta"] = self.p["beta_fraction"] * self.env["max_beta"]
         if abs(self.p["beta"]) > self.env["max_beta"]:
             raise ValueError(f"sideslip: beta {self.p['beta'] / DEG:.1f} deg exceeds the "
                              f"aircraft's max_beta {self.env['max_beta'] / DEG:.1f} deg")
@@ -400,7 +429,8 @@ class Sideslip(Maneuver):
 
     def targets(self):
         return {"beta_rad": self.p["beta"], "heading_rad": self.heading,
-                "steady_from_s": self.p["ramp"] + 10.0, "steady_to_s": self.p["ramp"] + self.p["duration"]}
+                "steady_from_s": self.p["ramp"] + min(10.0, 0.5 * self.p["duration"]),
+                "steady_to_s": self.p["ramp"] + self.p["duration"]}
 
 
 class RollerCoaster(Maneuver):
@@ -410,7 +440,9 @@ class RollerCoaster(Maneuver):
               Param("nz_max", "load_factor", required=True),
               Param("cycles", "count", default=2, range=_CYCLES),
               Param("gamma_limit", "angle", default=10 * DEG, doc="flight-path angle at which "
-                    "the load factor is reversed")]
+                    "the load factor is reversed"),
+              Param("min_phase", "time", default=3.0, doc="shortest push or pull, so the load "
+                    "factor settles on its target even on a slow aircraft")]
 
     def start(self, s, ctx):
         super().start(s, ctx)
@@ -429,8 +461,12 @@ class RollerCoaster(Maneuver):
             return self.hold()
         phase = self.phases[self.i]
         lim = self.p["gamma_limit"]
-        switch = (phase == "pull" and s.gamma > lim) or (phase == "push" and s.gamma < -lim) \
-            or (phase == "level" and s.gamma > 0.0)
+        # A phase lasts min_phase unless the flight path reaches twice the limit first.
+        long_enough = (s.t_s - self.t_phase >= self.p["min_phase"] or phase == "level"
+                       or abs(s.gamma) > 2.0 * lim)
+        switch = long_enough and ((phase == "pull" and s.gamma > lim)
+                                  or (phase == "push" and s.gamma < -lim)
+                                  or (phase == "level" and s.gamma > 0.0))
         if switch:
             self.phase_log.append((phase, self.t_phase, s.t_s))
             self.t_phase = s.t_s
@@ -445,7 +481,7 @@ class RollerCoaster(Maneuver):
 
     def done(self, s):
         return (self.recover_t is not None and s.t_s - self.recover_t > 5.0
-                and abs(s.vd) < 2.0)
+                and self.settled(self.steady(s), s, 2.0))
 
     def expected_duration_s(self):
         return 12.0 * self.p["cycles"] + 30.0
@@ -457,7 +493,8 @@ class RollerCoaster(Maneuver):
 
 class WindupTurn(Maneuver):
     NAME = "windup_turn"
-    DESCRIPTION = "wind-up turn: load factor ramped up at constant throttle, altitude traded"
+    DESCRIPTION = ("wind-up turn: load factor ramped up at constant throttle and airspeed, "
+                   "altitude traded")
     PARAMS = [Param("nz_start", "load_factor", default=1.2),
               Param("nz_end", "load_factor", required=True),
               Param("duration", "time", default=30.0),
@@ -468,40 +505,82 @@ class WindupTurn(Maneuver):
         if self.p["nz_end"] > self.env["nz_max"]:
             raise ValueError(f"windup_turn: nz_end_g = {self.p['nz_end']} exceeds the "
                              f"aircraft's nz_max {self.env['nz_max']}")
+        if not 1.0 <= self.p["nz_start"] <= self.p["nz_end"]:
+            raise ValueError(f"windup_turn: need 1 <= nz_start_g <= nz_end_g, got "
+                             f"{self.p['nz_start']} and {self.p['nz_end']}")
         self.sign = 1.0 if self.p["direction"] == "right" else -1.0
-        self.entry = None
         self.ramp_t0 = None
         self.t_end = None
+        self.i_gamma = 0.0
+        self.throttle = None
+        self.recovered = False
 
     def nz_cmd(self, s) -> float:
         te = s.t_s - self.ramp_t0
         frac = min(max(te / self.p["duration"], 0.0), 1.0)
         return self.p["nz_start"] + frac * (self.p["nz_end"] - self.p["nz_start"])
 
+    def _bank(self, s, nz_c: float) -> tuple[float, float]:
+        """(bank, load factor) for the commanded load factor, holding the airspeed by the
+        flight path.
+
+        Vertical balance of a turn (Stevens & Lewis, ch. 2): V gamma_dot / g = nz cos(phi)
+        - cos(gamma). Airspeed is held at constant throttle by the flight-path angle (too slow:
+        descend), gamma_c from a PI on the CAS error; gamma is driven to gamma_c at a rate
+        gamma_dot = k (gamma_c - gamma), giving cos(phi) = (cos(gamma) + V gamma_dot / g) / nz.
+        """
+        g = self.ctx["gains"]
+        err = s.cas - self.cas  # m/s, positive = too fast -> climb
+        self.i_gamma = min(max(self.i_gamma + g["windup_gamma_ki"] * err * self.ctx["dt_s"],
+                               -0.5), 0.3)
+        gamma_c = min(max(g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
+        gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
+        pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -0.3), 0.3)  # g, bounded
+        vertical = math.cos(s.gamma) + pull
+        # A 3 deg margin under the envelope's bank for the roll loop's tracking error. At that
+        # bank the load factor is capped where the airspeed can still be held: the card's nz
+        # is then not reached, and the grading records the miss.
+        bank_lim = self.env["max_bank"] - 3 * DEG
+        nz = min(nz_c, vertical / math.cos(bank_lim))
+        return math.acos(min(max(vertical / nz, 0.0), 1.0)), nz
+
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
         if self.ramp_t0 is None:  # roll into the entry bank with the attitude loops
-            if abs(s.roll - self.sign * entry_bank) < 3 * DEG:
+            if abs(s.roll - self.sign * entry_bank) < 2 * DEG and abs(s.p) < 1 * DEG:
                 self.ramp_t0 = s.t_s
+                self.throttle = self.ctx["throttle"]()
+                self.entry_cas = s.cas
             return Setpoint(bank=self.sign * entry_bank, alt=self.alt, cas=self.cas)
         if self.t_end is None and s.t_s - self.ramp_t0 >= self.p["duration"]:
             self.t_end = s.t_s
-            self.heading, self.alt = s.yaw, s.alt_m
         if self.t_end is not None:
+            return self._recover(s)
+        bank, nz = self._bank(s, self.nz_cmd(s))
+        return Setpoint(bank=self.sign * bank, nz_g=nz, throttle=self.throttle)
+
+    def _recover(self, s):
+        """Roll out keeping the vertical balance (nz = cos(gamma) / cos(phi)) so the load
+        factor falls with the bank instead of spiking, then hold the new altitude."""
+        if not self.recovered and abs(s.roll) < 5 * DEG:
+            self.recovered = True
+            self.heading, self.alt = s.yaw, s.alt_m
+        if self.recovered:
             return self.hold()
-        nz = self.nz_cmd(s)
-        bank = min(math.acos(min(0.97 / nz, 1.0)), self.env["max_bank"])
-        return Setpoint(bank=self.sign * bank, nz_g=nz, throttle=1.0)
+        nz = min(max(math.cos(s.gamma) / math.cos(s.roll), 1.0), self.p["nz_end"])
+        return Setpoint(bank=0.0, nz_g=nz, throttle=self.throttle)
 
     def done(self, s):
-        return self.t_end is not None and s.t_s - self.t_end > 10.0 and abs(s.roll) < 3 * DEG
+        return (self.t_end is not None and self.recovered and s.t_s - self.t_end > 10.0
+                and self.settled(self.steady(s), s, 2.0))
 
     def expected_duration_s(self):
         return self.p["duration"] + 25.0
 
     def targets(self):
         return {"nz_start_g": self.p["nz_start"], "nz_end_g": self.p["nz_end"],
-                "ramp_from_t_s": self.ramp_t0, "duration_s": self.p["duration"]}
+                "ramp_from_t_s": self.ramp_t0, "duration_s": self.p["duration"],
+                "cas_m_s": self.cas}
 
 
 class Accelerate(Maneuver):
@@ -517,10 +596,11 @@ class Accelerate(Maneuver):
             raise ValueError(f"{self.NAME}: give exactly one of cas_<unit> and cas_change_<unit>")
         if self.p["cas_change"] is not None:
             self.cas = ctx["cas"] + self.p["cas_change"]
-        lo, hi = 1.25 * self.env["stall_cas"], 1.3 * self.env["cruise_cas"]
+        lo = 1.25 * self.env["stall_cas"]
+        hi = min(1.3 * self.env["cruise_cas"], 0.95 * self.env["vne_cas"])
         if not lo <= self.cas <= hi:
             raise ValueError(f"{self.NAME}: cas {self.cas:.1f} m/s outside [{lo:.1f}, {hi:.1f}] "
-                             "m/s (1.25 x stall to 1.3 x cruise)")
+                             "m/s (1.25 x stall to the lower of 1.3 x cruise and 0.95 x Vne)")
         self.t_ok = None
 
     def command(self, s):
@@ -546,7 +626,9 @@ class Waypoints(Maneuver):
     NAME = "waypoints"
     DESCRIPTION = "legs direct to a list of [lat_deg, lon_deg, alt_m] waypoints"
     PARAMS = [Param("points", "points", required=True),
-              Param("capture_radius", "length", default=300.0, range=POSITIVE), Param("cas", "speed")]
+              Param("capture_radius", "length", default=300.0, range=POSITIVE), Param("cas", "speed"),
+              Param("max_bank", "angle", default=45 * DEG, doc="bank limit on the legs (at "
+                    "most the aircraft's max_bank less 5 deg)")]
 
     def start(self, s, ctx):
         super().start(s, ctx)
@@ -570,11 +652,18 @@ class Waypoints(Maneuver):
             self.i += 1
             self.heading = s.yaw
             return self.command(s)
+        bank = min(self.p["max_bank"], self.env["max_bank"] - 5 * DEG)
+        radius = s.tas ** 2 / (9.80665 * math.tan(bank))  # level-turn radius at that bank
+        if abs(wrap(brg - s.yaw)) > 60 * DEG and d < 2.0 * radius:
+            # The waypoint is inside the turn circle: pursuing it would orbit it. Fly on
+            # straight until it is far enough to turn onto it.
+            self.alt = wp[2]
+            return self.hold(heading=s.yaw, max_bank=bank)
         self.heading, self.alt = brg, wp[2]
-        return self.hold()
+        return self.hold(max_bank=bank)
 
     def done(self, s):
-        return self.i >= len(self.pts)
+        return self.i >= len(self.pts) and self.settled(self.steady(s), s, 1.0)
 
     def expected_duration_s(self):
         return 120.0 * len(self.p["points"])
@@ -583,7 +672,8 @@ class Waypoints(Maneuver):
         return 600.0 * len(self.p["points"])
 
     def targets(self):
-        return {"points": self.p["points"], "captures": getattr(self, "captures", [])}
+        return {"points": self.p["points"], "captures": getattr(self, "captures", []),
+                "capture_radius_m": self.p["capture_radius"]}
 
 
 MANEUVERS: dict[str, type[Maneuver]] = {

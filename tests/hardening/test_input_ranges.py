@@ -79,7 +79,7 @@ def test_bad_flags_are_exit_2_before_anything_runs(tmp_path, argv, flag, allowed
 
 
 ENVELOPE = [
-    ({"cas": 400}, "outside the envelope", "163.0 kt (max_cas)"),
+    ({"cas": 400}, "outside the envelope", "158.0 kt (vne_cas)"),
     ({"alt": 20000}, "above the ceiling", "4200 m"),
     ({"maneuver": 'type = "turn"\nbank_deg = 70\nheading_change_deg = 90'}, "beyond max_bank",
      "60.0 deg"),
@@ -101,13 +101,13 @@ def test_envelope_violations_are_bad_input_before_flying(tmp_path, kw, what, lim
 def test_an_envelope_violation_is_exit_2_for_fly_and_campaign(tmp_path):
     path = profile(tmp_path, name="fast", cas=400)
     r = harness("fly", path, "--truth-only", "--quiet", "--out", tmp_path / "out")
-    assert r.returncode == 2 and "max_cas" in one_line_error(r)
+    assert r.returncode == 2 and "vne_cas" in one_line_error(r)
     assert not (tmp_path / "out").exists()
     matrix = tmp_path / "m.toml"
     matrix.write_text(f'name = "m"\nprofiles = ["{path}"]\nimu = ["tactical"]\n'
                       'schemes = ["free"]\nseeds = [1]\n[outage_scenarios]\nnone = []\n')
     r = harness("campaign", matrix, "--no-history", "--quiet", "--out", tmp_path / "c")
-    assert r.returncode == 2 and "max_cas" in one_line_error(r)
+    assert r.returncode == 2 and "vne_cas" in one_line_error(r)
     assert not (tmp_path / "c").exists()
 
 
