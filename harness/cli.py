@@ -346,6 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     telemetry_cli.register(sub)
     campaign_cli.register(sub)
+    from harness import process_cli
+    process_cli.register(sub)
     return ap
 
 

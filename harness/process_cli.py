@@ -1,0 +1,297 @@
+"""``harness process INPUT...``: a recorded log through the same navigation as ``harness fly``.
+
+The run folder has the files of a simulated run (nav, nav_smoothed, sigma, innovations,
+states, errors, metrics.json, plots, config.toml) plus imu/gnss/gnss_raw.parquet as imported
+and reference.parquet when a reference was given. It is written into a temporary folder
+beside ``--out`` and moved into place only when complete: a failed run leaves nothing.
+"""
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+#: the GNSS-track heading reset needs a speed whose track is meaningful for the vehicle
+#: (5 m/s in the filter's default is an aircraft taxiing); a walker moves at ~1.3 m/s
+HEADING_RESET_SPEED_M_S = {"aircraft": 5.0, "car": 2.0, "drone": 2.0, "handheld": 0.8,
+                           "other": 2.0}
+
+
+def register(sub) -> None:
+    from harness.importers import FORMATS
+
+    p = sub.add_parser("process", help="run a recorded IMU/GNSS log through the navigation "
+                       "and score it against a reference")
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="log files or a logger folder")
+    p.add_argument("--format", default="auto", choices=FORMATS)
+    p.add_argument("--vehicle", help="vehicle TOML (lever arms, IMU mounting) or a name in "
+                   "vehicles/ or aircraft/; default: sensors at the origin, IMU axes = body")
+    p.add_argument("--imu", default="automotive", help="IMU class, preset or spec TOML (what "
+                   "the filter believes)")
+    p.add_argument("--scheme", default="loose", choices=("free", "loose", "tight"))
+    p.add_argument("--init", default="ground", choices=("gnss", "ground"))
+    p.add_argument("--reference", help="reference track: RTKLIB .pos or a CSV/Parquet with "
+                   "lat_deg/lon_deg/alt_m (docs/import.md)")
+    p.add_argument("--gnss-outage", action="append", default=[], metavar="S:D",
+                   help="drop the fixes from S s for D s (repeatable)")
+    p.add_argument("--time-offset-s", type=float, default=0.0,
+                   help="added to the IMU time stamps (logger clock vs GPS time)")
+    p.add_argument("--accel-unit", default="auto", choices=("auto", "g", "m_s2"))
+    p.add_argument("--gyro-unit", default="auto", choices=("auto", "deg_s", "rad_s"))
+    p.add_argument("--out", help="run folder (default runs/process-<input name>)")
+    p.set_defaults(func=cmd_process)
+
+
+def cmd_process(args) -> int:
+    try:
+        return _process(args)
+    except ValueError as exc:
+        print(f"harness process: {exc}", file=sys.stderr)
+        return 2
+
+
+def _process(args) -> int:
+    from harness.importers import ImportOptions, load_log
+    from harness.sensors.gnss_config import parse_outage
+    from harness.sensors.presets import load_imu_spec
+    from harness.vehicle import default_vehicle, load_vehicle
+
+    vehicle = load_vehicle(args.vehicle) if args.vehicle else default_vehicle()
+    spec = load_imu_spec(args.imu)
+    outages = tuple(parse_outage(x) for x in args.gnss_outage)
+    opts = ImportOptions(vehicle=vehicle, time_offset_s=args.time_offset_s,
+                         accel_unit=args.accel_unit, gyro_unit=args.gyro_unit)
+    log = load_log(args.inputs, args.format, opts)
+    ref, ref_label = log.reference, log.reference_label
+    if args.reference:
+        ref, ref_label = load_reference(Path(args.reference), log), f"reference {args.reference}"
+    out = Path(args.out or f"runs/process-{Path(args.inputs[0]).resolve().name}")
+    run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label)
+    _write(out, run, log, args, vehicle)
+    _print(run["metrics"], out)
+    return 0
+
+
+# ------------------------------------------------------------------------------ reference
+def load_reference(path: Path, log) -> pd.DataFrame:
+    """A .pos or contract table as a reference on the log's clock, with its height put on
+    the ellipsoid when it is evidently above mean sea level (see :func:`_height_datum`);
+    it must overlap the log in time."""
+    from harness.importers import pos
+    from harness.importers.common import gps_seconds
+
+    t0 = float(gps_seconds(log.gps_week0, log.gps_tow0_s))
+    if not path.is_file():
+        raise ValueError(f"--reference {path}: no such file")
+    if path.suffix == ".pos":
+        ref = pos.to_reference(pos.read_pos(path), t0)
+    else:
+        from harness.importers.contract import _reference, _times, read_table
+
+        df = read_table(path)
+        t, zero = _times(df, path)
+        shift = t0 if zero == (0, 0.0) else 0.0
+        ref = _reference(df, path, t - shift)
+    t_imu = log.imu.index.to_numpy()
+    inside = (ref.index >= t_imu[0]) & (ref.index <= t_imu[-1])
+    if not inside.any():
+        raise ValueError(f"--reference {path}: no epoch inside the log's time span "
+                         f"(reference {ref.index[0]:.1f} to {ref.index[-1]:.1f} s, log "
+                         f"{t_imu[0]:.1f} to {t_imu[-1]:.1f} s from GPS week {log.gps_week0} "
+                         f"tow {log.gps_tow0_s:.1f})")
+    return _height_datum(ref[inside], log)
+
+
+def _height_datum(ref: pd.DataFrame, log) -> pd.DataFrame:
+    """RTKLIB writes geodetic (MSL) heights when asked to; the log's receiver reports its
+    geoid separation N (NAV-PVT height - hMSL). When the reference sits N below the fixes
+    (within a quarter of N), its heights are MSL and N is added to put them on the ellipsoid."""
+    N = log.source.get("geoid_separation_m")
+    if N is None or abs(N) < 1.0:
+        return ref
+    g = log.gnss[log.gnss.fix_type >= 3]
+    dz = float(np.nanmedian(ref.alt_m.to_numpy()) - np.nanmedian(g.alt_m.to_numpy()))
+    if abs(dz + N) < 0.25 * abs(N):
+        ref = ref.copy()
+        ref["alt_m"] = ref["alt_m"] + N
+        ref.attrs["height_datum"] = f"MSL in the file; {N:+.3f} m geoid separation added"
+    return ref
+
+
+# ------------------------------------------------------------------------------ navigation
+def _drop_outages(gnss: pd.DataFrame, raw: pd.DataFrame, outages):
+    g = gnss.copy()
+    t = g.index.to_numpy()
+    for start, dur in outages:
+        g.loc[(t >= start) & (t < start + dur), "fix_type"] = 0
+    if len(raw):
+        tr = raw["t_s"].to_numpy()
+        drop = np.zeros(tr.size, bool)
+        for start, dur in outages:
+            drop |= (tr >= start) & (tr < start + dur)
+        raw = raw[~drop].reset_index(drop=True)
+    return g, raw
+
+
+def sensors_of(log, spec, outages):
+    """SensorOutputs of a recorded log (seed 0: nothing is drawn)."""
+    from harness.pipeline import SensorOutputs
+    from harness.sensors.gnss_config import GnssConfig
+
+    gnss, raw = _drop_outages(log.gnss, log.gnss_raw, outages)
+    rate = log.timing.get("gnss", {}).get("rate_hz") or 1.0
+    cfg = GnssConfig(rate_hz=float(min(max(rate, 1.0), 20.0)), outages=tuple(outages),
+                     start_gps_week=int(log.gps_week0), start_tow_s=float(log.gps_tow0_s))
+    return SensorOutputs(log.imu, gnss, raw, spec, None, cfg, 0)
+
+
+def filter_options(scheme, init, imu, spec, vehicle):
+    """FilterOptions for a real log: the ground start-up windows from the data."""
+    from harness.importers.motion import stationary_start
+    from harness.nav.filter import FilterOptions
+
+    if scheme == "free":
+        return None, {}
+    kw = {"heading_reset_speed_m_s": HEADING_RESET_SPEED_M_S[vehicle.kind]}
+    info = {}
+    if init == "ground":
+        st = stationary_start(imu, spec)
+        if st.still_s < 2.0:
+            raise ValueError(f"--init ground: the log starts moving after {st.still_s:.1f} s "
+                             "(motion detection on |f| and |w|); it needs at least 2 s still; "
+                             "use --init gnss")
+        # coarse levelling on the first half of the still time (after a settle of a tenth),
+        # ZUPTs with GNSS over the second half
+        kw.update(align_s=st.still_s, coarse_align_s=0.5 * st.still_s,
+                  settle_s=0.1 * st.still_s)
+        info = {"stationary_start_s": st.still_s, "threshold_f_m_s2": st.threshold_f_m_s2,
+                "threshold_w_rad_s": st.threshold_w_rad_s}
+    return FilterOptions(**kw), info
+
+
+def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> dict:
+    from harness.nav.navigate import navigate
+    from harness.pipeline import RunOutputs
+
+    sensors = sensors_of(log, spec, outages)
+    options, motion = filter_options(scheme, init, log.imu, spec, vehicle)
+    if scheme == "free":
+        res = navigate("free", None, sensors, vehicle, init="gnss")
+    else:
+        res = navigate(scheme, None, sensors, vehicle, init=init, options=options)
+    m, err, err_s = score(res, sensors, ref, outages)
+    m.update(scheme=scheme, init=init, imu=spec.name, vehicle=vehicle.name, recorded=True,
+             source=log.source, timing=log.timing, reference=ref_label or None,
+             motion=motion, **{k: v for k, v in res.info.items()})
+    return {"run": RunOutputs(sensors, res, err, err_s, m), "metrics": m, "reference": ref}
+
+
+def score(res, sensors, ref, outages):
+    """metrics.json keys of a simulated run, computed against the reference (if any)."""
+    from analysis.reference import error_metrics, outage_table, pos_vel_nees, track_errors
+
+    m = {"duration_s": float(res.nav.index[-1] - res.nav.index[0])}
+    if ref is None:
+        empty = pd.DataFrame(columns=["north_m", "east_m", "down_m", "h_m", "vn_m_s", "ve_m_s",
+                                      "vd_m_s", "roll_rad", "pitch_rad", "yaw_rad"],
+                             index=pd.Index([], name="t_s"), dtype=float)
+        return m, empty, (empty if res.nav_smoothed is not None else None)
+    err = track_errors(res.nav, ref)
+    if err.empty:
+        raise ValueError("--reference: no reference epoch falls inside the navigation output")
+    m.update(error_metrics(err))
+    m["outages"] = outage_table(err, outages)
+    fix_err = track_errors(sensors.gnss[sensors.gnss.fix_type >= 3], ref, max_gap_s=0.6)
+    m["gnss_fixes"] = error_metrics(fix_err)
+    err_s = None
+    if res.nav_smoothed is not None:
+        err_s = track_errors(res.nav_smoothed, ref)
+        m["smoothed"] = {**error_metrics(err_s), "outages": outage_table(err_s, outages)}
+    if res.covariance is not None:
+        m["consistency"] = pos_vel_nees(res.nav, ref, res.covariance, "filtered")
+        if err_s is not None:
+            m["smoothed"]["consistency"] = pos_vel_nees(res.nav_smoothed, ref, res.covariance,
+                                                        "smoothed")
+    return m, err, err_s
+
+
+# ------------------------------------------------------------------------------ outputs
+def _write(out: Path, run: dict, log, args, vehicle) -> None:
+    """Everything into a temporary folder, then moved into ``out`` (nothing half-written)."""
+    from harness import __version__
+    from harness.io import write_parquet, write_toml
+    from harness.pipeline import write_nav_outputs
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        r = run["run"]
+        ref = run["reference"]
+        track = ref if ref is not None else log.gnss[log.gnss.fix_type >= 3]
+        title = f"{Path(args.inputs[0]).name} / {vehicle.name} / {args.imu} / {args.scheme}"
+        if ref is None and r.result.nav_smoothed is not None:
+            _no_reference_outputs(tmp, r, track, title)
+        else:
+            write_nav_outputs(tmp, r, track, title)
+        write_parquet(log.imu, tmp / "imu.parquet")
+        write_parquet(r.sensors.gnss, tmp / "gnss.parquet")
+        write_parquet(r.sensors.gnss_raw, tmp / "gnss_raw.parquet")
+        if ref is not None:
+            write_parquet(ref, tmp / "reference.parquet")
+        if log.onboard is not None:
+            write_parquet(log.onboard, tmp / "onboard.parquet")
+        write_toml(_config(args, vehicle, log, __version__), tmp / "config.toml")
+        out.mkdir(parents=True, exist_ok=True)
+        for f in tmp.iterdir():
+            f.replace(out / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _no_reference_outputs(tmp, r, track, title) -> None:
+    from analysis.plots import track_figure
+    from harness.io import write_figure, write_json, write_parquet
+
+    res = r.result
+    for name in ("nav", "nav_smoothed", "sigma", "sigma_smoothed", "innovations", "states"):
+        write_parquet(getattr(res, name), tmp / f"{name}.parquet")
+    write_json(r.metrics, tmp / "metrics.json")
+    write_figure(track_figure(track, res.nav, title + " (GNSS fixes, not truth)"),
+                 tmp / "track.png")
+
+
+def _config(args, vehicle, log, version) -> dict:
+    return {"harness_version": version, "command": "process",
+            "inputs": [str(Path(p).resolve()) for p in args.inputs], "format": args.format,
+            "imu": args.imu, "scheme": args.scheme, "init": args.init,
+            "reference": str(args.reference or ""), "gnss_outage": list(args.gnss_outage),
+            "time_offset_s": args.time_offset_s, "vehicle": vehicle.to_dict(),
+            "gps_week0": int(log.gps_week0), "gps_tow0_s": float(log.gps_tow0_s)}
+
+
+def _fmt(x) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def _print(m: dict, out: Path) -> None:
+    lines = [f"processed {m['duration_s']:.0f} s ({m['scheme']}, init {m['init']}) -> {out}"]
+    if "position" in m:
+        lines.append(f"  filtered horizontal RMS {_fmt(m['position']['rms_h_m'])} m vs "
+                     f"reference ({m['epochs']} epochs)")
+        if "smoothed" in m:
+            lines.append(f"  smoothed horizontal RMS {_fmt(m['smoothed']['position']['rms_h_m'])} m")
+        lines.append(f"  GNSS fixes' horizontal RMS {_fmt(m['gnss_fixes']['position']['rms_h_m'])}"
+                     " m vs the same reference")
+        if "consistency" in m and m["consistency"].get("epochs"):
+            lines.append(f"  position/velocity NEES/6 {_fmt(m['consistency']['nees_norm'])}")
+        for o in m.get("outages", []):
+            lines.append(f"  outage {o['start_s']:.0f}+{o['duration_s']:.0f} s: drift "
+                         f"{_fmt(o['max_h_drift_m'])} m, recovery peak "
+                         f"{_fmt(o['recovery_peak_h_m'])} m")
+    print("\n".join(lines))
