@@ -57,13 +57,29 @@ def track_errors(track: pd.DataFrame, ref: pd.DataFrame, max_gap_s: float = 0.6)
            "h_m": np.hypot(d[:, 0], d[:, 1]),
            "vn_m_s": vel[:, 0] - rv[:, 0], "ve_m_s": vel[:, 1] - rv[:, 1],
            "vd_m_s": vel[:, 2] - rv[:, 2]}
-    for col in ("roll_rad", "pitch_rad", "yaw_rad"):
-        if col in r and col in track:
-            est = _interp(track, t, (col,), max_gap_s)[:, 0]
-            out[col] = frames.wrap_pi(est - r[col].to_numpy(dtype=float))
-        else:
-            out[col] = np.full(t.size, np.nan)
+    out.update(_attitude_errors(track, r, t, max_gap_s))
     return pd.DataFrame(out, index=pd.Index(t, name="t_s"))
+
+
+QUAT = ("q_nb_w", "q_nb_x", "q_nb_y", "q_nb_z")
+
+
+def _attitude_errors(track, r, t, max_gap_s) -> dict:
+    """Euler and NED small-angle attitude errors from the quaternions (track quaternion
+    interpolated component-wise and renormalised: at 100 Hz the chord error is ~1e-9 rad),
+    as in analysis.scoring.nav_errors; NaN when the reference has no attitude."""
+    names = ("roll_rad", "pitch_rad", "yaw_rad", "psi_n_rad", "psi_e_rad", "psi_d_rad")
+    if not (all(k in r for k in QUAT) and all(k in track for k in QUAT)):
+        return {k: np.full(t.size, np.nan) for k in names}
+    q = _interp(track, t, QUAT, max_gap_s)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    qr = r[list(QUAT)].to_numpy(dtype=float)
+    er, ep, ey = frames.quat_to_euler(frames.quat_mult(frames.quat_conj(qr), q))
+    dC = frames.quat_to_dcm(q) @ np.swapaxes(frames.quat_to_dcm(qr), 1, 2)
+    return {"roll_rad": frames.wrap_pi(er), "pitch_rad": frames.wrap_pi(ep),
+            "yaw_rad": frames.wrap_pi(ey), "psi_n_rad": 0.5 * (dC[:, 2, 1] - dC[:, 1, 2]),
+            "psi_e_rad": 0.5 * (dC[:, 0, 2] - dC[:, 2, 0]),
+            "psi_d_rad": 0.5 * (dC[:, 1, 0] - dC[:, 0, 1])}
 
 
 def _rms(x) -> float | None:

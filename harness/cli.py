@@ -346,8 +346,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     telemetry_cli.register(sub)
     campaign_cli.register(sub)
-    from harness import process_cli
+    from harness import export_cli, process_cli
     process_cli.register(sub)
+    export_cli.register(sub)
     return ap
 
 

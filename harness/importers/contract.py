@@ -139,6 +139,11 @@ def _reference(df, path, t) -> pd.DataFrame:
     for k in c.QUAT_COLS + c.RATE_COLS + c.SPECIFIC_FORCE_COLS:
         if k in df.columns:
             extra[k] = df[k].to_numpy(float)
+    if all(k in extra for k in c.EULER_COLS) and not all(k in extra for k in c.QUAT_COLS):
+        from harness import frames
+
+        q = frames.euler_to_quat(*(extra[k] for k in c.EULER_COLS))
+        extra.update({k: q[:, i] for i, k in enumerate(c.QUAT_COLS)})
     sig = {k: g[k].to_numpy() for k in ("sigma_n_m", "sigma_e_m", "sigma_d_m",
                                          "sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s")
            if k in df.columns}
