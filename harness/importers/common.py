@@ -18,8 +18,10 @@ from harness.sensors.columns import GNSS_FIX_COLS, GNSS_RAW_COLS, IMU_COLS
 from harness.vehicle import Vehicle, default_vehicle
 
 GPS_WEEK_S = 604800.0
-#: a step between samples longer than this many median periods counts as a gap
+#: a step between samples longer than this many median periods counts as a gap (by more
+#: than 0.1 %, so that a step of exactly 1.5 periods on a clock a few ppm off is not one)
 GAP_FACTOR = 1.5
+GAP_TOL = 1e-3
 #: |f| of a stationary accelerometer must lie within this fraction of g (a 1 % scale-factor
 #: error and a 0.1 g bias are far inside it; a g vs m/s^2 mix-up is 9.8x outside it)
 STATIONARY_G_TOL = 0.15
@@ -67,7 +69,7 @@ def timing_report(t_s: np.ndarray, dropped_duplicates: int = 0,
         return {**rep, "span_s": 0.0, "rate_hz": None, "gaps": 0, "max_gap_s": None}
     d = np.diff(t)
     med = float(np.median(d))
-    gap = d > GAP_FACTOR * med
+    gap = d > GAP_FACTOR * med * (1.0 + GAP_TOL)
     return {**rep, "t_first_s": float(t[0]), "t_last_s": float(t[-1]),
             "span_s": float(t[-1] - t[0]), "rate_hz": 1.0 / med,
             "mean_rate_hz": float((t.size - 1) / (t[-1] - t[0])),

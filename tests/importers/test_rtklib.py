@@ -1,0 +1,127 @@
+"""RTKLIB-style logger folder (walk_0827): the readers against what the files themselves say,
+and the walk_0827 acceptance run."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import REPO, WALK, need
+
+from harness.importers import ImportOptions, load_log
+from harness.importers import pos as posmod
+from harness.importers.rtklib import read_tag
+from harness.vehicle import load_vehicle
+
+VEHICLE = REPO / "vehicles" / "handheld_walk_0827.toml"
+
+
+@pytest.fixture(scope="module")
+def log():
+    need(WALK)
+    return load_log([WALK], "auto", ImportOptions(vehicle=load_vehicle(str(VEHICLE))))
+
+
+def test_time_tag_maps_the_crlf_byte_stream():
+    """The tag's last byte count is the CRLF size of the CSV: the LF copy's size plus one
+    byte per line (README: offsets refer to the CRLF original)."""
+    t_open, tick, fpos = read_tag(need(WALK / "imu_1730.csv.tag"))
+    data = (WALK / "imu_1730.csv").read_bytes()
+    assert fpos[-1] == len(data) + data.count(b"\n")
+    assert np.all(np.diff(tick) >= 0)
+    # the tag was opened in 2025 (GPS week 2381): 1980-01-06 + 2381 weeks = 2025-08-24
+    assert int(t_open // 604800) == 2381
+
+
+def test_imu_counts_rate_units_and_span(log):
+    data = (WALK / "imu_1730.csv").read_bytes().splitlines()
+    complete = sum(1 for ln in data if len(ln.split(b",")) == 7 and all(ln.split(b",")))
+    imu = log.imu
+    assert len(imu) == complete  # every complete line, none invented (no resampling)
+    t = imu.index.to_numpy()
+    counter = np.array([float(ln.split(b",")[6]) for ln in data
+                        if len(ln.split(b",")) == 7 and all(ln.split(b","))])
+    # span: the sensor counter's span, corrected by its fitted drift (ppm level)
+    assert t[-1] - t[0] == pytest.approx((counter[-1] - counter[0]) / 1000.0, rel=1e-4)
+    rep = log.timing["imu"]
+    assert rep["rate_hz"] == pytest.approx(1000.0 / np.median(np.diff(counter)), rel=1e-3)
+    assert rep["gaps"] == int(np.sum(np.diff(counter) > 1.5 * np.median(np.diff(counter))))
+    # units: at rest (first 2 s) |f| is g (1 g in the file), in body axes z down
+    f = imu[["f_ib_b_x_m_s2", "f_ib_b_y_m_s2", "f_ib_b_z_m_s2"]].to_numpy()[t < t[0] + 2.0]
+    assert np.linalg.norm(f.mean(axis=0)) == pytest.approx(9.80, abs=0.15)
+    assert f.mean(axis=0)[2] < -9.5  # mounting roll 180 deg: the sensor's +z points up
+
+
+def test_nav_pvt_fixes_match_the_stream(log):
+    """536 NAV-PVT epochs (README), at 4 Hz, GPS week 2381, sigmas from hAcc/vAcc."""
+    g = log.gnss
+    assert len(g) == 536 == log.source["ubx_counts"]["NAV-PVT"]
+    assert log.timing["gnss"]["rate_hz"] == pytest.approx(4.0)
+    assert (g.gps_week == 2381).all()
+    assert g.sigma_n_m.median() == pytest.approx(0.014 / math.sqrt(2), abs=0.002)
+    assert log.source["ubx_counts"]["RXM-RAWX"] == 536
+
+
+def test_pos_file_against_its_own_header():
+    p = need(WALK / "gnss_1730_sf.pos")
+    s = posmod.header_summary(p)
+    rows = [ln for ln in p.read_text().splitlines() if ln and not ln.startswith("%")]
+    assert s["epochs"] == len(rows)
+    assert s["rate_hz"] == pytest.approx(4.0)
+    first, last = rows[0].split()[1], rows[-1].split()[1]
+    h0, m0, s0 = map(float, first.split(":"))
+    h1, m1, s1 = map(float, last.split(":"))
+    assert s["span_s"] == pytest.approx((h1 - h0) * 3600 + (m1 - m0) * 60 + (s1 - s0))
+    assert sum(s["q_counts"].values()) == len(rows)
+
+
+def test_the_pos_reference_is_the_receivers_own_solution(log):
+    """Why the walk_0827 filter cannot beat the fixes: the .pos file is NAV-PVT itself.
+    Its horizontal positions equal the fixes' to the time-stamp rounding (1 ms at < 2 m/s:
+    < 2 mm) and its heights are the fixes' MSL heights (geoid separation N apart)."""
+    from harness.process_cli import load_reference
+    from analysis.reference import track_errors
+
+    ref = load_reference(WALK / "gnss_1730_sf.pos", log)
+    e = track_errors(log.gnss, ref)
+    assert float(np.sqrt(np.mean(e.h_m**2))) < 2e-3
+    assert "geoid separation" in ref.attrs.get("height_datum", "")
+    assert abs(float(e.down_m.mean())) < 0.01
+
+
+@pytest.fixture(scope="module")
+def walk_run(tmp_path_factory):
+    from harness.cli import main
+
+    need(WALK)
+    out = tmp_path_factory.mktemp("walk") / "run"
+    rc = main(["process", str(WALK), "--scheme", "loose", "--vehicle", str(VEHICLE),
+               "--reference", str(WALK / "gnss_1730_sf.pos"), "--out", str(out)])
+    assert rc == 0
+    return json.loads((out / "metrics.json").read_text()), out
+
+
+def test_walk_0827_acceptance_runs_and_scores(walk_run, capsys):
+    m, out = walk_run
+    filt = m["position"]["rms_h_m"]
+    fixes = m["gnss_fixes"]["position"]["rms_h_m"]
+    print(f"walk_0827: filtered horizontal RMS {filt:.3f} m, smoothed "
+          f"{m['smoothed']['position']['rms_h_m']:.3f} m, NAV-PVT fixes {fixes:.4f} m "
+          f"against the .pos reference; NEES/6 {m['consistency']['nees_norm']:.2f}")
+    assert m["epochs"] > 500  # 536 reference epochs, the first second before the IMU starts
+    assert m["timing"]["imu"]["samples"] > 20000 and m["timing"]["gnss"]["samples"] == 536
+    assert m["motion"]["stationary_start_s"] >= 2.0
+    # sanity, not a tuned bound: the filter stays within a walker's stride of the track
+    assert filt < 1.0
+    for f in ("nav.parquet", "nav_smoothed.parquet", "sigma.parquet", "reference.parquet",
+              "imu.parquet", "gnss.parquet", "config.toml", "filter.png"):
+        assert (out / f).is_file()
+
+
+@pytest.mark.xfail(strict=True, reason="the .pos reference is the receiver's own NAV-PVT "
+                   "solution (see test_the_pos_reference_is_the_receivers_own_solution): "
+                   "the fixes sit on it to 1 mm and no filter can be closer")
+def test_walk_0827_filter_beats_the_fixes(walk_run):
+    m, _ = walk_run
+    assert m["position"]["rms_h_m"] < m["gnss_fixes"]["position"]["rms_h_m"]
