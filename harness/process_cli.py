@@ -175,11 +175,25 @@ def filter_options(scheme, init, imu, spec, vehicle):
     return FilterOptions(**kw), info
 
 
+def _check_gravity(imu, spec) -> None:
+    """A still start must read |f| = g (catches a wrong or undeclared accelerometer unit)."""
+    from harness import conventions as c
+    from harness.importers.common import check_stationary_gravity
+    from harness.importers.motion import stationary_start
+
+    st = stationary_start(imu, spec)
+    t = imu.index.to_numpy()
+    still = t < t[0] + st.still_s
+    where = "IMU specific force (" + ", ".join(c.SPECIFIC_FORCE_COLS) + ")"
+    check_stationary_gravity(c.vec(imu, c.SPECIFIC_FORCE_COLS), still, where)
+
+
 def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> dict:
     from harness.nav.navigate import navigate
     from harness.pipeline import RunOutputs
 
     sensors = sensors_of(log, spec, outages)
+    _check_gravity(log.imu, spec)
     options, motion = filter_options(scheme, init, log.imu, spec, vehicle)
     if scheme == "free":
         res = navigate("free", None, sensors, vehicle, init="gnss")

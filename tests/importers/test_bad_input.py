@@ -1,0 +1,96 @@
+"""Bad input: exit code 2, a message naming the file and what is missing, and no run folder
+(nor a temporary one) left behind."""
+from __future__ import annotations
+
+import pytest
+from conftest import WALK, need
+
+from harness.cli import main
+
+
+def _refused(args, out, capsys, *needles):
+    assert main(["process", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    for n in needles:
+        assert n in err, (n, err)
+    assert not out.exists()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
+
+
+def _walk_copy(tmp_path, imu_lines=None, ubx_bytes=None):
+    d = tmp_path / "walk"
+    d.mkdir()
+    data = need(WALK / "imu_1730.csv").read_bytes()
+    if imu_lines is not None:
+        data = b"\n".join(data.split(b"\n")[:imu_lines])
+    (d / "imu_1730.csv").write_bytes(data)
+    (d / "imu_1730.csv.tag").write_bytes((WALK / "imu_1730.csv.tag").read_bytes())
+    ubx = (WALK / "gnss_1730.ubx").read_bytes()
+    (d / "gnss_1730.ubx").write_bytes(ubx if ubx_bytes is None else ubx[:ubx_bytes])
+    return d
+
+
+def test_truncated_imu_csv(tmp_path, capsys):
+    d = _walk_copy(tmp_path, imu_lines=6)
+    _refused([str(d)], tmp_path / "run", capsys, "imu_1730.csv", "fewer than 10 complete")
+
+
+def test_truncated_ubx_stream(tmp_path, capsys):
+    d = _walk_copy(tmp_path, ubx_bytes=60)  # shorter than one NAV-PVT frame (100 bytes)
+    _refused([str(d)], tmp_path / "run", capsys, "gnss_1730.ubx", "NAV-PVT")
+
+
+def test_csv_with_a_missing_column(tmp_path, capsys):
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "imu.csv").write_text("t_s,dtheta_b_x_rad,dtheta_b_y_rad,dtheta_b_z_rad,dv_b_x_m_s,"
+                               "dv_b_y_m_s\n" + "".join(f"{k * 0.01},0,0,0,0,0\n"
+                                                        for k in range(100)))
+    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n0,47,8,500\n1,47,8,500\n")
+    _refused([str(d), "--format", "csv"], tmp_path / "run", capsys, "imu.csv", "dv_b_z")
+
+
+def test_gnss_csv_without_position(tmp_path, capsys):
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "imu.csv").write_text("t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z\n" + "".join(
+        f"{k * 0.01},0,0,-1,0,0,0\n" for k in range(100)))
+    (d / "gnss.csv").write_text("t_s,lat_deg,alt_m\n0,47,500\n")
+    _refused([str(d)], tmp_path / "run", capsys, "gnss.csv", "lon_<deg|rad>")
+
+
+def test_implausible_accelerometer_unit(tmp_path, capsys):
+    d = tmp_path / "c"
+    d.mkdir()
+    # |f| = 0.3: neither 1 g nor 9.8 m/s^2
+    (d / "imu.csv").write_text("t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z\n" + "".join(
+        f"{k * 0.01},0,0,-0.3,0,0,0\n" for k in range(100)))
+    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n0,47,8,500\n")
+    _refused([str(d)], tmp_path / "run", capsys, "imu.csv", "specific force")
+
+
+def test_pos_reference_without_overlap(tmp_path, capsys):
+    need(WALK)
+    text = (WALK / "gnss_1730_sf.pos").read_text().replace("2025/08/28", "2025/08/29")
+    ref = tmp_path / "late.pos"
+    ref.write_text(text)
+    _refused([str(WALK), "--reference", str(ref)], tmp_path / "run", capsys, str(ref),
+             "no epoch inside the log's time span")
+
+
+def test_unknown_vehicle_file(tmp_path, capsys):
+    need(WALK)
+    _refused([str(WALK), "--vehicle", str(tmp_path / "nope.toml")], tmp_path / "run", capsys,
+             "nope.toml")
+
+
+def test_stationary_specific_force_far_from_g(tmp_path, capsys):
+    """Declared m/s^2 but 1.3 g at rest (a mis-scaled export): refused by the still check."""
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "imu.csv").write_text("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,"
+                               "f_ib_b_y_m_s2,f_ib_b_z_m_s2\n" + "".join(
+                                   f"{k * 0.01},0,0,0,0,0,-12.75\n" for k in range(1000)))
+    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n" + "".join(
+        f"{k},47,8,500\n" for k in range(10)))
+    _refused([str(d)], tmp_path / "run", capsys, "stationary |specific force| = 12.750")
