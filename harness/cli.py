@@ -346,9 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     telemetry_cli.register(sub)
     campaign_cli.register(sub)
-    from harness import export_cli, process_cli
+    from harness import allan_cli, export_cli, process_cli
     process_cli.register(sub)
     export_cli.register(sub)
+    allan_cli.register(sub)
     return ap
 
 
