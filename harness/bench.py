@@ -7,6 +7,8 @@ Stages (full / --quick):
     loose_rts   loosely coupled EKF + RTS smoother, 100 Hz IMU, 1 Hz GNSS
     tight       tightly coupled EKF + RTS smoother
     end_to_end  fly + sense + loose + smooth + score
+    process     harness process of that flight's 200 Hz IMU and 5 Hz GNSS written as CSV in
+                the import contract: import + loose EKF + RTS (import_wall_s: the reader alone)
     campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
                 local process pool (flying included)
 
@@ -32,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign")
+STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "process", "campaign")
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -192,6 +194,47 @@ def _stage_end_to_end(ctx: _Ctx, repeat: int) -> dict:
             "scheme": "loose", "profile": ctx.profile.name}
 
 
+def _process_csv(ctx: _Ctx, truth, folder: Path) -> Path:
+    """The flight's emulated 200 Hz IMU and 5 Hz GNSS as contract CSV files."""
+    from harness.pipeline import emulate_sensors
+    from harness.sensors.gnss_config import GnssConfig
+
+    folder.mkdir(parents=True, exist_ok=True)
+    s = emulate_sensors(truth, ctx.aircraft, IMU_CLASS, GnssConfig(rate_hz=5.0), 1,
+                        imu_rate_hz=200.0)
+    cols = ["dtheta_b_x_rad", "dtheta_b_y_rad", "dtheta_b_z_rad", "dv_b_x_m_s", "dv_b_y_m_s",
+            "dv_b_z_m_s"]
+    s.imu[cols].to_csv(folder / "imu.csv", float_format="%.17g")
+    s.gnss.to_csv(folder / "gnss.csv", float_format="%.17g")
+    return folder
+
+
+def _stage_process(ctx: _Ctx, repeat: int) -> dict:
+    from harness.importers import load_log
+    from harness.process_cli import process_log
+    from harness.sensors.presets import load_imu_spec
+    from harness.vehicle import Vehicle
+
+    truth = ctx.truth()
+    veh = Vehicle("c172x", "aircraft", "", ctx.aircraft.imu_lever_arm_b_m,
+                  ctx.aircraft.gnss_antenna_b_m)
+    spec = load_imu_spec(IMU_CLASS)
+    warm = _process_csv(ctx, truth.iloc[:12001], ctx.cache / "process-warm")
+    process_log(load_log([warm], "csv"), veh, spec, "loose", "gnss", (), None, "")
+    full = _process_csv(ctx, truth, ctx.cache / "process-full")
+    imports = []
+
+    def once():
+        t0 = time.perf_counter()
+        log = load_log([full], "csv")
+        imports.append(time.perf_counter() - t0)
+        process_log(log, veh, spec, "loose", "gnss", (), None, "")
+    wall = _timed(once, repeat)
+    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "imu_rate_hz": 200.0,
+            "gnss_rate_hz": 5.0, "import_wall_s": round(statistics.median(imports), 4),
+            "scheme": "loose", "format": "csv"}
+
+
 def _campaign_matrix(ctx: _Ctx, profile_path: str, seeds: list[int]):
     from harness.campaign.matrix import matrix_from_table
 
@@ -228,7 +271,8 @@ def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
 
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
                 "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
-                "end_to_end": _stage_end_to_end, "campaign": _stage_campaign}
+                "end_to_end": _stage_end_to_end, "process": _stage_process,
+                "campaign": _stage_campaign}
 
 
 def main(argv=None) -> int:

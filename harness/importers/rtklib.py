@@ -185,12 +185,10 @@ class RtklibImporter:
                           ubx_counts={"NAV-PVT": int(u["pvt"]["iTOW"].size),
                                       "RXM-RAWX": len(u["rawx"]), "RXM-SFRBX": len(u["sfrbx"]),
                                       "unparsable": u["errors"]})
-            try:
+            if u["rawx"]:
                 from harness.importers import rawx
 
-                raw = rawx.raw_frame(u["rawx"], u["sfrbx"], t0)
-            except ImportError:
-                pass
+                raw, source["raw"] = rawx.raw_frame(u["rawx"], u["sfrbx"], t0, gnss)
         elif f["pos"] is not None:
             from harness.importers import pos
 

@@ -125,3 +125,46 @@ def test_walk_0827_acceptance_runs_and_scores(walk_run, capsys):
 def test_walk_0827_filter_beats_the_fixes(walk_run):
     m, _ = walk_run
     assert m["position"]["rms_h_m"] < m["gnss_fixes"]["position"]["rms_h_m"]
+
+
+def test_broadcast_ephemerides_explain_the_pseudoranges(log):
+    """RXM-SFRBX -> LNAV ephemerides -> satellite positions and clocks: per epoch the
+    pseudorange minus geometric range (Sagnac-corrected) plus satellite clock minus
+    troposphere is the receiver clock (common to all satellites) plus the unmodelled
+    ionosphere (this log has no Klobuchar page), multipath and noise. L1 slant ionosphere
+    above 15 deg elevation stays below ~15 m at mid-latitudes, so the spread across the
+    satellites of an epoch is below 20 m; a mis-decoded field would put it at kilometres."""
+    from harness import frames
+
+    r = log.gnss_raw
+    assert log.source["raw"]["gps_l1_ephemerides"] == [10, 23, 27, 32]
+    assert len(r) == log.source["raw"]["rows"]
+    g = log.gnss[log.gnss.fix_type >= 3]
+    t = r.t_s.to_numpy()
+    lat, lon, alt = (np.interp(t, g.index, g[k]) for k in ("lat_rad", "lon_rad", "alt_m"))
+    rx = frames.lla_to_ecef(lat, lon, alt)
+    sp = r[["sat_x_m", "sat_y_m", "sat_z_m"]].to_numpy()
+    th = 7.2921151467e-5 * np.linalg.norm(sp - rx, axis=1) / 299792458.0
+    rot = np.stack([sp[:, 0] * np.cos(th) + sp[:, 1] * np.sin(th),
+                    -sp[:, 0] * np.sin(th) + sp[:, 1] * np.cos(th), sp[:, 2]], axis=1)
+    res = (r.pseudorange_m - np.linalg.norm(rot - rx, axis=1) + r.sat_clock_m - r.tropo_m)
+    spread = res.groupby(r.t_s).agg(lambda v: v.max() - v.min())
+    assert float(spread.median()) < 20.0
+    # raw epochs are the NAV-PVT epochs (the filter's schedule)
+    assert set(np.unique(t)) <= set(log.gnss.index)
+
+
+def test_walk_0827_tight_runs_on_real_pseudoranges(tmp_path):
+    from harness.cli import main
+
+    need(WALK)
+    out = tmp_path / "tight"
+    assert main(["process", str(WALK), "--scheme", "tight", "--vehicle", str(VEHICLE),
+                 "--reference", str(WALK / "gnss_1730_sf.pos"), "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    print(f"walk_0827 tight (4 GPS L1 satellites, no ionosphere model): horizontal RMS "
+          f"{m['position']['rms_h_m']:.2f} m, NEES/6 {m['consistency']['nees_norm']:.1f}")
+    assert m["gnss"]["accepted"] > 1000  # pseudoranges and range rates were used
+    # 4 satellites with an unmodelled ionosphere: standalone-GNSS level, not RTK level;
+    # a broken geometry (wrong satellite positions) would be hundreds of metres off
+    assert m["position"]["rms_h_m"] < 30.0
