@@ -72,11 +72,13 @@ def error_figure(err: pd.DataFrame, title: str):
     return fig
 
 
-def track_figure(truth: pd.DataFrame, nav: pd.DataFrame, title: str):
-    """Ground track, truth vs estimate, east/north in km from the start."""
+def track_figure(truth: pd.DataFrame, nav: pd.DataFrame, title: str,
+                 labels: tuple[str, str] = ("truth", "estimate")):
+    """Ground track, truth (or the given comparison track) vs estimate, east/north in km
+    from the start."""
     lat0, lon0 = truth["lat_rad"].iloc[0], truth["lon_rad"].iloc[0]
     fig, ax = plt.subplots(figsize=(7, 7), constrained_layout=True)
-    for df, lab, st in ((truth, "truth", "-"), (nav, "estimate", "--")):
+    for df, lab, st in ((truth, labels[0], "-"), (nav, labels[1], "--")):
         n = (df["lat_rad"] - lat0) * 6378137.0 / 1000
         e = (df["lon_rad"] - lon0) * 6378137.0 * np.cos(lat0) / 1000
         ax.plot(e, n, st, lw=1.1, label=lab)

@@ -200,6 +200,8 @@ def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> di
     else:
         res = navigate(scheme, None, sensors, vehicle, init=init, options=options)
     m, err, err_s = score(res, sensors, ref, outages)
+    if log.onboard is not None:
+        m["vs_onboard"] = onboard_comparison(res.nav, log.onboard)
     m.update(scheme=scheme, init=init, imu=spec.name, vehicle=vehicle.name, recorded=True,
              source=log.source, timing=log.timing, reference=ref_label or None,
              motion=motion, **{k: v for k, v in res.info.items()})
@@ -235,6 +237,20 @@ def score(res, sensors, ref, outages):
     return m, err, err_s
 
 
+ONBOARD_LABEL = "onboard estimate, not truth"
+
+
+def onboard_comparison(nav: pd.DataFrame, onboard: pd.DataFrame) -> dict:
+    """The harness's navigation minus the logger's own estimate at the estimate's epochs:
+    a comparison between two estimates, never an error against truth."""
+    from analysis.reference import error_metrics, track_errors
+
+    e = track_errors(nav, onboard)
+    if e.empty:
+        return {"label": ONBOARD_LABEL, "epochs": 0}
+    return {"label": ONBOARD_LABEL, **error_metrics(e)}
+
+
 # ------------------------------------------------------------------------------ outputs
 def _write(out: Path, run: dict, log, args, vehicle) -> None:
     """Everything into a temporary folder, then moved into ``out`` (nothing half-written)."""
@@ -249,6 +265,8 @@ def _write(out: Path, run: dict, log, args, vehicle) -> None:
         ref = run["reference"]
         track = ref if ref is not None else log.gnss[log.gnss.fix_type >= 3]
         title = f"{Path(args.inputs[0]).name} / {vehicle.name} / {args.imu} / {args.scheme}"
+        if ref is None and log.onboard is not None:
+            track, title = log.onboard, title + f" (vs the {ONBOARD_LABEL})"
         if ref is None and r.result.nav_smoothed is not None:
             _no_reference_outputs(tmp, r, track, title)
         else:
@@ -276,7 +294,8 @@ def _no_reference_outputs(tmp, r, track, title) -> None:
     for name in ("nav", "nav_smoothed", "sigma", "sigma_smoothed", "innovations", "states"):
         write_parquet(getattr(res, name), tmp / f"{name}.parquet")
     write_json(r.metrics, tmp / "metrics.json")
-    write_figure(track_figure(track, res.nav, title + " (GNSS fixes, not truth)"),
+    first = ONBOARD_LABEL if "onboard" in title else "GNSS fixes, not truth"
+    write_figure(track_figure(track, res.nav, title, labels=(first, "harness navigation")),
                  tmp / "track.png")
 
 
@@ -308,4 +327,7 @@ def _print(m: dict, out: Path) -> None:
             lines.append(f"  outage {o['start_s']:.0f}+{o['duration_s']:.0f} s: drift "
                          f"{_fmt(o['max_h_drift_m'])} m, recovery peak "
                          f"{_fmt(o['recovery_peak_h_m'])} m")
+    if "vs_onboard" in m and m["vs_onboard"].get("epochs"):
+        lines.append(f"  vs {m['vs_onboard']['label']}: horizontal RMS difference "
+                     f"{_fmt(m['vs_onboard']['position']['rms_h_m'])} m")
     print("\n".join(lines))

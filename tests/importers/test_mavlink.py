@@ -45,6 +45,7 @@ def tlog(tmp_path_factory):
         if kind == 1:
             nav = {**tr.to_dict(), "t_s": t, "gps_week": r["gps_week"], "gps_tow_s": r["gps_tow_s"]}
             w.write(unix0 + int(t * 1e6), msg.system_time(nav).pack(enc))
+            w.write(unix0 + int(t * 1e6), msg.global_position_int(nav, 500.0).pack(enc))
     w.close()
     return path, s
 
@@ -93,4 +94,12 @@ def test_tlog_processes_end_to_end(tlog, tmp_path):
     out = tmp_path / "run"
     assert main(["process", str(path), "--imu", "tactical", "--scheme", "loose",
                  "--init", "gnss", "--out", str(out)]) == 0
-    assert (out / "nav.parquet").is_file() and (out / "metrics.json").is_file()
+    assert (out / "nav.parquet").is_file() and (out / "onboard.parquet").is_file()
+    import json
+
+    m = json.loads((out / "metrics.json").read_text())
+    # GLOBAL_POSITION_INT here carries the truth, but the reader cannot know it: it is
+    # labelled as the onboard estimate and compared as such (mm quantised, cm/s velocity)
+    assert m["vs_onboard"]["label"] == "onboard estimate, not truth"
+    assert m["vs_onboard"]["epochs"] > 250
+    assert m["vs_onboard"]["position"]["rms_h_m"] < 10.0
