@@ -72,3 +72,13 @@ def test_pos_vel_nees_of_a_consistent_filter(simulated, tmp_path):
     assert nees["epochs"] > 100
     assert 0.5 * run.metrics["consistency"]["nees_norm"] < nees["nees_norm"] < \
         2.0 * run.metrics["consistency"]["nees_norm"] + 0.5
+
+
+def test_time_offset_shifts_the_imu_clock_only(simulated, tmp_path):
+    from harness.importers import ImportOptions, load_log
+
+    run_dir, run, truth = simulated
+    a = load_log([run_dir], "csv", ImportOptions())
+    b = load_log([run_dir], "csv", ImportOptions(time_offset_s=0.25))
+    assert np.allclose(b.imu.index.to_numpy() - a.imu.index.to_numpy(), 0.25)
+    assert np.array_equal(b.gnss.index.to_numpy(), a.gnss.index.to_numpy())
