@@ -82,3 +82,26 @@ def test_time_offset_shifts_the_imu_clock_only(simulated, tmp_path):
     b = load_log([run_dir], "csv", ImportOptions(time_offset_s=0.25))
     assert np.allclose(b.imu.index.to_numpy() - a.imu.index.to_numpy(), 0.25)
     assert np.array_equal(b.gnss.index.to_numpy(), a.gnss.index.to_numpy())
+
+
+def test_gpx_and_kml_hold_every_track_with_gps_time_as_utc(simulated, tmp_path):
+    from datetime import datetime, timedelta, timezone
+
+    import gpxpy
+
+    run_dir, run, truth = simulated
+    assert main(["export", str(run_dir), "--gpx", "--kml", "--out", str(tmp_path)]) == 0
+    g = gpxpy.parse((tmp_path / "tracks.gpx").read_text())
+    names = [t.name for t in g.tracks]
+    assert names == ["navigation", "truth", "GNSS fixes"]
+    fixes = run.sensors.gnss[run.sensors.gnss.fix_type >= 3]
+    p0 = g.tracks[2].segments[0].points[0]
+    f0 = fixes.iloc[0]
+    # GPX wants UTC: GPS time minus the 18 leap seconds of 2017-01-01 onwards
+    want = (datetime(1980, 1, 6, tzinfo=timezone.utc)
+            + timedelta(weeks=int(f0.gps_week), seconds=float(f0.gps_tow_s) - 18))
+    assert abs((p0.time - want).total_seconds()) < 1e-3
+    assert p0.latitude == pytest.approx(math.degrees(f0.lat_rad), abs=1e-9)
+    assert len(g.tracks[2].segments[0].points) == len(fixes)
+    kml = (tmp_path / "tracks.kml").read_text()
+    assert kml.count("<LineString") == 3 and "GNSS fixes" in kml
