@@ -151,6 +151,16 @@ def sensors_of(log, spec, outages):
     return SensorOutputs(log.imu, gnss, raw, spec, None, cfg, 0)
 
 
+def check_fix_sigmas(gnss: pd.DataFrame, log) -> None:
+    """A filter weighs each fix by its sigmas: they must be there."""
+    sig = [k for k in ("sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
+                       "sigma_vd_m_s") if not np.isfinite(gnss.loc[gnss.fix_type >= 3, k]).all()]
+    if sig:
+        raise ValueError(f"{log.source.get('files')}: the GNSS fixes have no accuracy "
+                         f"({', '.join(sig)} missing or not finite): the filter cannot weigh "
+                         "them; add the sigma columns (docs/import.md)")
+
+
 def filter_options(scheme, init, imu, spec, vehicle):
     """FilterOptions for a real log: the ground start-up windows from the data."""
     from harness.importers.motion import stationary_start
@@ -194,6 +204,8 @@ def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> di
 
     sensors = sensors_of(log, spec, outages)
     _check_gravity(log.imu, spec)
+    if scheme == "loose":
+        check_fix_sigmas(sensors.gnss, log)
     options, motion = filter_options(scheme, init, log.imu, spec, vehicle)
     if scheme == "free":
         res = navigate("free", None, sensors, vehicle, init="gnss")

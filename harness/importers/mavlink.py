@@ -14,7 +14,8 @@
     GLOBAL_POSITION_INT  the onboard estimate, "onboard estimate, not truth": lat/lon degE7,
                   alt mm, vx/vy/vz cm/s
 DataFlash (.BIN) mapping: IMU (TimeUS, GyrX/Y/Z rad/s, AccX/Y/Z m/s^2), GPS (TimeUS, Lat,
-Lng deg, Alt m, Spd m/s, GCrs deg, VZ m/s, Status, NSats, HDop, GWk, GMS), POS (onboard).
+Lng deg, Alt m, Spd m/s, GCrs deg, VZ m/s, Status, NSats, HDop, GWk, GMS), GPA (HAcc, VAcc
+m, SAcc m/s as sigmas), POS (onboard).
 Not validated on a real .BIN (no recorded ArduPilot log is in the shared data).
 """
 from __future__ import annotations
@@ -30,7 +31,7 @@ from harness.importers import common as cm
 GPS_UTC_LEAP_S = 18.0
 UNIX_TO_GPS_S = 315964800.0
 _TLOG_TYPES = ["HIGHRES_IMU", "SCALED_IMU", "GPS_RAW_INT", "SYSTEM_TIME", "GLOBAL_POSITION_INT"]
-_BIN_TYPES = ["IMU", "GPS", "POS"]
+_BIN_TYPES = ["IMU", "GPS", "GPA", "POS"]
 
 
 def _collect(path: Path, types: list[str], dialect_kw: dict) -> dict[str, dict]:
@@ -186,6 +187,13 @@ class DataflashImporter:
                 "ve_m_s": g["Spd"] * np.sin(crs), "vd_m_s": g.get("VZ", ones),
                 "fix_type": np.where(g["Status"] >= 3, 3, 0), "num_sats": g["NSats"].astype(int),
                 "hdop": g.get("HDop", ones)}
+        if "GPA" in d:  # accuracies, matched to the GPS rows by time
+            a = d["GPA"]
+            ta = a["TimeUS"] / 1e6
+            h = np.interp(t_gps, ta, a["HAcc"]) / math.sqrt(2.0)
+            sv = np.interp(t_gps, ta, a["SAcc"])
+            cols.update(sigma_n_m=h, sigma_e_m=h, sigma_d_m=np.interp(t_gps, ta, a["VAcc"]),
+                        sigma_vn_m_s=sv, sigma_ve_m_s=sv, sigma_vd_m_s=sv)
         off = None
         if "GWk" in g and np.any(g["GWk"] > 0):
             ok = g["GWk"] > 0
