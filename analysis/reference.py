@@ -94,7 +94,12 @@ def error_metrics(err: pd.DataFrame) -> dict:
     deg = 180.0 / math.pi
     att = {f"rms_{a}_deg": (None if _rms(err[f"{a}_rad"]) is None else _rms(err[f"{a}_rad"]) * deg)
            for a in ("roll", "pitch", "yaw")}
-    return {"epochs": int(h.size),
+    t = err.index.to_numpy(dtype=float)
+    above = np.nonzero(h >= 100.0)[0]
+    drift = {"h_err_at_100s_m": (float(np.interp(100.0, t - t[0], h))
+                                 if h.size and t[-1] - t[0] >= 100.0 else None),
+             "time_to_100m_s": float(t[above[0]] - t[0]) if above.size else None}
+    return {"epochs": int(h.size), "drift": drift,
             "position": {"rms_h_m": _rms(h), "max_h_m": float(h.max()) if h.size else None,
                          "final_h_m": float(h[-1]) if h.size else None,
                          "rms_v_m": _rms(err.down_m)},

@@ -49,11 +49,13 @@ def read_tag(path: Path) -> tuple[float, np.ndarray, np.ndarray]:
 
 
 def _lines(data: bytes) -> tuple[list[bytes], np.ndarray]:
-    """Lines of an LF file and each line's end offset in the CRLF original."""
+    """Lines of the file and each line's end offset in the CRLF original: a CRLF file's own
+    offsets, an LF copy's plus one byte per line up to and including it."""
     nl = np.flatnonzero(np.frombuffer(data, np.uint8) == 10)
-    ends = nl + np.arange(1, nl.size + 1) + 1  # past '\r\n'
+    crlf = nl.size > 0 and nl[0] > 0 and data[nl[0] - 1] == 13
+    ends = nl + 1 if crlf else nl + np.arange(1, nl.size + 1) + 1  # past '\r\n'
     if len(data) and (nl.size == 0 or nl[-1] != len(data) - 1):
-        ends = np.append(ends, len(data) + nl.size)  # a last line without newline
+        ends = np.append(ends, len(data) + (0 if crlf else nl.size))  # last line, no newline
     return data.splitlines(), ends
 
 

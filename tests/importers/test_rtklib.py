@@ -168,3 +168,17 @@ def test_walk_0827_tight_runs_on_real_pseudoranges(tmp_path):
     # 4 satellites with an unmodelled ionosphere: standalone-GNSS level, not RTK level;
     # a broken geometry (wrong satellite positions) would be hundreds of metres off
     assert m["position"]["rms_h_m"] < 30.0
+
+
+def test_crlf_original_and_lf_copy_give_the_same_times(tmp_path):
+    """The tag's byte counts refer to the CRLF file as logged; the shared copy has LF
+    endings. Both must map to identical sample times."""
+    from harness.importers.rtklib import read_imu_csv
+
+    lf = need(WALK / "imu_1730.csv").read_bytes()
+    crlf = tmp_path / "imu_1730.csv"
+    crlf.write_bytes(lf.replace(b"\n", b"\r\n"))
+    tag = WALK / "imu_1730.csv.tag"
+    t_lf, v_lf, _ = read_imu_csv(WALK / "imu_1730.csv", tag, ImportOptions())
+    t_cr, v_cr, _ = read_imu_csv(crlf, tag, ImportOptions())
+    assert np.array_equal(t_lf, t_cr) and np.array_equal(v_lf, v_cr)
