@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-SCHEMES = ("free", "loose", "tight")
+from harness.nav.coupling import COUPLINGS, coupling_class
+
+#: the registered coupling schemes (harness.nav.coupling.COUPLINGS)
+SCHEMES = tuple(COUPLINGS)
 
 #: sigma.parquet columns (index t_s = filter epoch): position NED (m), velocity NED (m/s),
 #: attitude roll/pitch/yaw (rad), accelerometer / gyro residual biases (body, SI).
@@ -32,9 +35,11 @@ SIGMA_COLS = ("sigma_n_m", "sigma_e_m", "sigma_d_m",
 #: innovations.parquet columns (RangeIndex): t_s (time of validity), t_update_s (when it
 #: was applied), kind ("pos", "vel", "pr", "rr", "zupt"), channel ("n"/"e"/"d" or "G07"),
 #: innovation (measured minus predicted, SI), sigma (sqrt of the innovation variance),
-#: ratio (innovation / sigma), accepted (bool, False = rejected by the chi-square gate).
+#: ratio (innovation / sigma), accepted (bool, False = rejected by the gate), weight (1 =
+#: full update, 0 = rejected, between: Huber down-weighted), inflated (bool: this kind's
+#: run of rejections widened the covariance at this epoch); see harness.nav.integrity.
 INNOVATION_COLS = ("t_s", "t_update_s", "kind", "channel", "innovation", "sigma", "ratio",
-                   "accepted")
+                   "accepted", "weight", "inflated")
 
 
 @dataclass(frozen=True)
@@ -53,6 +58,5 @@ class NavResult:
 
 
 def check_scheme(name: str) -> str:
-    if name not in SCHEMES:
-        raise ValueError(f"scheme {name!r} unknown; choose one of {', '.join(SCHEMES)}")
+    coupling_class(name)  # ValueError naming the registered schemes
     return name
