@@ -206,6 +206,10 @@ def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> di
     _check_gravity(log.imu, spec)
     if scheme == "loose":
         check_fix_sigmas(sensors.gnss, log)
+    if scheme == "tight" and sensors.gnss_raw.empty:
+        raise ValueError(f"--scheme tight: {log.source.get('files')} holds no raw GNSS "
+                         "observables with satellite positions (RXM-RAWX + RXM-SFRBX in a "
+                         "u-blox stream); use --scheme loose")
     options, motion = filter_options(scheme, init, log.imu, spec, vehicle)
     if scheme == "free":
         res = navigate("free", None, sensors, vehicle, init="gnss")

@@ -106,3 +106,14 @@ def test_fixes_without_sigmas_for_the_loose_filter(tmp_path, capsys):
         f"{k},47,8,500,0,0,0\n" for k in range(10)))
     _refused([str(d), "--scheme", "loose"], tmp_path / "run", capsys, "sigma_n_m",
              "no accuracy")
+
+
+def test_tight_without_raw_observables(tmp_path, capsys):
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "imu.csv").write_text("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,"
+                               "f_ib_b_y_m_s2,f_ib_b_z_m_s2\n" + "".join(
+                                   f"{k * 0.01},0,0,0,0,0,-9.80\n" for k in range(1000)))
+    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n" + "".join(
+        f"{k},47,8,500\n" for k in range(10)))
+    _refused([str(d), "--scheme", "tight"], tmp_path / "run", capsys, "no raw GNSS")
