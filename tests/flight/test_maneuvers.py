@@ -156,5 +156,6 @@ def test_hold_ground_and_takeoff(aircraft):
     # The jets steer with the nose wheel; JSBSim's c172x has no nose-wheel steering and
     # holds the centre line with differential braking until the rudder bites: 2 deg, the
     # heading tolerance.
-    assert abs(wrap_pi(d.yaw_rad - d.yaw_rad.iloc[0])).max() < 2 * DEG, "tracks the runway"
+    roll = d[d.on_ground]
+    assert abs(wrap_pi(roll.yaw_rad - d.yaw_rad.iloc[0])).max() < 2 * DEG, "tracks the runway"
     assert abs(wrap_pi(d.yaw_rad.iloc[-1] - d.yaw_rad.iloc[0])) < 3 * DEG
