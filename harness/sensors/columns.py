@@ -35,8 +35,10 @@ GNSS_SIGMA_COLS = (
     "sigma_n_m", "sigma_e_m", "sigma_d_m",
     "sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s",
 )
-#: the part of the reported position sigma that is time-correlated (multipath for least-
-#: squares fixes, the Gauss-Markov part for modelled fixes): a filter models it as a state
+#: the part of the reported position sigma that is time-correlated (least-squares fixes:
+#: the slow terms of the receiver's range-error budget, harness.sensors.budget, in the
+#: honest world, the multipath in the known world; modelled fixes: the Gauss-Markov part):
+#: a filter models it as a state
 GNSS_CORR_SIGMA_COLS = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
 GNSS_QUALITY_COLS = ("fix_type", "num_sats", "hdop", "vdop", "pdop")
 GNSS_CLOCK_COLS = ("clock_bias_m", "clock_drift_m_s")
@@ -66,6 +68,8 @@ GNSS_RAW_COLS = (
         "azimuth_rad",
         "sigma_pr_m",
         "sigma_rr_m_s",
+        # the receiver's correlated range-error budget (harness.sensors.budget), 1-sigma
+        "sigma_corr_pr_m",
         # modelled error terms (truth, for tests and for tightly coupled filters' models)
         "iono_m",
         "tropo_m",

@@ -26,6 +26,11 @@ pseudorange carries a signal-in-space error and the truth ionosphere, tropospher
 environment multipath, which differ from the broadcast / model values the raw columns
 (``sat_*``, ``sat_clock_m``, ``iono_m``, ``tropo_m``) and the receiver's fixes use; in the
 "known" world they are the same (I, T above, MP with ``multipath_corr_time_s``).
+The receiver reports what it knows of those residuals as a standard range-error budget
+(:mod:`harness.sensors.budget`): ``sigma_corr_pr_m`` per satellite (its signal-in-space
+and multipath sigma; the common ionosphere and troposphere terms follow from ``iono_m``
+and the elevation), and its least-squares fixes' sigmas carry the whole budget through
+the geometry.
 """
 from __future__ import annotations
 
@@ -45,7 +50,7 @@ from harness.conventions import (
     VELOCITY_COLS,
     vec,
 )
-from harness.sensors import clock, constellation, propagation, world
+from harness.sensors import budget, clock, constellation, propagation, world
 from harness.sensors.columns import FIX_3D, FIX_NONE, GNSS_FIX_COLS, GNSS_RAW_COLS
 from harness.sensors.gnss_config import (  # noqa: F401  (re-exported API)
     GnssConfig,
@@ -156,7 +161,8 @@ def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
     if cfg.fix_source == "lsq":
         from harness.sensors.pvt import least_squares_fixes
 
-        sol = least_squares_fixes(raw_full, used, ant.r_e, ant.v_e, cfg.multipath)
+        sol = least_squares_fixes(raw_full, used, ant.r_e, ant.v_e, cfg.multipath,
+                                  honest=cfg.world == "honest")
         has_fix &= sol.ok
         lat, lon, alt = sol.lat, sol.lon, sol.alt
         v_n = sol.v_n
@@ -243,7 +249,10 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
         "pseudorange_m": pr, "range_rate_m_s": rr,
         "doppler_hz": -rr / constellation.L1_WAVELENGTH_M, "cn0_db_hz": cn0,
         "elevation_rad": geo.elevation_rad, "azimuth_rad": geo.azimuth_rad,
-        "sigma_pr_m": sig_pr, "sigma_rr_m_s": sig_rr, "iono_m": iono, "tropo_m": tropo,
+        "sigma_pr_m": sig_pr, "sigma_rr_m_s": sig_rr,
+        "sigma_corr_pr_m": np.sqrt(budget.correlated_variance_m2(
+            geo.elevation_rad, cfg.world == "honest", cfg.multipath)),
+        "iono_m": iono, "tropo_m": tropo,
         "sat_clock_m": constellation.C_M_S * dts,
         "sat_clock_drift_m_s": constellation.C_M_S * ddts, "multipath_m": mp,
         "transit_time_s": geo.transit_s, "range_m": geo.range_m,

@@ -5,11 +5,13 @@ pseudoranges  p_s = pr_s + c dt_s - I_s - T_s  (broadcast clock, Klobuchar, Saas
     p_s = |R3(w_ie tau_s) r_s - x| + b,     H_s = [-u_s^T, 1]
     Gauss-Newton:  [dx, db] = (H^T W H)^-1 H^T W (p - p_hat),  W = diag(1 / sigma_s^2)
 and from the range rates  d_s = rr_s + c ddt_s = u_s^T (R3 v_s - v) + b_dot  (linear in
-[v, b_dot] once u_s is known). sigma_s^2 = the receiver's code sigma^2 + the DO-229
-airborne multipath sigma^2 at the satellite's elevation (when multipath is modelled). The reported 1-sigma values are
-the square roots of the NED-rotated diagonal of (H^T W H)^-1, i.e. DOP times the range
-sigma: what a receiver reports as its estimated accuracy; the multipath share of it
-(G diag(sigma_mp^2) G^T, G = (H^T W H)^-1 H^T W) is reported too, as it is time-correlated. Fewer than four satellites give
+[v, b_dot] once u_s is known). sigma_s^2 = the receiver's code sigma^2 (white) + the
+correlated part of its user-range-error budget at the satellite's elevation
+(:mod:`harness.sensors.budget`: signal in space, Klobuchar and troposphere residuals in the
+honest world, DO-229 airborne multipath when multipath is modelled). The reported 1-sigma
+values are the square roots of the NED-rotated diagonal of (H^T W H)^-1, i.e. DOP times the
+range sigma: what a receiver reports as its estimated accuracy; the correlated share of it
+(G diag(sigma_corr^2) G^T, G = (H^T W H)^-1 H^T W) is reported too. Fewer than four satellites give
 no fix. All epochs are solved at once (batched 4x4 normal equations).
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 
 from harness import frames
 from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S, rotate_earth
-from harness.sensors.propagation import airborne_multipath_sigma_m
+from harness.sensors.budget import common_sigmas_m, correlated_variance_m2
 
 
 @dataclass(frozen=True)
@@ -32,7 +34,7 @@ class PvtSolution:
     v_n: np.ndarray         # (N, 3)
     sigma_ned: np.ndarray   # (N, 3) position 1-sigma
     sigma_v_ned: np.ndarray  # (N, 3)
-    sigma_mp_ned: np.ndarray  # (N, 3) the multipath (time-correlated) part of sigma_ned
+    sigma_mp_ned: np.ndarray  # (N, 3) the time-correlated part of sigma_ned
     clock_bias_m: np.ndarray
     clock_drift_m_s: np.ndarray
 
@@ -52,19 +54,20 @@ def _normal_solve(H, w, y, ok, with_gain=False):
 
 def least_squares_fixes(raw: dict, used: np.ndarray, r_guess: np.ndarray,
                         v_guess: np.ndarray, multipath: bool = True,
-                        iterations: int = 6) -> PvtSolution:
+                        iterations: int = 6, honest: bool = True) -> PvtSolution:
     """Fixes from the full (N, S) raw arrays of ``gnss._raw`` and the tracked mask.
     ``r_guess``/``v_guess`` only start the iteration (the solution does not depend on them
-    once converged; they are offset by 100 m / 1 m/s to show that)."""
+    once converged; they are offset by 100 m / 1 m/s to show that). ``honest``: the budget
+has the signal-in-space, ionosphere and troposphere residual terms (world "honest")."""
     ok = used.sum(axis=1) >= 4
     sat = np.stack([raw["sat_x_m"], raw["sat_y_m"], raw["sat_z_m"]], -1)
     satv = np.stack([raw["sat_vx_m_s"], raw["sat_vy_m_s"], raw["sat_vz_m_s"]], -1)
     p = raw["pseudorange_m"] + raw["sat_clock_m"] - raw["iono_m"] - raw["tropo_m"]
     d = raw["range_rate_m_s"] + raw["sat_clock_drift_m_s"]
     sig2 = np.maximum(raw["sigma_pr_m"], 1e-3) ** 2
-    mp2 = (airborne_multipath_sigma_m(np.maximum(raw["elevation_rad"], 0.0)) ** 2
-           if multipath else np.zeros_like(sig2))
-    sig2 = sig2 + mp2
+    mp2 = correlated_variance_m2(raw["elevation_rad"], honest, multipath)
+    a = common_sigmas_m(raw["elevation_rad"], raw["iono_m"], honest)  # iono, tropo (common)
+    sig2 = sig2 + mp2 + np.sum(a * a, axis=-1)
     w = np.where(used, 1.0 / sig2, 0.0)
     w_rr = np.where(used, 1.0 / np.maximum(raw["sigma_rr_m_s"], 1e-4) ** 2, 0.0)
     x = np.asarray(r_guess, float) + 100.0
@@ -90,6 +93,16 @@ def least_squares_fixes(raw: dict, used: np.ndarray, r_guess: np.ndarray,
     def ned_sigma(Qm):
         Qn = C_ne @ Qm[:, :3, :3] @ np.swapaxes(C_ne, 1, 2)
         return np.sqrt(np.clip(np.diagonal(Qn, axis1=1, axis2=2), 0.0, None))
-    Q_mp = np.einsum("nis,ns,njs->nij", G, np.where(used, mp2, 0.0), G)  # multipath part
+    # the ionospheric and tropospheric residuals are common to the satellites (budget
+    # module): their share is sum_k (G a_k)(G a_k)^T instead of G diag(sum_k a_k^2) G^T
+    a = np.where(used[..., None], a, 0.0)
+    Ga = np.einsum("nis,nsk->nik", G, a)
+    common = np.einsum("nik,njk->nij", Ga, Ga)
+    Q = Q + common - np.einsum("nis,ns,njs->nij", G, np.sum(a * a, axis=-1), G)
+    # the reported correlated share: in the honest world the slow terms (SIS, iono, tropo:
+    # tens of minutes; the multipath, seconds, is left with the white part), in the known
+    # world the multipath alone
+    slow2 = correlated_variance_m2(raw["elevation_rad"], honest, not honest) if honest else mp2
+    Q_mp = np.einsum("nis,ns,njs->nij", G, np.where(used, slow2, 0.0), G) + common
     return PvtSolution(ok, lat, lon, alt, v_n, ned_sigma(Q), ned_sigma(Qv), ned_sigma(Q_mp), b,
                        sol_v[:, 3])
