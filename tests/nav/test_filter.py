@@ -133,25 +133,58 @@ def test_tactical_biases_converge_to_the_drawn_sensor():
         assert sg["sigma_bgz_rad_s"] < 0.95 * s0["sigma_bgz_rad_s"]
 
 
-def _fix_h_rms(s):
+def _fix_h_errors(s):
+    """Horizontal (north, east) error of the valid fixes against the antenna truth."""
     fx = s.gnss[s.gnss.fix_type >= 3]
     rows = np.rint(fx.index.to_numpy() * 200.0).astype(int)
     ant = antenna_state(truth(), AC.gnss_antenna_b_m, rows)
     r = frames.lla_to_ecef(fx.lat_rad.to_numpy(), fx.lon_rad.to_numpy(), fx.alt_m.to_numpy())
     d = np.einsum("nij,nj->ni", frames.C_ne(ant.lat, ant.lon), r - ant.r_e)
-    return _rms(np.hypot(d[:, 0], d[:, 1]))
+    return d[:, :2]
+
+
+def _fix_h_rms(s):
+    return _rms(np.hypot(*_fix_h_errors(s).T))
+
+
+#: moving-average window (fixes, 1 Hz) that separates the fix error's slow part (signal in
+#: space, ionosphere, troposphere residuals: tens of minutes) from its fast part (code
+#: noise, white; multipath, ~10 s)
+SLOW_WINDOW = 60
+
+
+def _fix_error_floor2(s) -> tuple[float, float]:
+    """(total, slow) mean-square horizontal fix error. The slow part is the moving average
+    of the fix error over SLOW_WINDOW fixes, less the share of the fast part that leaks
+    through the average (its variance / SLOW_WINDOW). A loosely coupled filter cannot
+    average the slow part away: over its time constant the INS cannot tell it from its own
+    position error (it is a Gauss-Markov state of the filter, not white noise)."""
+    d = _fix_h_errors(s)
+    k = np.ones(SLOW_WINDOW) / SLOW_WINDOW
+    slow = np.stack([np.convolve(d[:, i], k, mode="same") for i in range(2)], -1)
+    c2, w2 = np.mean(np.sum(slow**2, 1)), np.mean(np.sum((d - slow) ** 2, 1))
+    return float(c2 + w2), float(max(c2 - w2 / SLOW_WINDOW, 0.0))
 
 
 def test_loose_beats_gnss_and_smoother_beats_filter():
     """Per seed for position; over the seeds for velocity and attitude (with the class's
-    unmodelled misalignment a single channel of a single run may come out either way)."""
+    unmodelled misalignment a single channel of a single run may come out either way).
+
+    Position, re-derived for a fix error with a slow part (the honest GNSS world): the fix's
+    mean-square error is fix^2 = floor^2 + fast^2 (``_fix_error_floor2``); the filter keeps
+    the slow floor and removes the fast part as before (the old criterion filt < 0.6 fix,
+    i.e. at most 0.36 of the fast variance left): filt^2 < floor^2 + 0.36 (fix^2 - floor^2).
+    With a white fix error (floor 0) this is the old filt < 0.6 fix. The smoother cannot
+    remove the floor either; it removes at least 19 % of what the filter has above it (the
+    old smooth < 0.9 filt applied to the excess)."""
     errs = []
     for seed in (1, 2, 3):
         res, s, e, es = run("loose", "tactical", seed)
-        fix = _fix_h_rms(s)
-        filt, smooth = _rms(e.h_m), _rms(es.h_m)
-        assert filt < 0.6 * fix, (seed, filt, fix)
-        assert smooth < 0.9 * filt, (seed, smooth, filt)
+        fix2, floor2 = _fix_error_floor2(s)
+        filt2, smooth2 = _rms(e.h_m) ** 2, _rms(es.h_m) ** 2
+        assert filt2 < floor2 + 0.36 * (fix2 - floor2), (seed, filt2, floor2, fix2)
+        excess_f, excess_s = max(filt2 - floor2, 0.0), max(smooth2 - floor2, 0.0)
+        assert excess_s <= 0.81 * excess_f, (seed, smooth2, filt2, floor2)
         assert (res.nav_smoothed.index == res.nav.index).all()
         errs.append((e, es))
     for cols in (("vn_m_s", "ve_m_s", "vd_m_s"), ("psi_n_rad", "psi_e_rad"), ("psi_d_rad",)):
