@@ -31,16 +31,18 @@ receiver's pierce points, so it is one common scale error of the model: residual
 likewise one error of the zenith delay mapped to each satellite: residual_s = 0.12 m
 m(E_s) x d_T, d_T common (the model's zenith delay is wrong for the whole sky at once:
 pressure and humidity at the antenna; DO-229D's 0.12 m is a zenith figure). The other
-terms (signal in space, multipath) are independent per satellite. A least-squares fix then carries the common term through its gain
-(pvt.least_squares_fixes); most of it goes into the clock bias.
+terms (signal in space, multipath) are independent per satellite. A least-squares fix
+carries the common terms through its gain (pvt.least_squares_fixes); most of the
+ionospheric one goes into the clock bias.
 
 All but the thermal noise are correlated in time (ephemeris and ionosphere residuals over
-tens of minutes, multipath over seconds to a minute); a filter models their sum as one
-Gauss-Markov process per satellite of time constant ``CORRELATED_TIME_S`` = 1800 s, a
+tens of minutes, multipath over seconds to a minute); the slow ones (SIS, ionosphere,
+troposphere: the fixes' ``sigma_corr_*``) are for a filter a Gauss-Markov process of time
+constant ``CORRELATED_TIME_S`` = 1800 s, a
 documented typical value (the ionosphere's and the broadcast orbit's residuals decorrelate
 over 0.5-1 h: Misra & Enge 2nd ed. §5.3, §10.2; Kaplan & Hegarty 3rd ed. §10.3). The
-multipath share decorrelates faster: treating it as slow makes the filter average it less
-than it could (conservative), and it is the smallest term.
+multipath decorrelates in seconds: the fixes report it with the white part; a per-satellite
+filter state may carry it with the slow terms (it is the smallest term).
 
 In the "known" world (``GnssConfig.world``) the receiver's models are exact by construction
 and its budget is the multipath and the noise alone (the behaviour before the honest world).
