@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from conftest import WALK, need
+from importer_data import WALK, need
 
 from harness.cli import main
 

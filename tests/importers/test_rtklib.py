@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import REPO, WALK, need
+from importer_data import REPO, WALK, need
 
 from harness.importers import ImportOptions, load_log
 from harness.importers import pos as posmod

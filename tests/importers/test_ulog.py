@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ULOG, need
+from importer_data import ULOG, need
 
 from harness.importers import ImportOptions, load_log
 
