@@ -72,7 +72,10 @@ class GnssConfig:
     #: orbits/clocks, ionosphere, troposphere and multipath differ from what the receiver
     #: corrects with (its raw columns carry the broadcast / model values); "known" = the
     #: receiver's models are exact (the behaviour before the honest world)
-    world: str = "honest"
+    #: default "known" until the filters are consistent in the honest world (the honest
+    #: world makes position NEES ~4 today: see docs/gnss_error_budget.md); select it with
+    #: [gnss] world = "honest" in a profile
+    world: str = "known"
     #: antenna environment of the truth multipath (world.MULTIPATH_ENVIRONMENTS); the
     #: receiver and the filter are not told it
     environment: str = "airborne"

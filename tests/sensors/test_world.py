@@ -18,7 +18,7 @@ from harness.sensors.gnss import emulate_gnss
 from harness.sensors.gnss_config import GnssConfig
 
 LAT, LON, ALT = np.radians(45.0), np.radians(10.0), 300.0
-CFG = GnssConfig()
+CFG = GnssConfig(world="honest")
 ARM = np.zeros(3)
 
 
