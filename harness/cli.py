@@ -31,7 +31,7 @@ def cmd_fly(args) -> int:
     from harness.io import RunFolder
 
     if not (args.truth_only or args.sensors_only or args.scheme):
-        print("harness fly: choose --truth-only, --sensors-only or --scheme free|loose|tight",
+        print("harness fly: choose --truth-only, --sensors-only or --scheme free|loose|tight|deep",
               file=sys.stderr)
         return 2
     if args.scheme:
@@ -52,6 +52,10 @@ def cmd_fly(args) -> int:
         from harness.sensors.presets import load_imu_spec
 
         gnss_cfg = _gnss_config(profile, args)
+        if args.scheme:  # deep needs the tracking receiver
+            from harness.pipeline import receiver_config
+
+            gnss_cfg = receiver_config(args.scheme, gnss_cfg)
         load_imu_spec(args.imu)
         check_imu_rate(args.imu_rate_hz, rate, "--imu-rate-hz")
         check_windows(gnss_cfg, _longest_flight_s(profile, aircraft), "could last")
@@ -385,7 +389,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "tracking = correlators + tracking loops, writes tracking.parquet")
     fly.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",
                      help="only the N highest satellites tracked in the window; repeatable")
-    fly.add_argument("--scheme", help="navigation scheme: free, loose or tight")
+    fly.add_argument("--scheme", help="navigation scheme: free, loose, tight or deep (deep: vector tracking on "
+                     "the tracking receiver, implies --gnss-model tracking)")
     fly.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
                      help="truth (plus --init-*-error, or errors drawn from the filter's "
                           "initial sigmas), gnss (airborne start from the first fix, heading "
@@ -417,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--aircraft")
     cmp_.add_argument("--imu", default="all", help="comma list of classes/presets, or all")
     cmp_.add_argument("--scheme", default="free",
-                      help="comma list of schemes: free, loose, tight (e.g. free,loose)")
+                      help="comma list of schemes: free, loose, tight, deep (e.g. loose,tight,deep)")
     cmp_.add_argument("--gnss-outage", action="append", default=[], metavar="START:DURATION",
                       help="GNSS outage window for every run; repeatable (outage table)")
     cmp_.add_argument("--gnss-partial", action="append", default=[], metavar="START:DURATION:N",

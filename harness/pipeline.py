@@ -1,6 +1,7 @@
 """The stages chained as plain function calls: truth -> sensors (-> nav, later issues)."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import pandas as pd
@@ -25,6 +26,9 @@ class SensorOutputs:
     seed: int
     #: per channel and epoch tracking log (GnssConfig.model == "tracking" only)
     tracking: pd.DataFrame | None = None
+    #: the tracking receiver before its scalar run (GnssConfig.model == "tracking" only):
+    #: the deep scheme runs its own copy of the channel bank on the same signal
+    receiver: object | None = None
 
 
 def emulate_sensors(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | ImuSpec,
@@ -35,10 +39,13 @@ def emulate_sensors(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Im
     rngs = sensor_rngs(seed)
     imu_df, inst = emulate_imu(truth, spec, rngs["imu"], rate_hz=imu_rate_hz)
     if gnss_cfg.model == "tracking":  # same streams as emulate_gnss, plus the tracking log
-        from harness.sensors.tracking import emulate_gnss_tracking
+        from harness.sensors.tracking import build_receiver
 
-        trk = emulate_gnss_tracking(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
-        return SensorOutputs(imu_df, trk.fixes, trk.raw, spec, inst, gnss_cfg, seed, trk.frame)
+        rx = build_receiver(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
+        pristine = dataclasses.replace(rx, bank=rx.bank.clone())
+        trk = rx.outputs(rx.bank.run(keep_every=rx.keep_every, with_final=True))
+        return SensorOutputs(imu_df, trk.fixes, trk.raw, spec, inst, gnss_cfg, seed, trk.frame,
+                             pristine)
     fixes, raw = emulate_gnss(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
     return SensorOutputs(imu_df, fixes, raw, spec, inst, gnss_cfg, seed)
 
@@ -65,6 +72,17 @@ class RunOutputs:
     metrics: dict
 
 
+def receiver_config(scheme, gnss_cfg: GnssConfig) -> GnssConfig:
+    """The GNSS config a scheme's sensors need: a scheme that needs the tracking receiver
+    (``"receiver"`` in its ``needs``, e.g. deep) gets ``model = "tracking"``."""
+    from harness.nav.coupling import coupling_class
+
+    cls = coupling_class(scheme) if isinstance(scheme, str) else type(scheme)
+    if "receiver" in getattr(cls, "needs", ()) and gnss_cfg.model != "tracking":
+        return dataclasses.replace(gnss_cfg, model="tracking")
+    return gnss_cfg
+
+
 def run_navigation(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | ImuSpec,
                    scheme: str, seed: int, gnss_cfg: GnssConfig, imu_rate_hz: float = 100.0,
                    sensors: SensorOutputs | None = None, **nav_options) -> RunOutputs:
@@ -74,11 +92,17 @@ def run_navigation(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Imu
     from analysis.scoring import nav_errors, run_metrics
     from harness.nav.navigate import navigate
 
+    gnss_cfg = receiver_config(scheme, gnss_cfg)
     s = sensors or emulate_sensors(truth, aircraft, imu, gnss_cfg, seed, imu_rate_hz=imu_rate_hz)
     res = navigate(scheme, truth, s, aircraft, **nav_options)
     err = nav_errors(res.nav, truth)
     err_s = nav_errors(res.nav_smoothed, truth) if res.nav_smoothed is not None else None
     m = run_metrics(res, err, err_s, truth, s, imu=s.imu_spec.name, scheme=scheme, seed=seed)
+    if s.tracking is not None:  # the scalar receiver's lock events (the deep one: in info)
+        from harness.nav.coupling.deep_track import lock_summary
+        from harness.sensors.tracking import lock_events
+
+        m["tracking_scalar"] = {"receiver": "scalar", **lock_summary(lock_events(s.tracking))}
     return RunOutputs(s, res, err, err_s, m)
 
 
@@ -105,6 +129,8 @@ def write_nav_outputs(out, run: RunOutputs, truth: pd.DataFrame, title: str) -> 
         write_parquet(res.states, out / "states.parquet")
         write_figure(filter_figure(run.errors, res.sigma, run.errors_smoothed, title),
                      out / "filter.png")
+    for name, frame in res.frames.items():  # the scheme's own tables (deep: tracking)
+        write_parquet(frame, out / f"{name}.parquet")
     write_json(run.metrics, out / "metrics.json")
     write_figure(error_figure(run.errors, title), out / "errors.png")
     write_figure(track_figure(truth, res.nav, title), out / "track.png")

@@ -52,7 +52,7 @@ def navigate(scheme, truth, sensors, aircraft, init: str = "truth",
                                "error") from exc
 
 
-_STREAMS = {"imu": "imu", "gnss": "gnss", "gnss_raw": "gnss_raw"}
+_STREAMS = {"imu": "imu", "gnss": "gnss", "gnss_raw": "gnss_raw", "receiver": "receiver"}
 
 
 def _check_needs(cp, sensors) -> None:
@@ -253,5 +253,7 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
             "max_rejected_run": opts.max_rejected_run,
             "epochs": info.pop("epochs"), "heading_resets": info.pop("heading_resets")}
     return NavResult(scheme, nav, nav_s, sigma, sigma_s, innov, _states_frame(fp, fp.x_post),
-                     {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align},
-                     covariance={"t_s": fp.t_epoch, "filtered": cov, "smoothed": cov_s})
+                     {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align,
+                      **fp.coupling.extra_info()},
+                     covariance={"t_s": fp.t_epoch, "filtered": cov, "smoothed": cov_s},
+                     frames=fp.coupling.extra_frames())

@@ -55,6 +55,9 @@ class NavResult:
     #: {"t_s": (J,), "filtered": (J, 9, 9), "smoothed": (J, 9, 9)}: covariance of the NED
     #: position, NED velocity and NED small-angle attitude errors at the filter epochs
     covariance: dict | None = None
+    #: extra run-folder tables of the scheme, {name: frame} -> name.parquet (e.g. the deep
+    #: receiver's tracking log)
+    frames: dict = field(default_factory=dict)
 
 
 def check_scheme(name: str) -> str:

@@ -26,6 +26,7 @@ PLL/FLL filter output; NaN keeps the channel's scalar loop.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numba
@@ -282,6 +283,7 @@ class ChannelBank:
             raise ValueError(f"SignalTruth.t_int_s {signal.t_int_s} != TrackingConfig.t_int_s "
                              f"{cfg.t_int_s}")
         self.signal, self.cfg, self._rng = signal, cfg, rng
+        self._rng_start = copy.deepcopy(rng)  # for clone(): the same noise from the start
         self.par, self.chol = cfg.params(), epl_cholesky(cfg.spacing_chips)
         self.state = self._initial_state()
         self.k = 0
@@ -341,12 +343,39 @@ class ChannelBank:
                 np.asarray(x, dtype=float).reshape(1, c) for x in (code_rate_m_s, carrier_rate_m_s)]
         return self._advance(self.k, self.k + 1, cmds[0], cmds[1])[0]
 
-    def reacquire(self, channels, code_m, rate_m_s, phase_m=None) -> None:
+    def advance(self, code_rate_m_s: np.ndarray, carrier_rate_m_s: np.ndarray) -> np.ndarray:
+        """Several epochs at once: (n, C) NCO rate commands (as :meth:`step`, row i for
+        the epoch after the i-th one advanced), returns the (n, C, N_LOG) log rows; the same
+        result as n calls of :meth:`step`."""
+        code = np.asarray(code_rate_m_s, dtype=float)
+        carr = np.asarray(carrier_rate_m_s, dtype=float)
+        n = code.shape[0]
+        if carr.shape != code.shape or code.ndim != 2 or code.shape[1] != self.signal.n_channels:
+            raise ValueError(f"ChannelBank.advance: commands of shape (n, "
+                             f"{self.signal.n_channels}) expected, got {code.shape} / {carr.shape}")
+        if self.k + n > self.signal.n_epochs:
+            raise IndexError("ChannelBank.advance: past the end of the signal")
+        out, i = [], 0
+        while i < n:
+            k = self.k
+            k1 = min((k // CHUNK_EPOCHS + 1) * CHUNK_EPOCHS, k + n - i)
+            out.append(self._advance(k, k1, code[i:i + k1 - k], carr[i:i + k1 - k]))
+            i += k1 - k
+        return np.concatenate(out) if out else np.zeros((0, self.signal.n_channels, N_LOG))
+
+    def clone(self, cfg: TrackingConfig | None = None) -> "ChannelBank":
+        """A fresh bank on the same signal with the same noise from the first epoch (e.g.
+        a second receiver run with other loop parameters on the same sky)."""
+        return ChannelBank(self.signal, cfg or self.cfg, copy.deepcopy(self._rng_start))
+
+    def reacquire(self, channels, code_m, rate_m_s, phase_m=None, cn0_db_hz=None) -> None:
         """Start tracking ``channels`` at the current boundary from external predictions
         (the deep scheme re-acquiring from its filter): code NCO at ``code_m`` (m), carrier
         and code rates ``rate_m_s``; carrier phase ``phase_m`` if known, else from the true
         phase plus a uniform cycle (the loop pulls in from any phase). The C/N0 estimate
-        starts at the signal's true value; the loops then decide whether lock holds."""
+        starts at the signal's true value, or at ``cn0_db_hz`` when given (what the caller
+        assumes: it normalises the discriminators until the first C/N0 block); the loops then
+        decide whether lock holds."""
         st, s = self.state, self.signal
         ch = np.atleast_1d(np.asarray(channels, dtype=int))
         code = np.broadcast_to(np.asarray(code_m, dtype=float), ch.shape)
@@ -359,7 +388,10 @@ class ChannelBank:
         st[ch] = 0.0
         st[ch, S_CODE], st[ch, S_PHASE] = code, phase
         st[ch, S_CODE_RATE] = st[ch, S_FREQ] = st[ch, S_X2] = rate
-        st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
+        if cn0_db_hz is None:
+            st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
+        else:
+            st[ch, S_CN0_EST] = np.broadcast_to(np.asarray(cn0_db_hz, dtype=float), ch.shape)
         st[ch, S_TRACKING] = 1.0
 
     def boundary_row(self) -> np.ndarray:

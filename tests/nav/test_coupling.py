@@ -26,18 +26,18 @@ NAV = Path(__file__).parents[2] / "harness" / "nav"
 
 
 def test_registry_is_the_one_table():
-    assert SCHEMES == tuple(coupling.COUPLINGS) == ("free", "loose", "tight")
+    assert SCHEMES == tuple(coupling.COUPLINGS) == ("free", "loose", "tight", "deep")
     for name, cls in coupling.COUPLINGS.items():
         assert isinstance(cls(), coupling.Coupling) and cls.name == name
         assert check_scheme(name) == name
-    with pytest.raises(ValueError, match="deep.*free, loose, tight"):
-        check_scheme("deep")
+    with pytest.raises(ValueError, match="ultra.*free, loose, tight, deep"):
+        check_scheme("ultra")
 
 
 def test_filter_loop_knows_no_scheme_by_name():
     for f in ("filter.py", "error_model.py", "navigate.py", "integrity.py"):
         src = (NAV / f).read_text()
-        assert not re.search(r"['\"](loose|tight|free)['\"]", src), f
+        assert not re.search(r"['\"](loose|tight|free|deep)['\"]", src), f
 
 
 def test_no_literal_state_slices():

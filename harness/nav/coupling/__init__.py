@@ -13,13 +13,14 @@ corrected INS in ``after_epoch``.
 from __future__ import annotations
 
 from harness.nav.coupling.base import Coupling, CouplingBase, EpochState, FilterView
+from harness.nav.coupling.deep import DeepCoupling
 from harness.nav.coupling.free import FreeCoupling
 from harness.nav.coupling.loose import LooseCoupling
 from harness.nav.coupling.tight import TightCoupling
 
 #: the one name -> class table of the coupling schemes
 COUPLINGS: dict[str, type] = {cls.name: cls for cls in (FreeCoupling, LooseCoupling,
-                                                         TightCoupling)}
+                                                         TightCoupling, DeepCoupling)}
 
 
 def coupling_class(name: str) -> type:

@@ -136,6 +136,14 @@ class CouplingBase:
     def state_columns(self, lay, x) -> dict:
         return {}
 
+    def extra_info(self) -> dict:
+        """Extra metrics.json entries after the run (e.g. a receiver's lock events)."""
+        return {}
+
+    def extra_frames(self) -> dict:
+        """Extra run-folder tables after the run: {name: frame} -> name.parquet."""
+        return {}
+
 
 def ins_states(scale_factors: bool) -> int:
     """Size of the INS core (15, or 21 with scale factors)."""

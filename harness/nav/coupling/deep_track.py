@@ -1,0 +1,166 @@
+"""The deep scheme's receiver side: the filter's per-channel code / Doppler predictions that
+drive the NCOs, the pre-filtered discriminator measurements and their noise (docs/deep.md).
+
+Prediction at time t (Groves 2nd ed. 16.3; the same model as the tight rows,
+harness.nav.kernels.tight_rows, so that the predictions at the filter epoch agree with it):
+    r_a = r + C l,  v_a = v + C (w_eb x l)                      (INS antenna, the sample at
+                                                                 or before t, + v dt)
+    s, v_s  satellite at transmit time (cubic Hermite of the broadcast positions between
+            the output epochs, velocity linear), rotated by w_ie rho / c (Sagnac)
+    pr_hat  = |s - r_a| + I + T - c dt_s + b(t)                 code NCO target (m)
+    rr_hat  = u^T (v_s - v_a) - c ddt_s + d(t)                  carrier NCO rate (m/s)
+    b(t) = b + d (t - t_ref)                                    the filter's clock states
+Noise of the pre-filtered discriminators over M correlator epochs of length T at the
+estimated C/N0 c (linear, Hz):
+    DLL dot product, per epoch (Betz & Kolodziejski 2009, infinite bandwidth; a loop of
+    noise bandwidth Bn averaging it gives their Bn d / (2 c) (1 + 1 / (T c))):
+        sigma_eps^2 = d / (4 T c) (1 + 1 / (T c)) chip^2,  mean of M: / M
+    FLL: the mean of the M cross/dot outputs is the prompt phase change over the interval
+    divided by its length (the differences telescope), so with the Costas-type phase noise
+    per prompt sigma_phi^2 = (1 / (2 T c)) (1 + 1 / (2 T c)) rad^2 (K&H eq. 5.10 with
+    2 Bn T = 1):  sigma_rr^2 = (lambda / 2 pi)^2 2 sigma_phi^2 / (M T)^2 (+ a floor).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from harness import earth
+from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
+from harness.sensors.tracking_signal import CHIP_M, L1_WAVELENGTH_M
+
+SAT_COLS = ("sat_x_m", "sat_y_m", "sat_z_m", "sat_vx_m_s", "sat_vy_m_s", "sat_vz_m_s",
+            "sat_clock_m", "sat_clock_drift_m_s", "iono_m", "tropo_m", "elevation_rad")
+
+
+@dataclass(frozen=True)
+class DeepConfig:
+    """The deep receiver's parameters (SI)."""
+
+    #: a channel's measurements are used (and it counts as locked) while its C/N0 estimate
+    #: (the bank's 1 s narrow/wide-band power block) is at or above this; below it the
+    #: channel is declared lost and re-acquired from the prediction every reacq_interval_s
+    cn0_min_db_hz: float = 14.0
+    reacq_interval_s: float = 1.0
+    #: floor of the range-rate sigma: the interval mean against the value at the epoch
+    #: (unmodelled clock / g-sensitivity change over one interval)
+    rr_floor_m_s: float = 0.02
+    pr_floor_m: float = 0.1
+
+    def __post_init__(self):
+        if not 0.0 <= self.cn0_min_db_hz <= 45.0:
+            raise ValueError(f"DeepConfig.cn0_min_db_hz = {self.cn0_min_db_hz!r}: expected "
+                             "0 to 45 dB-Hz")
+        if self.reacq_interval_s <= 0.0:
+            raise ValueError(f"DeepConfig.reacq_interval_s = {self.reacq_interval_s!r}: "
+                             "must be > 0")
+
+
+class SatTable:
+    """Broadcast satellite quantities of the channels at the output epochs (the receiver's
+    ephemeris and atmosphere models), interpolated to any time."""
+
+    def __init__(self, t_out: np.ndarray, full: dict, sat_cols: np.ndarray):
+        self.t = np.asarray(t_out, dtype=float)
+        self.v = {k: np.ascontiguousarray(np.asarray(full[k], float)[:, sat_cols])
+                  for k in SAT_COLS}
+        self.pos = np.stack([self.v[k] for k in SAT_COLS[:3]], -1)
+        self.vel = np.stack([self.v[k] for k in SAT_COLS[3:6]], -1)
+
+    def at(self, times: np.ndarray):
+        """(pos (n, C, 3), vel (n, C, 3), corr_pr (n, C), corr_rr (n, C)) at times."""
+        t = self.t
+        j = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
+        h = (t[j + 1] - t[j])[:, None, None]
+        s = ((times - t[j]) / (t[j + 1] - t[j]))[:, None, None]
+        p0, p1, v0, v1 = self.pos[j], self.pos[j + 1], self.vel[j], self.vel[j + 1]
+        pos = ((2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * h * v0
+               + (-2 * s**3 + 3 * s**2) * p1 + (s**3 - s**2) * h * v1)
+        vel = v0 + (v1 - v0) * s
+        s2 = s[..., 0]
+
+        def lin(k):
+            a = self.v[k]
+            return a[j] + (a[j + 1] - a[j]) * s2
+
+        corr_pr = lin("iono_m") + lin("tropo_m") - lin("sat_clock_m")
+        return pos, vel, corr_pr, -lin("sat_clock_drift_m_s")
+
+    def epoch(self, o: int) -> dict:
+        """The exact values at output epoch o (for the tight rows)."""
+        return {k: self.v[k][o] for k in SAT_COLS} | {"pos": self.pos[o], "vel": self.vel[o]}
+
+
+def predict(ins, kmax: int, lever_b, sats: SatTable, times, clock) -> tuple:
+    """Predicted code pseudorange (n, C) and range rate (n, C) at ``times`` from the INS
+    samples up to ``kmax`` and the clock (b, d, t_ref) (module docstring)."""
+    times = np.asarray(times, dtype=float)
+    ti = ins.t
+    i = np.clip(np.searchsorted(ti, times + 1e-9, side="right") - 1, 1, kmax)
+    dt = times - ti[i]
+    C, v = ins.C_out[i], ins.v_out[i]
+    r = ins.r_out[i] + v * dt[:, None]
+    w = ins.dth_c[i] / ins.dt[i][:, None]
+    w_eb = w - earth.OMEGA_IE_RAD_S * C[:, 2, :]
+    lever = np.asarray(lever_b, float)
+    r_a = r + C @ lever
+    v_a = v + np.einsum("nij,nj->ni", C, np.cross(w_eb, lever))
+    pos, vel, corr_pr, corr_rr = sats.at(times)
+    d0 = pos - r_a[:, None, :]
+    rot = GPS_OMEGA_E_RAD_S * np.sqrt(np.einsum("nck,nck->nc", d0, d0)) / C_M_S
+    c, s = np.cos(rot), np.sin(rot)
+    px = c * pos[..., 0] + s * pos[..., 1]
+    py = -s * pos[..., 0] + c * pos[..., 1]
+    vx = c * vel[..., 0] + s * vel[..., 1]
+    vy = -s * vel[..., 0] + c * vel[..., 1]
+    d = np.stack([px, py, pos[..., 2]], -1) - r_a[:, None, :]
+    rho = np.sqrt(np.einsum("nck,nck->nc", d, d))
+    u = d / rho[..., None]
+    dv = np.stack([vx, vy, vel[..., 2]], -1) - v_a[:, None, :]
+    b, dr, t_ref = clock
+    pr = rho + corr_pr + (b + dr * (times - t_ref))[:, None]
+    rr = np.einsum("nck,nck->nc", u, dv) + corr_rr + dr
+    return pr, rr
+
+
+def nco_commands(pr_b: np.ndarray, rr_m: np.ndarray, code_next: np.ndarray, t_int: float):
+    """Code and carrier NCO rate commands for n epochs from the predictions at their n + 1
+    boundaries (pr_b) and n midpoints (rr_m): the code NCO is steered onto the predicted
+    pseudorange at every boundary (starting from its value ``code_next`` at the first
+    boundary), the carrier NCO runs at the predicted rate (a vector FLL)."""
+    code = np.empty_like(rr_m)
+    code[0] = (pr_b[1] - code_next) / t_int
+    code[1:] = np.diff(pr_b[1:], axis=0) / t_int
+    return code, rr_m
+
+
+def sigmas(cn0_db_hz, m_epochs: int, t_int: float, spacing: float, disc: str,
+           cfg: DeepConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(sigma_pr_m, sigma_rr_m_s) of the pre-filtered discriminators (module docstring)."""
+    c = 10.0 ** (np.asarray(cn0_db_hz, float) / 10.0)
+    tc = t_int * c
+    extra = 1.0 / tc if disc == "dot" else 2.0 / ((2.0 - spacing) * tc)
+    var_eps = spacing / (4.0 * tc) * (1.0 + extra) / m_epochs
+    s_pr = np.hypot(CHIP_M * np.sqrt(var_eps), cfg.pr_floor_m)
+    var_phi = 1.0 / (2.0 * tc) * (1.0 + 1.0 / (2.0 * tc))
+    s_rr = L1_WAVELENGTH_M / (2.0 * np.pi) * np.sqrt(2.0 * var_phi) / (m_epochs * t_int)
+    return s_pr, np.hypot(s_rr, cfg.rr_floor_m_s)
+
+
+def lock_summary(events) -> dict:
+    """metrics.json summary of tracking.lock_events: C/N0 at loss and regain (median,
+    dB-Hz, true C/N0), time to reacquire (median / max, s)."""
+    def med(col):
+        x = events[col].to_numpy(dtype=float) if len(events) else np.zeros(0)
+        x = x[np.isfinite(x)]
+        return float(np.median(x)) if len(x) else None
+
+    out = events["outage_s"].to_numpy(dtype=float) if len(events) else np.zeros(0)
+    out = out[np.isfinite(out)]
+    return {"losses": int(len(events)), "cn0_lost_db_hz": med("cn0_lost_db_hz"),
+            "cn0_regained_db_hz": med("cn0_regained_db_hz"),
+            "time_to_reacquire_s": float(np.median(out)) if len(out) else None,
+            "time_to_reacquire_max_s": float(out.max()) if len(out) else None,
+            "never_regained": int(np.sum(~np.isfinite(events["outage_s"].to_numpy(float))))
+            if len(events) else 0}

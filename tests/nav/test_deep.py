@@ -1,0 +1,226 @@
+"""The deep scheme (harness/nav/coupling/deep.py): vector tracking with the EKF as the
+common loop, on the tracking receiver, against the scalar loops and the tight filter."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from harness.config import load_aircraft
+from harness.flight.analytic import circular_turn_truth
+from harness.nav import kernels
+from harness.nav.coupling.deep_track import SAT_COLS, SatTable, predict, sigmas, DeepConfig
+from harness.nav.error_model import N_CORE
+from harness.nav.navigate import navigate
+from harness.pipeline import emulate_sensors, run_navigation
+from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
+from harness.sensors.gnss_config import GnssConfig
+from harness.sensors.tracking import TRACKING_COLS, lock_events
+from harness.sensors.tracking_signal import CHIP_M
+
+AC = load_aircraft("c172x")
+#: J/S steps of 20 s from 30 s: 30 ... 55 dB (a 45 dB-Hz signal: 31.7 ... 6.9 dB-Hz)
+RAMP = tuple((30.0 + 20.0 * i, 20.0, 30.0 + 5.0 * i) for i in range(6))
+
+
+def _turn(duration_s):
+    return circular_turn_truth(np.radians(45.0), 0.2, 1000.0, 60.0, np.radians(20.0),
+                               duration_s, 200.0)
+
+
+@pytest.fixture(scope="module")
+def jammed():
+    """170 s of a 20 deg banked turn under the J/S ramp: the scalar receiver's tight run and
+    the deep run on the same sensors (same signal, same noise)."""
+    truth = _turn(170.0)
+    cfg = GnssConfig(model="tracking", jamming_js=RAMP)
+    s = emulate_sensors(truth, AC, "tactical", cfg, 1, imu_rate_hz=100.0)
+    runs = {sch: run_navigation(truth, AC, "tactical", sch, 1, cfg, imu_rate_hz=100.0,
+                                sensors=s) for sch in ("tight", "deep")}
+    return s, runs
+
+
+def test_bank_clone_and_advance_reproduce_the_scalar_run():
+    from harness.sensors.tracking import build_receiver
+
+    truth = _turn(12.0)
+    rx = build_receiver(truth, GnssConfig(model="tracking"), [0.5, 0.0, -1.0],
+                        np.random.default_rng(3))
+    twin = rx.bank.clone()
+    ref = rx.bank.run().log
+    n, c = twin.signal.n_epochs, twin.signal.n_channels
+    nan = np.full((n, c), np.nan)
+    np.testing.assert_array_equal(twin.advance(nan, nan), ref)
+    with pytest.raises(ValueError, match="advance"):
+        rx.bank.clone().advance(np.zeros((2, c + 1)), np.zeros((2, c + 1)))
+
+
+class _Ins:
+    """Three INS samples (what predict() reads from the strapdown)."""
+
+    def __init__(self, r, v, C, w):
+        self.t = np.array([0.0, 0.01, 0.02])
+        self.r_out = np.array([r - 0.01 * v, r, r + 0.01 * v])
+        self.v_out = np.array([v] * 3)
+        self.C_out = np.array([C] * 3)
+        self.dt = np.full(3, 0.01)
+        self.dth_c = np.array([w * 0.01] * 3)
+
+
+def test_predictions_are_the_tight_rows_model():
+    """The NCO predictions at a sample equal the tight kernel's predicted pseudorange and
+    range rate (so the deep measurement's residual is the discriminator alone)."""
+    rng = np.random.default_rng(0)
+    r = np.array([4.2e6, 0.5e6, 4.7e6])
+    v = np.array([30.0, 50.0, -2.0])
+    C = np.linalg.qr(rng.standard_normal((3, 3)))[0]
+    w = np.array([0.01, -0.02, 0.1])
+    lever = np.array([0.5, 0.1, -1.0])
+    S = 5
+    pos = r + rng.standard_normal((S, 3)) * 1e7 + 2e7 * r / np.linalg.norm(r)
+    vel = rng.standard_normal((S, 3)) * 3e3
+    full = {k: np.zeros((2, S)) for k in SAT_COLS}
+    for i, k in enumerate(SAT_COLS[:3]):
+        full[k] = np.stack([pos[:, i], pos[:, i] + vel[:, i]])
+    for i, k in enumerate(SAT_COLS[3:6]):
+        full[k] = np.stack([vel[:, i]] * 2)
+    full["iono_m"][:] = 3.0
+    full["tropo_m"][:] = 2.5
+    full["sat_clock_m"][:] = 1e3
+    full["sat_clock_drift_m_s"][:] = 0.1
+    sats = SatTable(np.array([0.01, 1.01]), full, np.arange(S))
+    b, d = 120.0, 3.0
+    pr, rr = predict(_Ins(r, v, C, w), 2, lever, sats, np.array([0.01]), (b, d, 0.01))
+    H, dz = np.empty((2 * S, N_CORE + 2)), np.empty(2 * S)
+    kernels.tight_rows(C, v, r, w, lever, pos, vel, np.full(S, 5.5 - 1e3), np.full(S, -0.1),
+                       np.zeros(S), np.zeros(S), N_CORE, True, GPS_OMEGA_E_RAD_S, C_M_S, H, dz)
+    np.testing.assert_allclose(pr[0], dz[:S] + b, atol=1e-6)
+    np.testing.assert_allclose(rr[0], dz[S:] + d, atol=1e-9)
+
+
+def test_discriminator_noise_follows_theory():
+    """sigma_pr of one 20 ms epoch is the DLL per-sample variance d / (4 T c)(1 + 1/(T c)):
+    a loop of noise bandwidth Bn averaging it (2 Bn T samples) gives the Betz &
+    Kolodziejski jitter Bn d / (2 c)(1 + 1/(T c)) the tracking tests verify by Monte
+    Carlo; M epochs divide the variance by M; the FLL mean telescopes (1 / (M T))."""
+    cfg = DeepConfig(pr_floor_m=0.0, rr_floor_m_s=0.0)
+    c = 10.0 ** 3.5
+    bn, t = 0.5, 0.02
+    s1, r1 = sigmas(35.0, 1, t, 0.5, "dot", cfg)
+    loop = CHIP_M * np.sqrt(bn * 0.5 / (2 * c) * (1 + 1 / (t * c)))
+    assert s1 * np.sqrt(2 * bn * t) == pytest.approx(loop, rel=1e-12)
+    s50, r50 = sigmas(35.0, 50, t, 0.5, "dot", cfg)
+    assert s50 == pytest.approx(s1 / np.sqrt(50), rel=1e-12)
+    assert r50 == pytest.approx(r1 / 50, rel=1e-12)
+    with pytest.raises(ValueError, match="cn0_min_db_hz"):
+        DeepConfig(cn0_min_db_hz=60.0)
+
+
+def test_deep_on_a_benign_sky_is_as_accurate_as_tight():
+    """120 s turn, no jamming, seeds 1 and 2: deep's horizontal / vertical position RMS
+    within 25 % of tight's on the same sensors (the two use the same rows and noise levels
+    at 45 dB-Hz; the seed-to-seed spread of these RMS is ~10-20 %), and the deep
+    receiver's true code tracking errors are those of a locked DLL (metres)."""
+    truth = _turn(120.0)
+    cfg = GnssConfig(model="tracking")
+    rms = {"tight": [], "deep": []}
+    for seed in (1, 2):
+        s = emulate_sensors(truth, AC, "tactical", cfg, seed, imu_rate_hz=100.0)
+        for sch in rms:
+            run = run_navigation(truth, AC, "tactical", sch, seed, cfg, imu_rate_hz=100.0,
+                                 sensors=s)
+            rms[sch].append([run.metrics["position"]["rms_h_m"],
+                             run.metrics["position"]["rms_v_m"]])
+            if sch == "deep":
+                f = run.result.frames["tracking"]
+                assert tuple(f.columns) == TRACKING_COLS
+                assert f.code_lock.mean() > 0.9
+                assert f[f.code_lock].code_err_m.abs().quantile(0.95) < 5.0
+    t, d = np.mean(rms["tight"], axis=0), np.mean(rms["deep"], axis=0)
+    np.testing.assert_allclose(d, t, rtol=0.25)
+
+
+def _tracked_steps(frame, errors):
+    """Per J/S step (2 s into it to the end): median true C/N0, fraction of channel-epochs
+    in lock whose true code error is inside the discriminator's linear range (+-d/2 = 0.25
+    chip), and the maximum horizontal error."""
+    h = errors["h_m"]
+    out = []
+    for a, dur, js in RAMP:
+        w = frame[(frame.t_s >= a + 2.0) & (frame.t_s < a + dur)]
+        good = w.code_lock & (w.code_err_m.abs() < 0.25 * CHIP_M)
+        out.append({"js": js, "cn0": float(w.cn0_true_db_hz.median()),
+                    "tracked": float(good.mean()),
+                    "h_max": float(h[(h.index >= a) & (h.index < a + dur)].max())})
+    return pd.DataFrame(out)
+
+
+def test_deep_tracks_at_least_6_db_lower_than_the_scalar_loops(jammed):
+    """The issue's test: same flight, same J/S ramp. A step counts as tracked when 80 % of
+    the channel-epochs are in lock with the true code error inside +-0.25 chip. Measured
+    (seed 1): scalar tracked down to 26.8 dB-Hz (J/S 35), deep down to 16.9 dB-Hz (J/S 45):
+    a 9.9 dB margin (literature 8-15 dB); lock lost at 21.8 (scalar) vs 11.9 dB-Hz (deep)."""
+    s, runs = jammed
+    scalar = _tracked_steps(s.tracking, runs["tight"].errors)
+    deep = _tracked_steps(runs["deep"].result.frames["tracking"], runs["deep"].errors)
+    low = {k: v[v.tracked >= 0.8].cn0.min() for k, v in (("scalar", scalar), ("deep", deep))}
+    assert low["deep"] <= low["scalar"] - 6.0, (scalar, deep)
+    # the lock events say the same (true C/N0 at the loss of lock)
+    m = runs["deep"].metrics
+    assert m["tracking"]["cn0_lost_db_hz"] <= m["tracking_scalar"]["cn0_lost_db_hz"] - 6.0
+    # and the position stays bounded where deep tracks and the scalar loops do not: below
+    # 10 m, the single-epoch 1-sigma of 8 channels at 17 dB-Hz (21 m per pre-filtered
+    # pseudorange / sqrt(8) x HDOP ~1.3), which the filter's averaging only improves
+    between = deep[(deep.tracked >= 0.8) & (scalar.tracked < 0.8)]
+    assert len(between) >= 1 and (between.h_max < 10.0).all(), deep
+    # no worse than the tight filter coasting on the INS over the same steps
+    assert (between.h_max.to_numpy()
+            <= scalar.loc[between.index, "h_max"].to_numpy() + 1.0).all(), (scalar, deep)
+
+
+def test_deep_reacquires_from_the_prediction(jammed):
+    """After the jammer stops (150 s) every deep channel is back in lock within 3 s (one
+    reacquisition interval + one 1 s C/N0 block + the filter epoch), while the scalar
+    receiver's search needs its 1 s at 30 dB-Hz plus its own block."""
+    _, runs = jammed
+    f = runs["deep"].result.frames["tracking"]
+    after = f[(f.t_s >= 153.0) & np.isfinite(f.cn0_true_db_hz)]
+    assert after.code_lock.mean() > 0.95
+    ev = lock_events(f)
+    assert np.isfinite(ev.outage_s).all()
+    assert runs["deep"].metrics["tracking"]["reacquisition_attempts"] > 0
+
+
+def test_deep_needs_the_tracking_receiver():
+    truth = _turn(10.0)
+    s = emulate_sensors(truth, AC, "tactical", GnssConfig(), 1, imu_rate_hz=100.0)
+    with pytest.raises(ValueError, match="deep.*receiver"):
+        navigate("deep", truth, s, AC)
+
+
+PROFILE = Path(__file__).parents[1] / "flight" / "profiles" / "level_short.toml"
+
+
+@pytest.mark.slow
+def test_fly_and_compare_scheme_deep(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "harness.cli", "fly", str(PROFILE), "--quiet",
+                        "--scheme", "deep", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["tracking"]["receiver"] == "deep" and m["position"]["rms_h_m"] < 10.0
+    assert tuple(pd.read_parquet(out / "tracking.parquet").columns) == TRACKING_COLS
+    cmp_out = tmp_path / "cmp"
+    r = subprocess.run([sys.executable, "-m", "harness.cli", "compare", str(PROFILE),
+                        "--quiet", "--scheme", "tight,deep", "--imu", "tactical", "--runs",
+                        "1", "--out", str(cmp_out), "--gnss-model", "tracking"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((cmp_out / "compare.json").read_text())
+    assert {x["scheme"] for x in res["runs"] if x["status"] == "ok"} == {"tight", "deep"}
