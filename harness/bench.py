@@ -15,6 +15,9 @@ Stages (full / --quick):
                 process's peak resident set; ``wall_s`` = launch to exit (2 s streamed)
     tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
                 20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
+    deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
+                bank, 20 ms epochs) + RTS smoother over the acceptance flight / the 60 s
+                one (the sensors, scalar receiver included, are built before the timing)
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -39,7 +42,7 @@ import time
 from pathlib import Path
 
 STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "campaign",
-          "stream", "tracking")
+          "stream", "tracking", "deep")
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -285,24 +288,50 @@ def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
             "stream_peak_rss_mb": round(max(r[2] for r in runs), 1)}
 
 
-def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
-    import numpy as np
+def _acceptance_truth(ctx: _Ctx):
+    """The acceptance flight's truth (cached), or the quick profile's."""
     import pandas as pd
 
     from harness.config import load_profile
     from harness.io import write_parquet
+
+    if ctx.quick:
+        return ctx.truth(), ctx.profile.name
+    name, path = "acceptance", ctx.cache / "truth-acceptance.parquet"
+    if path.is_file():
+        return pd.read_parquet(path), name
+    truth = ctx.fly(load_profile(name))
+    write_parquet(truth, path)
+    return truth, name
+
+
+def _stage_deep(ctx: _Ctx, repeat: int) -> dict:
+    from harness.nav.navigate import navigate
+    from harness.pipeline import emulate_sensors
+    from harness.sensors.gnss_config import GnssConfig
+
+    truth, name = _acceptance_truth(ctx)
+    cfg = GnssConfig(rate_hz=1.0, model="tracking")
+    short = truth.iloc[:6001]
+    warm = emulate_sensors(short, ctx.aircraft, IMU_CLASS, cfg, 1, imu_rate_hz=100.0)
+    navigate("deep", short, warm, ctx.aircraft)  # warm-up (JIT)
+    s = emulate_sensors(truth, ctx.aircraft, IMU_CLASS, cfg, 1, imu_rate_hz=100.0)
+    cpu0 = time.process_time()
+    wall = _timed(lambda: navigate("deep", truth, s, ctx.aircraft), repeat)
+    cpu = (time.process_time() - cpu0) / repeat
+    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "profile": name,
+            "scheme": "deep", "smoother": "rts", "imu": IMU_CLASS, "imu_rate_hz": 100.0,
+            "gnss_rate_hz": 1.0, "t_int_s": 0.02, "cpu_s": round(cpu, 4),
+            "x_real_time_cpu": round(float(truth.index[-1]) / cpu, 1)}
+
+
+def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
+    import numpy as np
+
     from harness.sensors.gnss_config import GnssConfig
     from harness.sensors.tracking import emulate_gnss_tracking
 
-    if ctx.quick:
-        truth, name = ctx.truth(), ctx.profile.name
-    else:
-        name, path = "acceptance", ctx.cache / "truth-acceptance.parquet"
-        if path.is_file():
-            truth = pd.read_parquet(path)
-        else:
-            truth = ctx.fly(load_profile(name))
-            write_parquet(truth, path)
+    truth, name = _acceptance_truth(ctx)
     cfg, lever = GnssConfig(model="tracking"), ctx.aircraft.gnss_antenna_b_m
     emulate_gnss_tracking(truth.iloc[:2001], cfg, lever, np.random.default_rng(1))  # JIT
     out = {}
@@ -322,7 +351,7 @@ def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
                 "loose_rts": _nav_stage("loose"), "tight": _nav_stage("tight"),
                 "end_to_end": _stage_end_to_end, "campaign": _stage_campaign,
-                "stream": _stage_stream, "tracking": _stage_tracking}
+                "stream": _stage_stream, "tracking": _stage_tracking, "deep": _stage_deep}
 
 
 def main(argv=None) -> int:
