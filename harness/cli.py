@@ -321,7 +321,21 @@ def _compare_into(stage: Path, profile, aircraft, imus, schemes, gnss_table, arg
     write_figure(fig, stage / "error_growth.png")
     write_text(html_page(summary, meta, failed, fig), stage / "compare.html")
     print(markdown(summary, meta, failed))
+    _jamming_outputs(stage, results, f"{profile.name} on {aircraft.name}")
     return 1 if failed and len(failed) == len(results) else 0
+
+
+def _jamming_outputs(stage: Path, results, title: str) -> None:
+    """With jammers: jamming.md and jamming.png, horizontal error against J/S per scheme."""
+    from analysis.jamming_report import js_figure, js_markdown
+    from harness.io import write_figure, write_text
+
+    table = js_markdown(results)
+    if table:
+        write_text(table, stage / "jamming.md")
+        write_figure(js_figure(results, f"{title}: horizontal error against J/S"),
+                     stage / "jamming.png")
+        print(table)
 
 
 def cmd_list(args) -> int:

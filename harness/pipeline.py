@@ -98,6 +98,10 @@ def run_navigation(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Imu
     err = nav_errors(res.nav, truth)
     err_s = nav_errors(res.nav_smoothed, truth) if res.nav_smoothed is not None else None
     m = run_metrics(res, err, err_s, truth, s, imu=s.imu_spec.name, scheme=scheme, seed=seed)
+    if s.gnss_config.jamming_js:  # position error against J/S, per jammer window
+        from analysis.jamming_report import js_table
+
+        m["jamming"] = js_table(err, s.gnss_config.jamming_js)
     if s.tracking is not None:  # the scalar receiver's lock events (the deep one: in info)
         from harness.nav.coupling.deep_track import lock_summary
         from harness.sensors.tracking import lock_events

@@ -219,8 +219,25 @@ def test_fly_and_compare_scheme_deep(tmp_path):
     cmp_out = tmp_path / "cmp"
     r = subprocess.run([sys.executable, "-m", "harness.cli", "compare", str(PROFILE),
                         "--quiet", "--scheme", "tight,deep", "--imu", "tactical", "--runs",
-                        "1", "--out", str(cmp_out), "--gnss-model", "tracking"],
+                        "1", "--out", str(cmp_out), "--gnss-model", "tracking",
+                        "--gnss-jamming", "20:15:js=45"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     res = json.loads((cmp_out / "compare.json").read_text())
     assert {x["scheme"] for x in res["runs"] if x["status"] == "ok"} == {"tight", "deep"}
+    table = (cmp_out / "jamming.md").read_text()
+    assert "J/S 45 dB" in table and "| deep |" in table and "| tight |" in table
+    assert (cmp_out / "jamming.png").is_file()
+
+
+def test_js_table_and_compare_rows():
+    from analysis.jamming_report import js_markdown, js_table
+
+    err = pd.DataFrame({"h_m": np.arange(100.0)}, index=np.arange(100.0))
+    rows = js_table(err, ((10.0, 5.0, 40.0), (50.0, 10.0, 45.0)))
+    assert [r["max_h_m"] for r in rows] == [14.0, 59.0]
+    assert rows[0]["rms_h_m"] == pytest.approx(np.sqrt(np.mean(np.arange(10.0, 15.0) ** 2)))
+    md = js_markdown([{"status": "ok", "scheme": "deep", "jamming": rows},
+                      {"status": "failed", "scheme": "tight"}])
+    assert "| deep | 14.0 | 59.0 |" in md
+    assert js_markdown([]) == ""
