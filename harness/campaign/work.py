@@ -125,7 +125,7 @@ def _truth_of(ref) -> tuple[pd.DataFrame | None, str | None]:
 
 def run_one(spec: RunSpec, truth_ref) -> dict:
     """Sensors -> navigation -> scoring of one run; returns {"record", "curve", "log"}."""
-    from harness.pipeline import emulate_sensors, run_navigation
+    from harness.pipeline import emulate_sensors, receiver_config, run_navigation
 
     log = _Log(f"run {spec.run_id}")
     started, t0 = utc_now(), time.perf_counter()
@@ -141,8 +141,9 @@ def run_one(spec: RunSpec, truth_ref) -> dict:
             aircraft = spec.aircraft_config
             timings["truth_s"] = time.perf_counter() - t0
             stage = "sensors"
-            s = emulate_sensors(truth, aircraft, spec.imu_spec, spec.gnss, spec.seed,
-                                imu_rate_hz=spec.imu_rate_hz)
+            s = emulate_sensors(truth, aircraft, spec.imu_spec,
+                                receiver_config(spec.scheme, spec.gnss), spec.seed,
+                                imu_rate_hz=spec.imu_rate_hz)  # deep: the tracking receiver
             timings["sensors_s"] = time.perf_counter() - t0 - timings["truth_s"]
             log.line(f"sensors: {len(s.imu)} IMU samples, {len(s.gnss)} GNSS fixes")
             stage = "navigation"

@@ -1,6 +1,6 @@
 """`harness stream`: registered into the main parser by harness.cli.
 
-    harness stream PROFILE [--aircraft A] [--imu CLASS] [--scheme free|loose|tight]
+    harness stream PROFILE [--aircraft A] [--imu CLASS] [--scheme free|loose|tight|deep]
                    [--to udpout:127.0.0.1:14550 ...] [--speed 1|10|max] [--tlog FILE]
                    [--duration-s N] [--signing-key-file FILE] [--rate NAME=HZ ...]
     harness stream --from RUN_DIR [same stream options]
@@ -30,7 +30,7 @@ def register(sub) -> None:
                    help="replay a finished run folder (harness fly ... --scheme) instead")
     p.add_argument("--aircraft", help="aircraft name (default: the profile's own)")
     p.add_argument("--imu", default="tactical", help="IMU class, preset or TOML path")
-    p.add_argument("--scheme", default="free", help="navigation scheme: free, loose, tight")
+    p.add_argument("--scheme", default="free", help="navigation scheme: free, loose, tight, deep")
     p.add_argument("--seed", type=int, help="run seed (default: the profile's)")
     p.add_argument("--imu-rate-hz", type=float, default=100.0,
                    help="IMU rate (an integer divisor of the truth rate; default 100)")
@@ -159,7 +159,7 @@ def _compute(args, inputs):
     from harness.flight.fly import FlightFailure, fly
     from harness.flight.jsbsim_model import TrimError
     from harness.nav.navigate import navigate
-    from harness.pipeline import emulate_sensors
+    from harness.pipeline import emulate_sensors, receiver_config
     from harness.telemetry.timeline import Timeline
 
     profile, aircraft, gnss, info = inputs
@@ -170,8 +170,8 @@ def _compute(args, inputs):
         raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
     except FlightFailure as exc:
         raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
-    sensors = emulate_sensors(truth, aircraft, args.imu, gnss, info.seed,
-                              imu_rate_hz=info.imu_rate_hz)
+    sensors = emulate_sensors(truth, aircraft, args.imu, receiver_config(info.scheme, gnss),
+                              info.seed, imu_rate_hz=info.imu_rate_hz)  # deep: tracking rx
     res = navigate(info.scheme, truth, sensors, aircraft)
     return Timeline(res.nav, truth, sensors.imu, sensors.gnss, info, sigma=res.sigma,
                     innovations=res.innovations)
