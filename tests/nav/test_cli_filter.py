@@ -48,8 +48,8 @@ def test_fly_filter_scheme_writes_the_run_folder(tmp_path, scheme):
 
 
 def test_bad_filter_options_fail_before_flying(tmp_path):
-    r = _run("fly", str(PROFILE), "--scheme", "deep", "--out", str(tmp_path / "a"))
-    assert r.returncode == 2 and "deep" in r.stderr and "loose" in r.stderr
+    r = _run("fly", str(PROFILE), "--scheme", "ultra", "--out", str(tmp_path / "a"))
+    assert r.returncode == 2 and "ultra" in r.stderr and "loose" in r.stderr
     r = _run("fly", str(PROFILE), "--scheme", "loose", "--filter-states", "18",
              "--out", str(tmp_path / "b"))
     assert r.returncode == 2 and "--filter-states" in r.stderr
