@@ -12,7 +12,9 @@ what is its own:
     bookkeeping    per-epoch hooks before the prediction (e.g. multipath sigma per
                    elevation) and after the feedback (e.g. a deep scheme driving its
                    receiver's NCOs from the corrected INS: ``after_epoch``)
-    outputs        its columns in sigma.parquet and states.parquet
+    outputs        its columns in sigma.parquet and states.parquet; optionally
+                   ``extra_info`` (metrics.json entries) and ``extra_frames`` (run-folder
+                   tables, e.g. the deep receiver's tracking.parquet) after the run
 ``FilterView`` lists what of the filter's working state a scheme may read or change.
 """
 from __future__ import annotations
@@ -53,6 +55,10 @@ class FilterView(Protocol):
     counts: dict            # the run's bookkeeping (metrics.json)
     fx: np.ndarray          # fix table: lat, lon, alt, vn, ve, vd per epoch row
     fix_ok: np.ndarray      # per epoch row: a valid 3-D fix
+    ins: object             # harness.nav.strapdown.SegmentIntegrator (C_out, v_out, r_out
+    #                         per IMU sample up to ins.k; the deep scheme's NCO predictions)
+    t: np.ndarray           # IMU sample times (s)
+    lever: np.ndarray       # IMU -> antenna lever arm (body axes, m)
 
 
 @runtime_checkable
