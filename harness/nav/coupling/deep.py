@@ -42,6 +42,8 @@ from harness.sensors.tracking_config import (
     L_CN0_EST,
     L_DISC_DLL,
     L_DISC_FLL,
+    L_IP,
+    L_QP,
     L_TRACKING,
     N_LOG,
     S_CODE,
@@ -51,6 +53,11 @@ from harness.sensors.tracking_config import (
     S_X2,
 )
 from harness.sensors.tracking_signal import CHIP_M, L1_WAVELENGTH_M
+
+
+#: interval signal test: mean prompt power above noise by this many of its sds (noise
+#: alone passes with probability ~0.3 %; a 14 dB-Hz signal, 2 (C/N0) T = 1.0, with ~70 %)
+PROMPT_SIGMAS = 3.0
 
 
 class DeepCoupling(CouplingBase):
@@ -163,6 +170,12 @@ class DeepCoupling(CouplingBase):
         ok = np.all(rows[:, :, L_TRACKING] == 1.0, axis=0) & (self.since >= self.block)
         ok &= np.nan_to_num(last[:, L_CN0_EST], nan=-np.inf) >= self.cfg.cn0_min_db_hz
         ok &= np.all(np.isfinite(rows[:, :, L_DISC_DLL]), axis=0)
+        # signal present over this interval (the 1 s C/N0 block lags a sudden loss, e.g.
+        # the airframe shading a satellite in a bank): the mean prompt power of unit-
+        # variance arms is 2 + 2 (C/N0) T, noise alone 2 with sd 2 / sqrt(M); keep the
+        # channel when it exceeds noise by PROMPT_SIGMAS of that sd
+        p = np.nan_to_num(rows[:, :, L_IP] ** 2 + rows[:, :, L_QP] ** 2).mean(axis=0)
+        ok &= p > 2.0 + PROMPT_SIGMAS * 2.0 / np.sqrt(len(rows))
         return ok
 
     def _sats(self, rows, used, ep, filt) -> dict:
