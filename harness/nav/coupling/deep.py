@@ -164,10 +164,14 @@ class DeepCoupling(CouplingBase):
                            filt.sensors.gnss_config.multipath)]
 
     def _usable(self, rows) -> np.ndarray:
-        """Channels tracking through the interval, with a full C/N0 block since their
-        (re)acquisition at or above the threshold, and finite discriminators."""
+        """Channels tracking through the interval, with a full C/N0 block between their
+        (re)acquisition and the interval, the last block at or above the threshold, finite
+        discriminators and a prompt power above the noise."""
         last = rows[-1]
-        ok = np.all(rows[:, :, L_TRACKING] == 1.0, axis=0) & (self.since >= self.block)
+        # a measured C/N0 block before the interval: its discriminators were normalised
+        # with it (after a re-acquisition the first block runs on an assumed C/N0)
+        ok = np.all(rows[:, :, L_TRACKING] == 1.0, axis=0)
+        ok &= self.since >= self.block + len(rows)
         ok &= np.nan_to_num(last[:, L_CN0_EST], nan=-np.inf) >= self.cfg.cn0_min_db_hz
         ok &= np.all(np.isfinite(rows[:, :, L_DISC_DLL]), axis=0)
         # signal present over this interval (the 1 s C/N0 block lags a sudden loss, e.g.
