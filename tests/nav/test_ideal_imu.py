@@ -15,7 +15,7 @@ from harness.nav import navigate as navigate_mod
 from harness.nav.coupling import COUPLINGS
 from harness.nav.filter import FilterOptions, NumericalFailure
 from harness.nav.navigate import navigate
-from harness.pipeline import emulate_sensors
+from harness.pipeline import emulate_sensors, receiver_config
 from harness.sensors.gnss_config import GnssConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -26,16 +26,17 @@ AC = load_aircraft("c172x")
 CASES = [("level_short", "truth"), ("level_short", "gnss"), ("ground", "ground")]
 
 
-def _sensors(profile):
+def _sensors(profile, scheme="loose"):
+    """The truth and the sensors the scheme needs (deep: the tracking receiver)."""
     tr = ref._truth(profile)
-    return tr, emulate_sensors(tr, AC, "ideal", GnssConfig(), 1, 100.0)
+    return tr, emulate_sensors(tr, AC, "ideal", receiver_config(scheme, GnssConfig()), 1, 100.0)
 
 
 @pytest.mark.parametrize("scheme", [n for n, k in COUPLINGS.items() if k.filtered])
 @pytest.mark.parametrize("profile,init", CASES)
 @pytest.mark.parametrize("scale_factors", [False, True])
 def test_ideal_imu_runs_every_filter_scheme_and_init(scheme, profile, init, scale_factors):
-    tr, s = _sensors(profile)
+    tr, s = _sensors(profile, scheme)
     opts = FilterOptions(align_s=75.0 if init == "ground" else 0.0, scale_factors=scale_factors)
     res = navigate(scheme, tr, s, AC, init=init, options=opts)
     assert res.info["divergence"]["non_pd_events"] == 0
