@@ -128,7 +128,10 @@ def test_signal_to_cli_keeps_runs_and_resumes(tmp_path, sig):
     while not list(out.glob("runs/*/result.json")) and time.monotonic() < deadline:
         time.sleep(0.02)
     os.kill(proc.pid, sig)
-    _, err = proc.communicate(timeout=60)
+    # a hang guard, not a speed check: on a fresh clone the workers may still be compiling
+    # the numba kernels (no cache yet) when the signal lands, and a worker finishes its
+    # compile before it can stop
+    _, err = proc.communicate(timeout=300)
     done = {p.parent.name for p in out.glob("runs/*/result.json")}
     total = len(load_matrix(path).runs)
     if proc.returncode == 0:  # pragma: no cover - finished before the signal landed

@@ -120,13 +120,23 @@ def test_discriminator_noise_follows_theory():
         DeepConfig(cn0_min_db_hz=60.0)
 
 
-def test_deep_on_a_benign_sky_is_as_accurate_as_tight():
+@pytest.mark.parametrize("world", [
+    "honest",
+    pytest.param("known", marks=pytest.mark.xfail(strict=True, reason=(
+        "known weakness: when the receiver's models are exact (no slow range errors), "
+        "tight reaches 0.34 m horizontal on this turn and deep only 0.45 m (32 % worse): "
+        "deep's pre-filtered discriminators carry more noise than the scalar loops' "
+        "observables; to be investigated, not hidden"))),
+])
+def test_deep_on_a_benign_sky_is_as_accurate_as_tight(world):
     """120 s turn, no jamming, seeds 1 and 2: deep's horizontal / vertical position RMS
     within 25 % of tight's on the same sensors (the two use the same rows and noise levels
     at 45 dB-Hz; the seed-to-seed spread of these RMS is ~10-20 %), and the deep
-    receiver's true code tracking errors are those of a locked DLL (metres)."""
+    receiver's true code tracking errors are those of a locked DLL (metres). In the honest
+    GNSS world (the realistic one) this holds; in the exactly-modelled one it does not
+    yet (xfail above, strict: it fails the suite once it starts to hold)."""
     truth = _turn(120.0)
-    cfg = GnssConfig(model="tracking")
+    cfg = GnssConfig(model="tracking", world=world)
     rms = {"tight": [], "deep": []}
     for seed in (1, 2):
         s = emulate_sensors(truth, AC, "tactical", cfg, seed, imu_rate_hz=100.0)
