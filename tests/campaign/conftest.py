@@ -11,21 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 LEVEL_SHORT = ROOT / "tests" / "flight" / "profiles" / "level_short.toml"
 
 # A profile that flies into the ground: a real physical failure, reported by the flight.
-CRASH_PROFILE = """name = "crash"
-description = "test: descends 1500 m from 1000 m and hits the ground"
-aircraft = "c172x"
-[start]
-mode = "airborne"
-lat_deg = 45.0
-lon_deg = 6.0
-heading_deg = 90
-[[maneuver]]
-type = "level"
-duration_s = 5
-[[maneuver]]
-type = "descend"
-alt_change_m = -1500
-"""
+CRASH_PROFILE = ROOT / "tests" / "flight" / "profiles" / "crash.toml"
 
 TINY = """name = "{name}"
 description = "test matrix"
@@ -69,9 +55,7 @@ def harness(*args, timeout=600, check_rc=None):
 
 @pytest.fixture(scope="session")
 def crash_profile(tmp_path_factory) -> Path:
-    p = tmp_path_factory.mktemp("profiles") / "crash.toml"
-    p.write_text(CRASH_PROFILE)
-    return p
+    return CRASH_PROFILE
 
 
 @pytest.fixture(scope="session")

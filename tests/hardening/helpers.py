@@ -27,21 +27,7 @@ cas_kt = {cas}
 """
 
 # A profile that flies into the ground: a real physical failure (exit 4).
-CRASH = """name = "crash"
-description = "test: descends 1500 m from 1000 m and hits the ground"
-aircraft = "c172x"
-[start]
-mode = "airborne"
-lat_deg = 45.0
-lon_deg = 6.0
-heading_deg = 90
-[[maneuver]]
-type = "level"
-duration_s = 5
-[[maneuver]]
-type = "descend"
-alt_change_m = -1500
-"""
+CRASH = (ROOT / "tests" / "flight" / "profiles" / "crash.toml").read_text()
 
 
 def profile(tmp: Path, name="p", settings="", lat=45.0, alt=1000.0, cas=100.0,
