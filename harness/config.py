@@ -156,6 +156,12 @@ class AircraftConfig:
         }
 
 
+def _require_strings(data: dict, keys, where: str) -> None:
+    for key in keys:
+        if not isinstance(data.get(key), str):
+            raise ValueError(f"{where}: key '{key}' is required and must be a string")
+
+
 def list_aircraft() -> list[str]:
     return _names("aircraft")
 
@@ -167,9 +173,7 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
     where = str(path)
     _check_top(data, {"name", "description", "jsbsim_model", "sensors", "envelope", "start",
                       "autopilot", "vibration"}, where)
-    for key in ("name", "description", "jsbsim_model"):
-        if not isinstance(data.get(key), str):
-            raise ValueError(f"{where}: key '{key}' is required and must be a string")
+    _require_strings(data, ("name", "description", "jsbsim_model"), where)
     from harness.flight.jsbsim_model import available_models
 
     if data["jsbsim_model"] not in available_models():
@@ -312,9 +316,7 @@ def load_profile(name_or_path: str) -> Profile:
     where = str(path)
     _check_top(data, {"name", "description", "aircraft", "settings", "start", "environment",
                       "gnss", "maneuver"}, where)
-    for key in ("name", "description", "aircraft"):
-        if not isinstance(data.get(key), str):
-            raise ValueError(f"{where}: key '{key}' is required and must be a string")
+    _require_strings(data, ("name", "description", "aircraft"), where)
     settings = parse_params(_table(data, "settings", where, required=False), PROFILE_SETTINGS,
                             f"{where} [settings]")
     start = parse_params(_table(data, "start", where), PROFILE_START, f"{where} [start]")
