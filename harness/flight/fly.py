@@ -99,6 +99,16 @@ class _Recorder:
         self.k += 1
         return r
 
+    def restart_from_last(self) -> None:
+        """Forget every row but the last (live flights: the rows were handed out); the
+        last one stays as the next chunk's first row (its differences need it)."""
+        last, last_man = self.blocks[-1][self.k - 1].copy(), self.man[-1][self.k - 1]
+        self.blocks, self.man = [], []
+        self.new_block()
+        self.blocks[-1][0] = last
+        self.man[-1][0] = last_man
+        self.k = 1
+
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         if not self.blocks:
             return np.empty((0, self.n_cols)), np.empty(0, dtype=np.int32)
@@ -193,6 +203,34 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     from the sampled trajectory; faster). See harness.flight.truth. ``vibration``: apply the
     aircraft's [vibration] table at the mount (integrated mode only; None = the table's
     ``enabled``). See harness.flight.vibration."""
+    gen = _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
+                   vibration, None)
+    try:
+        next(gen)  # without chunks the generator never yields
+    except StopIteration as stop:
+        return stop.value
+    raise RuntimeError("fly: the batch flight yielded a chunk")
+
+
+def fly_chunks(profile: Profile, aircraft: AircraftConfig, chunk_s: float,
+               truth_rate_hz: float | None = None, seed: int | None = None,
+               vibration: bool | None = None):
+    """The flight of :func:`fly` ("integrated" truth) handed out as it is flown: yields
+    Truth frames of consecutive rows, a new one after every control tick that completes
+    ``chunk_s`` seconds of truth (the last one at the end), each row exactly the row
+    :func:`fly` gives (the rows are dropped once handed out, so memory stays bounded).
+    Returns (StopIteration value) a FlightResult with the segments and an empty truth (no
+    grading: that needs the whole truth). A physical failure yields the rows flown so far,
+    then raises FlightFailure with ``partial`` None."""
+    if not (math.isfinite(chunk_s) and chunk_s > 0):
+        raise ValueError(f"chunk_s {chunk_s!r}: expected seconds > 0")
+    return (yield from _fly_gen(profile, aircraft, truth_rate_hz, seed, False, "integrated",
+                                vibration, chunk_s))
+
+
+def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments, vibration,
+             chunk_s):
+    """The flight loop of :func:`fly` / :func:`fly_chunks` (``chunk_s`` None: batch)."""
     import time
 
     from tqdm import tqdm
@@ -255,7 +293,9 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
         hri.mass_kg = buf[REC["inertia/mass-slugs"]] * RECORD_SCALE[REC["inertia/mass-slugs"]]
         hri.row()[:] = [g() for g in ac.high_rate_getters]
     hr_getters = ac.high_rate_getters
-    rec = _Recorder(len(RECORD_PROPS))
+    # live: a chunk's rows (plus a tick) per block instead of 60,000 (bounded memory)
+    rec = (_Recorder(len(RECORD_PROPS), int(round(chunk_s * rate)) + ctrl_every // sub + 2)
+           if chunk_s else _Recorder(len(RECORD_PROPS)))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
     segments: list[dict] = []
     k = 0  # truth sample counter; t_s = k * dt_truth
@@ -269,6 +309,24 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
     total = sum(m.expected_duration_s() for m in maneuvers)
     bar = tqdm(total=round(total), unit="sim s", disable=not progress, leave=False,
                desc=f"fly {profile.name} / {aircraft.name}")
+
+    chunk_k = int(round(chunk_s * rate)) if chunk_s else 0
+    next_chunk, taken = max(chunk_k, 1), [0]  # taken: truth index of the recorder's row 0
+
+    def take_chunk() -> pd.DataFrame:
+        """The rows recorded since the last chunk (live flights), built like result()'s;
+        the previous chunk's last row is built again for the differences, then dropped."""
+        raw, man = rec.arrays()
+        k0 = taken[0]
+        integ = None
+        if hri is not None:
+            z = np.zeros((1, 3))
+            integ = tuple(np.concatenate([z, a]) for a in hri.take())
+        t = np.arange(k0, k0 + len(raw)) * dt_truth
+        truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m, integ)
+        rec.restart_from_last()
+        taken[0] = k0 + len(raw) - 1
+        return truth.iloc[1:] if k0 > 0 else truth
 
     def result() -> FlightResult:
         raw, man = rec.arrays()
@@ -337,6 +395,9 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
                 if why:
                     raise FlightFailure(f"envelope: {why} at t = {s.t_s:.2f} s during "
                                         f"maneuver #{i + 1} '{m.NAME}'", None, "envelope")
+                if chunk_k and k >= next_chunk:
+                    yield take_chunk()
+                    next_chunk = k + chunk_k
             ctx["last_controls"] = ap.trim_estimate()
             m.finish(s, ctx)
             seg["t_end_s"] = s.t_s
@@ -345,6 +406,14 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
         bar.close()
         kind = (exc.kind if isinstance(exc, FlightFailure) else
                 "timeout" if isinstance(exc, ManeuverTimeout) else "input")
+        if chunk_k:
+            if k > taken[0]:
+                yield take_chunk()
+            raise FlightFailure(str(exc), None, kind) from exc
         raise FlightFailure(str(exc), result(), kind) from exc
     bar.close()
+    if chunk_k:
+        if k > taken[0] or k == 0:
+            yield take_chunk()
+        return FlightResult(pd.DataFrame(), segments, time.perf_counter() - wall0)
     return result()

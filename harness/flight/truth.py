@@ -186,6 +186,22 @@ class HighRateIntegrator:
         self.out_f.append(dv_force)
         self.out_lev.append(dv_lev)
 
+    def take(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(dtheta, force impulse, lever dv) of the truth intervals completed since the last
+        take (no row 0), at a truth sample; the integrator goes on from there (live
+        flights). Each interval's integral is the one :meth:`finish` would give."""
+        if self.j > 1:
+            if (self.j - 1) % self.sub:
+                raise RuntimeError("take() between two truth samples")
+            self._reduce(self.j)
+            self.buf[0] = self.buf[self.j - 1]
+            self.t0 += (self.j - 1) * self.h
+            self.j = 1
+        out = tuple(np.concatenate(parts) if parts else np.zeros((0, 3))
+                    for parts in (self.out_th, self.out_f, self.out_lev))
+        self.out_th, self.out_f, self.out_lev = [], [], []
+        return out
+
     def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(dtheta, force impulse N s, lever-arm/vibration dv) per truth interval, row 0
         (no interval) zero; call once after the last step."""
