@@ -165,37 +165,66 @@ def ideal_instance() -> ImuInstance:
 
 
 # -------------------------------------------------------------------------- processes
-def gauss_markov(xi: np.ndarray, sigma: float, tau_s: float, dt: float) -> np.ndarray:
+def gauss_markov(xi: np.ndarray, sigma: float, tau_s: float, dt: float,
+                 x_prev: np.ndarray | None = None) -> np.ndarray:
     """Stationary first-order GM samples along axis 0 from unit normals ``xi`` (n, k).
 
     x_0 = sigma xi_0;  x_j = phi x_{j-1} + sigma sqrt(1 - phi^2) xi_j,  phi = exp(-dt / tau)
     (exact discretisation of the continuous GM process; Brown & Hwang, Introduction to
-    Random Signals and Applied Kalman Filtering, 4th ed., §2.9 and §3.9).
+    Random Signals and Applied Kalman Filtering, 4th ed., §2.9 and §3.9). ``x_prev`` (k,):
+    the process's value just before ``xi[0]`` when a run is continued chunk by chunk; the
+    samples are then exactly those of one call over the whole record.
     """
     phi = np.exp(-dt / tau_s)
     w = xi * (sigma * np.sqrt(1.0 - phi**2))
-    w[0] = xi[0] * sigma
-    return lfilter([1.0], [1.0, -phi], w, axis=0)
+    if len(w) == 0:
+        return w
+    if x_prev is None:
+        w[0] = xi[0] * sigma
+        return lfilter([1.0], [1.0, -phi], w, axis=0)
+    zi = (phi * np.asarray(x_prev, dtype=float))[None, ...]
+    return lfilter([1.0], [1.0, -phi], w, axis=0, zi=zi)[0]
 
 
-def random_walk(xi: np.ndarray, k_rt_s: float, dt: float) -> np.ndarray:
-    """Random walk starting at 0: x_0 = 0, x_j = x_{j-1} + K sqrt(dt) xi_j."""
+def random_walk(xi: np.ndarray, k_rt_s: float, dt: float,
+                x_prev: np.ndarray | None = None) -> np.ndarray:
+    """Random walk starting at 0: x_0 = 0, x_j = x_{j-1} + K sqrt(dt) xi_j (``x_prev``: the
+    value before ``xi[0]`` when continued; the sum runs on sequentially, so chunks add up to
+    the one-call record exactly)."""
     steps = xi * (k_rt_s * np.sqrt(dt))
-    steps[0] = 0.0
-    return np.cumsum(steps, axis=0)
+    if x_prev is None:
+        if len(steps):
+            steps[0] = 0.0
+        return np.cumsum(steps, axis=0)
+    return np.cumsum(np.concatenate([np.asarray(x_prev, float)[None], steps]), axis=0)[1:]
+
+
+class Quantizer:
+    """Quantization with the residual carried to the next sample, across calls.
+
+    q_j = Q round((x_j + r_{j-1}) / Q), r_j = x_j + r_{j-1} - q_j, written as counts
+    c_j = round(S_j / Q) of the running sum S_j, q_j = Q (c_j - c_{j-1}) (IEEE Std 952).
+    The running sum and the last count are carried, so chunks give the one-call output."""
+
+    def __init__(self, quantum: float, k: int = 3):
+        self.quantum = float(quantum)
+        self._sum = np.zeros(k)
+        self._count = np.zeros(k, dtype=np.int64)
+
+    def __call__(self, increments: np.ndarray) -> np.ndarray:
+        if self.quantum == 0.0 or len(increments) == 0:
+            return increments
+        run = np.cumsum(np.concatenate([self._sum[None], increments]), axis=0)[1:]
+        counts = np.rint(run / self.quantum).astype(np.int64)
+        out = np.diff(counts, axis=0, prepend=self._count[None]) * self.quantum
+        self._sum, self._count = run[-1], counts[-1]
+        return out
 
 
 def quantize_with_carry(increments: np.ndarray, quantum: float) -> np.ndarray:
-    """Quantize increments (n, k) carrying the residual to the next sample.
-
-    Equivalent to q_j = Q round((x_j + r_{j-1}) / Q), r_j = x_j + r_{j-1} - q_j, written as
-    counts c_j = round(S_j / Q) of the running sum S_j, q_j = Q (c_j - c_{j-1}). The sum of
-    the output is Q c_n, within Q/2 of the true sum: nothing is lost on average.
-    """
-    if quantum == 0.0:
-        return increments
-    counts = np.rint(np.cumsum(increments, axis=0) / quantum).astype(np.int64)
-    return np.diff(counts, axis=0, prepend=0) * quantum
+    """Quantize increments (n, k) carrying the residual to the next sample (one call of a
+    :class:`Quantizer`): the sum of the output is Q c_n, within Q/2 of the true sum."""
+    return Quantizer(quantum, increments.shape[1])(increments)
 
 
 # -------------------------------------------------------------------------- emulation
@@ -234,24 +263,6 @@ def _truth_intervals(truth: pd.DataFrame, n: int, dt: float):
     return truth.index[: (m - 1) * n + 1 : n], dth_out, dv_out
 
 
-def _in_run_bias(components, rrw: float, m: int, dt: float, rng) -> np.ndarray:
-    """In-run bias (m, 3): sum of the GM components plus the random walk; the unit normals
-    are drawn in a fixed order (random walk, then each component) whatever the values."""
-    b = random_walk(rng.standard_normal((m, 3)), rrw, dt)
-    for sigma, tau in components:
-        b = b + gauss_markov(rng.standard_normal((m, 3)), sigma, tau, dt)
-    return b
-
-
-def _bias_increments(inst: ImuInstance, m: int, dt: float, rng):
-    """Bias * dt for gyro and accel (m, 3) each: turn-on + in-run GM sum + random walk."""
-    b_g = inst.gyro_bias_rad_s + _in_run_bias(inst.gyro_bias_components,
-                                              inst.gyro_rrw_rad_s_rt_s, m, dt, rng)
-    b_a = inst.accel_bias_m_s2 + _in_run_bias(inst.accel_bias_components,
-                                              inst.accel_rrw_m_s2_rt_s, m, dt, rng)
-    return b_g * dt, b_a * dt
-
-
 def _saturate(incr: np.ndarray, limit: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Clip the interval-mean rate at +-limit on each axis; flag rows with any clipped axis."""
     over = np.abs(incr) > limit * dt
@@ -263,14 +274,35 @@ def _saturate(incr: np.ndarray, limit: float, dt: float) -> tuple[np.ndarray, np
 def vibration_mean_square(f: np.ndarray, n_window: int) -> np.ndarray:
     """Causal moving variance of the specific force (m, 3) over ``n_window`` samples: the
     vibration power about the moving mean, (m^2/s^4) per axis (1 s windows in the emulator)."""
-    n_window = max(int(n_window), 1)
-    c1 = np.cumsum(np.vstack([np.zeros((1, 3)), f]), axis=0)
-    c2 = np.cumsum(np.vstack([np.zeros((1, 3)), f * f]), axis=0)
-    j = np.arange(1, len(f) + 1)
-    lo = np.maximum(j - n_window, 0)
-    n = (j - lo)[:, None]
-    mean = (c1[j] - c1[lo]) / n
-    return np.maximum((c2[j] - c2[lo]) / n - mean**2, 0.0)
+    return MovingVariance(n_window)(f)
+
+
+class MovingVariance:
+    """:func:`vibration_mean_square` continued across calls: the running sums of f and f^2
+    (sequential, carried) and the last ``n_window`` of them are kept, so the windows that
+    straddle two chunks are the one-call windows."""
+
+    def __init__(self, n_window: int):
+        self.n = max(int(n_window), 1)
+        self._c1 = np.zeros((1, 3))  # running sums at global sample indices j0 .. j
+        self._c2 = np.zeros((1, 3))
+        self._j0 = 0  # index of _c1[0]; _c1[-1] is the sum of the first j samples
+
+    def __call__(self, f: np.ndarray) -> np.ndarray:
+        m = len(f)
+        c1 = np.cumsum(np.concatenate([self._c1[-1:], f]), axis=0)[1:]
+        c2 = np.cumsum(np.concatenate([self._c2[-1:], f * f]), axis=0)[1:]
+        h1, h2 = np.concatenate([self._c1, c1]), np.concatenate([self._c2, c2])
+        j_last = self._j0 + len(self._c1) - 1
+        j = j_last + np.arange(1, m + 1)
+        lo = np.maximum(j - self.n, 0)
+        n = (j - lo)[:, None]
+        mean = (h1[j - self._j0] - h1[lo - self._j0]) / n
+        out = np.maximum((h2[j - self._j0] - h2[lo - self._j0]) / n - mean**2, 0.0)
+        keep = min(len(h1), self.n + 1)
+        self._c1, self._c2 = h1[-keep:], h2[-keep:]
+        self._j0 = j_last + m - (keep - 1)
+        return out
 
 
 def sensor_temperature_change(inst: ImuInstance, t_s: np.ndarray,
@@ -287,39 +319,86 @@ def sensor_temperature_change(inst: ImuInstance, t_s: np.ndarray,
     return d_t
 
 
-def _deterministic_bias(inst: ImuInstance, dv: np.ndarray, dt: float, temp_change):
-    """Temperature drift (gyro, accel) and vibration rectification (accel), (m, 3) each."""
-    m = len(dv)
-    if temp_change is None:
-        temp_change = sensor_temperature_change(inst, np.arange(m) * dt)
-    b_g = np.asarray(temp_change)[:, None] * inst.gyro_temp_coeff
-    b_a = np.asarray(temp_change)[:, None] * inst.accel_temp_coeff
-    if np.any(inst.accel_vre):
-        b_a = b_a + vibration_mean_square(dv / dt, round(1.0 / dt)) * inst.accel_vre
-    return b_g, b_a
+def _times(x: np.ndarray, mat: np.ndarray) -> np.ndarray:
+    """Rows of ``x`` (m, 3) times ``mat.T``, element by element (each row alone, whatever m,
+    so a record computed in chunks equals the one-call record bit for bit)."""
+    return x[:, 0:1] * mat[:, 0] + x[:, 1:2] * mat[:, 1] + x[:, 2:3] * mat[:, 2]
+
+
+class ImuErrorProcess:
+    """The error model of :func:`apply_errors`, advanced chunk by chunk with its state.
+
+    Every random process draws from its own child generator of ``rng`` (``rng.spawn``: gyro
+    white, accel white, gyro random walk, accel random walk, then one per gyro and per accel
+    Gauss-Markov component), and the Gauss-Markov / random-walk values, the vibration
+    window and the sample count are carried, so that any chunking of a record gives the
+    outputs of one call over it, bit for bit (a generator's normals come out in the same
+    order whatever the block sizes)."""
+
+    def __init__(self, inst: ImuInstance, dt: float, rng: np.random.Generator):
+        self.inst, self.dt = inst, float(dt)
+        wg, wa, rg, ra, gg, ga = rng.spawn(6)
+        self._white = (wg, wa)
+        self._procs = {}  # name -> [generator, sigma or K, tau or None, last value]
+        for key, comps, rrw, rw_rng, gm_rng in (
+                ("g", inst.gyro_bias_components, inst.gyro_rrw_rad_s_rt_s, rg, gg),
+                ("a", inst.accel_bias_components, inst.accel_rrw_m_s2_rt_s, ra, ga)):
+            procs = [[rw_rng, rrw, None, None]]
+            procs += [[g, sigma, tau, None] for g, (sigma, tau)
+                      in zip(gm_rng.spawn(len(comps)), comps)]
+            self._procs[key] = procs
+        self._vib = MovingVariance(round(1.0 / self.dt)) if np.any(inst.accel_vre) else None
+        self.n_done = 0
+
+    def _in_run(self, key: str, m: int) -> np.ndarray:
+        """In-run bias (m, 3): the random walk plus the GM components, each continued."""
+        b = np.zeros((m, 3))
+        for p in self._procs[key]:
+            gen, k, tau, prev = p
+            xi = gen.standard_normal((m, 3))
+            x = (random_walk(xi, k, self.dt, prev) if tau is None
+                 else gauss_markov(xi, k, tau, self.dt, prev))
+            if m:
+                p[3] = x[-1].copy()
+            b = b + x
+        return b
+
+    def apply(self, dth: np.ndarray, dv: np.ndarray, temp_change_degc=None):
+        """(dtheta_meas, dv_meas, gyro_saturated, accel_saturated) of the next ``len(dth)``
+        intervals (see :func:`apply_errors`)."""
+        inst, dt, m = self.inst, self.dt, len(dth)
+        xi_g = self._white[0].standard_normal((m, 3))
+        xi_a = self._white[1].standard_normal((m, 3))
+        bias_g = (inst.gyro_bias_rad_s + self._in_run("g", m)) * dt
+        bias_a = (inst.accel_bias_m_s2 + self._in_run("a", m)) * dt
+        if temp_change_degc is None:
+            temp_change_degc = sensor_temperature_change(
+                inst, (self.n_done + np.arange(m)) * dt)
+        temp = np.asarray(temp_change_degc)[:, None]
+        det_g, det_a = temp * inst.gyro_temp_coeff, temp * inst.accel_temp_coeff
+        if self._vib is not None:
+            det_a = det_a + self._vib(dv / dt) * inst.accel_vre
+        self.n_done += m
+        dth_m = (dth + _times(dth, inst.gyro_matrix - np.eye(3)) + _times(dv, inst.g_sensitivity)
+                 + bias_g + det_g * dt + xi_g * (inst.arw_rad_s_rt_hz * np.sqrt(dt)))
+        dv_m = (dv + _times(dv, inst.accel_matrix - np.eye(3))
+                + bias_a + det_a * dt + xi_a * (inst.vrw_m_s2_rt_hz * np.sqrt(dt)))
+        dth_m, sat_g = _saturate(dth_m, inst.gyro_range_rad_s, dt)
+        dv_m, sat_a = _saturate(dv_m, inst.accel_range_m_s2, dt)
+        return dth_m, dv_m, sat_g, sat_a
 
 
 def apply_errors(inst: ImuInstance, dth: np.ndarray, dv: np.ndarray, dt: float,
                  rng: np.random.Generator, temp_change_degc: np.ndarray | None = None):
     """Measured increments (m, 3) from true ones over intervals of ``dt`` seconds.
 
-    Returns (dtheta_meas, dv_meas, gyro_saturated, accel_saturated), before quantization.
-    The (m, 3) unit-normal blocks are always drawn in the same order (gyro white, accel
-    white, then the gyro and the accel in-run bias, see :func:`_in_run_bias`) whatever the
-    parameters. ``temp_change_degc`` (m,): the sensor's temperature change since the first
+    Returns (dtheta_meas, dv_meas, gyro_saturated, accel_saturated), before quantization:
+    one chunk of an :class:`ImuErrorProcess` drawn from ``rng`` (its streams are listed
+    there). ``temp_change_degc`` (m,): the sensor's temperature change since the first
     sample (default: the warm-up alone); temperature drift and vibration rectification
     are deterministic given the instance (no draws).
     """
-    xi = rng.standard_normal((2, len(dth), 3))
-    bias_g, bias_a = _bias_increments(inst, len(dth), dt, rng)
-    det_g, det_a = _deterministic_bias(inst, dv, dt, temp_change_degc)
-    dth_m = (dth + dth @ (inst.gyro_matrix - np.eye(3)).T + dv @ inst.g_sensitivity.T
-             + bias_g + det_g * dt + xi[0] * (inst.arw_rad_s_rt_hz * np.sqrt(dt)))
-    dv_m = (dv + dv @ (inst.accel_matrix - np.eye(3)).T
-            + bias_a + det_a * dt + xi[1] * (inst.vrw_m_s2_rt_hz * np.sqrt(dt)))
-    dth_m, sat_g = _saturate(dth_m, inst.gyro_range_rad_s, dt)
-    dv_m, sat_a = _saturate(dv_m, inst.accel_range_m_s2, dt)
-    return dth_m, dv_m, sat_g, sat_a
+    return ImuErrorProcess(inst, dt, rng).apply(dth, dv, temp_change_degc)
 
 
 def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
@@ -333,27 +412,106 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     summed over each output interval, columns :data:`~harness.sensors.columns.IMU_COLS`.
     Row 0 holds zero increments (no interval yet) and the error model applied to the
     truth's instantaneous rate and specific force. Truth epochs after the last complete
-    output interval are dropped.
+    output interval are dropped. One :class:`ImuStream` chunk: a live run that feeds the
+    truth in chunks gets the same rows.
     """
     n, dt = _decimation(truth, rate_hz)
-    draw_rng, noise_rng = rng.spawn(2)
-    inst = (spec_or_instance if isinstance(spec_or_instance, ImuInstance)
-            else draw(load_imu_spec(spec_or_instance), draw_rng))
-    t_out, dth, dv = _truth_intervals(truth, n, dt)
-    air = (truth[AIR_TEMP_COL].to_numpy(dtype=float)[: (len(dth) - 1) * n + 1 : n]
-           if AIR_TEMP_COL in truth.columns else None)
-    t_rel = np.asarray(t_out, dtype=float) - float(t_out[0])
-    temp_change = sensor_temperature_change(inst, t_rel, air)
-    dth_m, dv_m, sat_g, sat_a = apply_errors(inst, dth, dv, dt, noise_rng, temp_change)
-    rates0 = np.concatenate([dth_m[0], dv_m[0]]) / dt
-    dth_m[0] = 0.0
-    dv_m[0] = 0.0
-    dth_q = quantize_with_carry(dth_m, inst.gyro_quant_rad)
-    dv_q = quantize_with_carry(dv_m, inst.accel_quant_m_s)
-    data = np.hstack([dth_q, dv_q, dth_q / dt, dv_q / dt])
-    data[0, 6:12] = rates0
-    imu = pd.DataFrame(data, columns=list(_INCREMENT_COLS),
-                       index=pd.Index(np.asarray(t_out, dtype=float), name=INDEX))
-    imu["gyro_saturated"] = sat_g
-    imu["accel_saturated"] = sat_a
-    return imu[list(IMU_COLS)], inst
+    t = np.asarray(truth.index, dtype=float)
+    stream = ImuStream(spec_or_instance, rng, rate_hz, (t[-1] - t[0]) / (t.size - 1), n=n)
+    return stream.push(truth), stream.inst
+
+
+class ImuStream:
+    """The IMU emulator fed with consecutive truth chunks (uniform ``truth_dt_s``).
+
+    :meth:`push` returns the IMU rows completed by the chunk (an empty frame when none);
+    the truth rows of an unfinished output interval, the error processes, the quantization
+    residuals and the temperature lag are carried to the next chunk, so every chunking of
+    a truth gives the rows of :func:`emulate_imu` on the whole of it."""
+
+    def __init__(self, spec_or_instance, rng: np.random.Generator, rate_hz: float,
+                 truth_dt_s: float, n: int | None = None):
+        if n is None:
+            ratio = 1.0 / (truth_dt_s * rate_hz)
+            n = int(round(ratio))
+            if n < 1 or abs(ratio - n) > 1e-6 * n:
+                raise ValueError(f"rate_hz = {rate_hz!r}: the IMU rate must be the truth rate "
+                                 f"{1.0 / truth_dt_s:.6g} Hz divided by an integer")
+        self.n, self.dt = n, n * truth_dt_s
+        draw_rng, noise_rng = rng.spawn(2)
+        self.inst = (spec_or_instance if isinstance(spec_or_instance, ImuInstance)
+                     else draw(load_imu_spec(spec_or_instance), draw_rng))
+        self.errors = ImuErrorProcess(self.inst, self.dt, noise_rng)
+        self._q = (Quantizer(self.inst.gyro_quant_rad), Quantizer(self.inst.accel_quant_m_s))
+        self._pending = None  # truth rows (t, dtheta, dv, air) of the open interval
+        self._t0 = None  # time and air temperature of the first output epoch
+        self._air0, self._air_y = None, None
+
+    def _temperature(self, t_out: np.ndarray, air: np.ndarray | None) -> np.ndarray:
+        """sensor_temperature_change over the output epochs, the air lag continued."""
+        inst = self.inst
+        d_t = inst.temp_warmup_rise_degc * (1.0 - np.exp(-(t_out - self._t0)
+                                                          / inst.temp_warmup_time_s))
+        if air is None or not len(air):
+            return d_t
+        if self._air0 is None:
+            self._air0 = air[0]
+        a = np.exp(-self.dt / inst.temp_warmup_time_s)
+        x = air - self._air0
+        zi = None if self._air_y is None else np.array([a * self._air_y])
+        y = (lfilter([1.0 - a], [1.0, -a], x) if zi is None
+             else lfilter([1.0 - a], [1.0, -a], x, zi=zi)[0])
+        self._air_y = y[-1]
+        return d_t + y
+
+    def _intervals(self, truth: pd.DataFrame):
+        """(t_out, dtheta, dv, air) of the output intervals this chunk completes."""
+        t = np.asarray(truth.index, dtype=float)
+        dth, dv = vec(truth, DTHETA_COLS), vec(truth, DV_COLS)
+        air = (truth[AIR_TEMP_COL].to_numpy(dtype=float) if AIR_TEMP_COL in truth.columns
+               else None)
+        first = []
+        if self._t0 is None:  # the first epoch: the instantaneous rate and force times dt
+            self._t0 = float(t[0])
+            first = [(t[:1], vec(truth.iloc[:1], RATE_COLS) * self.dt,
+                      vec(truth.iloc[:1], SPECIFIC_FORCE_COLS) * self.dt,
+                      None if air is None else air[:1])]
+            t, dth, dv, air = t[1:], dth[1:], dv[1:], None if air is None else air[1:]
+        if self._pending is not None:
+            pt, pth, pv, pa = self._pending
+            t, dth, dv = np.r_[pt, t], np.vstack([pth, dth]), np.vstack([pv, dv])
+            air = None if air is None else np.r_[pa, air]
+        m = len(t) // self.n
+        k = m * self.n
+        self._pending = (t[k:], dth[k:], dv[k:], None if air is None else air[k:])
+        if self.n == 1:
+            sums = (dth[:k].copy(), dv[:k].copy())
+        else:
+            sums = tuple(x[:k].reshape(m, self.n, 3).sum(axis=1) for x in (dth, dv))
+        body = (t[self.n - 1:k:self.n], sums[0], sums[1],
+                None if air is None else air[self.n - 1:k:self.n])
+        parts = first + [body]
+        return (np.concatenate([p[0] for p in parts]), np.vstack([p[1] for p in parts]),
+                np.vstack([p[2] for p in parts]),
+                None if air is None else np.concatenate([p[3] for p in parts]))
+
+    def push(self, truth: pd.DataFrame) -> pd.DataFrame:
+        """The IMU rows (columns IMU_COLS) this truth chunk completes."""
+        row0 = self._t0 is None
+        t_out, dth, dv, air = self._intervals(truth)
+        temp = self._temperature(t_out, air)
+        dth_m, dv_m, sat_g, sat_a = self.errors.apply(dth, dv, temp)
+        dt = self.dt
+        if row0 and len(t_out):
+            rates0 = np.concatenate([dth_m[0], dv_m[0]]) / dt
+            dth_m[0] = 0.0
+            dv_m[0] = 0.0
+        dth_q, dv_q = self._q[0](dth_m), self._q[1](dv_m)
+        data = np.hstack([dth_q, dv_q, dth_q / dt, dv_q / dt])
+        if row0 and len(t_out):
+            data[0, 6:12] = rates0
+        imu = pd.DataFrame(data, columns=list(_INCREMENT_COLS),
+                           index=pd.Index(t_out, name=INDEX))
+        imu["gyro_saturated"] = sat_g
+        imu["accel_saturated"] = sat_a
+        return imu[list(IMU_COLS)]
