@@ -62,14 +62,42 @@ def process_noise(osc: Oscillator, dt: float) -> np.ndarray:
 
 def simulate_clock(osc: Oscillator, dt: float, n: int,
                    rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Bias (m) and drift (m/s) at n epochs dt apart, initial state drawn from the oscillator.
+    """Bias (m) and drift (m/s) at n epochs dt apart, initial state drawn from the oscillator
+    (one :class:`ClockProcess` chunk)."""
+    return ClockProcess(osc, dt, rng).step(n)
 
-    Vectorised form of the recursion: d_k = d_0 + sum w_d, b_k = b_0 + dt sum_{j<k} d_j
-    + sum w_b.
-    """
-    x0 = rng.standard_normal(2) * np.array([osc.initial_bias_s, osc.initial_drift_s_s]) * C_M_S
-    w = rng.standard_normal((n, 2)) @ np.linalg.cholesky(process_noise(osc, dt)).T
-    w[0] = 0.0
-    drift = x0[1] + np.cumsum(w[:, 1])
-    bias = x0[0] + np.concatenate([[0.0], np.cumsum(drift[:-1]) * dt]) + np.cumsum(w[:, 0])
-    return bias, drift
+
+class ClockProcess:
+    """The receiver clock continued chunk by chunk: d_k = d_0 + sum w_d,
+    b_k = b_0 + dt sum_{j<k} d_j + sum w_b, the running sums carried (sequential), so that
+    chunks give the one-call record bit for bit. The initial state is drawn first, then
+    the process noise epoch by epoch from the same generator."""
+
+    def __init__(self, osc: Oscillator, dt: float, rng: np.random.Generator):
+        self.dt, self.rng = float(dt), rng
+        self.x0 = (rng.standard_normal(2) * np.array([osc.initial_bias_s, osc.initial_drift_s_s])
+                   * C_M_S)
+        self.L = np.linalg.cholesky(process_noise(osc, dt))
+        self.k = 0
+        self._sw = np.zeros(2)  # running sums of w_b, w_d
+        self._sd = 0.0  # dt-less sum of the drifts before the last epoch
+        self._d_last = None
+
+    def step(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        xi = self.rng.standard_normal((n, 2))
+        L = self.L  # w = L xi, element by element (row-independent)
+        w = np.stack([xi[:, 0] * L[0, 0] + xi[:, 1] * L[0, 1],
+                      xi[:, 0] * L[1, 0] + xi[:, 1] * L[1, 1]], axis=1)
+        if self.k == 0 and n:
+            w[0] = 0.0
+        sw = np.cumsum(np.concatenate([self._sw[None], w]), axis=0)[1:]
+        drift = self.x0[1] + sw[:, 1]
+        if self.k == 0:
+            sd = np.concatenate([[0.0], np.cumsum(drift[:-1])])
+        else:
+            sd = np.cumsum(np.concatenate([[self._sd, self._d_last], drift[:-1]]))[1:]
+        bias = self.x0[0] + sd * self.dt + sw[:, 0]
+        if n:
+            self._sw, self._sd, self._d_last = sw[-1], sd[-1], drift[-1]
+        self.k += n
+        return bias, drift

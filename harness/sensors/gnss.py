@@ -142,20 +142,26 @@ def tracked_mask(cfg: GnssConfig, geo, ant: AntennaState, cn0: np.ndarray) -> np
 
 
 # ------------------------------------------------------------------------------ fixes
-def _fix_errors(cfg: GnssConfig, n: int, dt: float, rng) -> tuple[np.ndarray, np.ndarray]:
-    """NED position error (white + GM) and velocity error (white), (n, 3) each."""
-    xi = rng.standard_normal((3, n, 3))
+def _fix_errors(cfg: GnssConfig, n: int, dt: float, rng,
+                carry: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """NED position error (white + GM) and velocity error (white), (n, 3) each. The normals
+    are drawn epoch by epoch (n, 3 kinds, 3 axes) and the GM value is kept in ``carry``,
+    so that chunks of epochs give the one-call errors."""
+    xi = rng.standard_normal((n, 3, 3))
     h_v = np.array([1.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     white = np.array([cfg.sigma_pos_h_m] * 2 + [cfg.sigma_pos_v_m])
     corr = np.array([cfg.corr_sigma_pos_h_m] * 2 + [cfg.corr_sigma_pos_v_m])
-    gm = gauss_markov(xi[1], 1.0, cfg.corr_time_s, dt) * corr
-    vel = xi[2] * (cfg.sigma_vel_h_m_s * h_v[0] + cfg.sigma_vel_v_m_s * h_v[1])
-    return xi[0] * white + gm, vel
+    unit = gauss_markov(xi[:, 1], 1.0, cfg.corr_time_s, dt,
+                        None if carry is None else carry.get("fix"))
+    if carry is not None and n:
+        carry["fix"] = unit[-1].copy()
+    vel = xi[:, 2] * (cfg.sigma_vel_h_m_s * h_v[0] + cfg.sigma_vel_v_m_s * h_v[1])
+    return xi[:, 0] * white + unit * corr, vel
 
 
-def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
+def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None, carry=None) -> pd.DataFrame:
     n = len(ant.t_s)
-    dpos, dvel = _fix_errors(cfg, n, dt, rng)  # drawn in both modes: streams stay aligned
+    dpos, dvel = _fix_errors(cfg, n, dt, rng, carry)  # drawn in both modes: streams aligned
     num = used.sum(axis=1)
     has_fix = num >= 4
     if cfg.fix_source == "lsq":
@@ -218,7 +224,7 @@ def _truth_delays(cfg, ant, geo, iono, tropo, rng, dt) -> np.ndarray:
             + (tropo_true if cfg.tropo else 0.0))
 
 
-def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
+def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt, carry=None) -> pd.DataFrame:
     """Long-format raw observables of the tracked satellites."""
     week, tow = gps_time(cfg, ant.t_s)
     shape = geo.range_m.shape
@@ -230,11 +236,11 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
                                           alm.klobuchar_beta) if cfg.iono else zeros)
     tropo = (propagation.tropo_delay_m(ant.lat[:, None], ant.alt[:, None], geo.elevation_rad)
              if cfg.tropo else zeros)
-    mp = (world.multipath_m(cfg, geo.elevation_rad, shape, dt, streams["multipath"])
+    mp = (world.multipath_m(cfg, geo.elevation_rad, shape, dt, streams["multipath"], carry)
           if cfg.multipath else zeros)
     scale = 10.0 ** ((cfg.cn0_ref_db_hz - cn0) / 20.0)
     sig_pr, sig_rr = cfg.sigma_pr_m * scale, cfg.sigma_rr_m_s * scale
-    eps = streams["raw"].standard_normal((2,) + shape)
+    eps = np.moveaxis(streams["raw"].standard_normal(shape + (2,)), -1, 0)  # epoch by epoch
     b, d = clk[0][:, None], clk[1][:, None]
     truth_delay = _truth_delays(cfg, ant, geo, iono, tropo, streams["world"], dt)
     pr = (geo.range_m + b - constellation.C_M_S * dts + truth_delay + mp
@@ -270,6 +276,7 @@ def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
     GNSS epochs are every n-th truth epoch (``cfg.rate_hz`` must divide the truth rate).
     ``rng`` is split with ``rng.spawn`` into :data:`GNSS_STREAMS`; every stream draws for
     every epoch and satellite whatever is tracked, so an outage does not shift the noise.
+    One :class:`GnssStream` chunk (the tracking model excepted).
     """
     if cfg.model == "tracking":  # correlators + tracking loops (harness/sensors/tracking.py)
         from harness.sensors.tracking import emulate_gnss_tracking
@@ -277,20 +284,62 @@ def emulate_gnss(truth: pd.DataFrame, cfg: GnssConfig, lever_arm_b_m,
         out = emulate_gnss_tracking(truth, cfg, lever_arm_b_m, rng)
         return out.fixes, out.raw
     rows = _gnss_epochs(truth, cfg.rate_hz)
-    dt = 1.0 / cfg.rate_hz
-    streams = dict(zip(GNSS_STREAMS, rng.spawn(len(GNSS_STREAMS))))
-    alm = constellation.load_almanac(cfg.almanac_path or None)
-    ant = antenna_state(truth, lever_arm_b_m, rows)
-    tow_run = cfg.start_tow_s + ant.t_s  # seconds of the start week (may pass 604800)
-    geo = constellation.geometry(alm, cfg.start_gps_week, tow_run, ant.r_e, ant.v_e,
-                                 ant.lat, ant.lon)
-    clk = clock.simulate_clock(clock.oscillator(cfg.oscillator), dt, len(rows), streams["clock"])
-    cn0 = _cn0(cfg, geo, ant.t_s, streams["cn0"])
-    if cfg.jamming_js:  # J/S jammers (harness/sensors/tracking_jamming.py)
-        from harness.sensors.tracking_jamming import apply_js
+    t = np.asarray(truth.index, dtype=float)
+    stream = GnssStream(cfg, lever_arm_b_m, rng, (t[-1] - t[0]) / (len(t) - 1),
+                        n=int(rows[1] - rows[0]) if len(rows) > 1 else None)
+    return stream.push(truth)
 
-        cn0 = apply_js(cn0, ant.t_s, cfg.jamming_js, cfg.jamming_q)
-    used = tracked_mask(cfg, geo, ant, cn0)
-    raw, raw_full = _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt)
-    fixes = _fixes(cfg, ant, geo, used, clk, streams["fix"], dt, raw_full)
-    return fixes, raw
+
+class GnssStream:
+    """The receiver fed with consecutive truth chunks (uniform ``truth_dt_s``): GNSS epochs
+    are every n-th truth row counted from the first row of the first chunk. The clock,
+    multipath and fix-error processes carry their state and every stream draws epoch by
+    epoch, so any chunking gives :func:`emulate_gnss`'s rows. The honest world's
+    signal-in-space, ionosphere and troposphere fields (harness/sensors/world.py) are drawn
+    per call, so :attr:`chunkable` is False there (one chunk only)."""
+
+    def __init__(self, cfg: GnssConfig, lever_arm_b_m, rng: np.random.Generator,
+                 truth_dt_s: float, n: int | None = None):
+        if cfg.model == "tracking":
+            raise ValueError("GnssStream: the tracking receiver model runs in batch only")
+        if n is None:
+            ratio = 1.0 / (truth_dt_s * cfg.rate_hz)
+            n = int(round(ratio))
+            if n < 1 or abs(ratio - n) > 1e-6 * n:
+                raise ValueError(f"GnssConfig.rate_hz = {cfg.rate_hz!r}: must be the truth "
+                                 f"rate {1.0 / truth_dt_s:.6g} Hz divided by an integer")
+        self.cfg, self.lever, self.n = cfg, lever_arm_b_m, n
+        self.dt = 1.0 / cfg.rate_hz
+        self.streams = dict(zip(GNSS_STREAMS, rng.spawn(len(GNSS_STREAMS))))
+        self.alm = constellation.load_almanac(cfg.almanac_path or None)
+        self.clock = clock.ClockProcess(clock.oscillator(cfg.oscillator), self.dt,
+                                        self.streams["clock"])
+        self.carry: dict = {}
+        self.k_truth = 0  # truth rows seen
+        self.chunkable = cfg.world == "known"
+        self._calls = 0
+
+    def push(self, truth: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+        """(fixes, raw) of the GNSS epochs inside this truth chunk (maybe none)."""
+        if self._calls and not self.chunkable:
+            raise ValueError("GnssStream: the honest GNSS world is emulated in one call "
+                             "(its fields are not continued across chunks)")
+        self._calls += 1
+        first = (-self.k_truth) % self.n
+        rows = np.arange(first, len(truth), self.n)
+        self.k_truth += len(truth)
+        cfg, dt, streams = self.cfg, self.dt, self.streams
+        ant = antenna_state(truth, self.lever, rows)
+        tow_run = cfg.start_tow_s + ant.t_s  # seconds of the start week (may pass 604800)
+        geo = constellation.geometry(self.alm, cfg.start_gps_week, tow_run, ant.r_e, ant.v_e,
+                                     ant.lat, ant.lon)
+        clk = self.clock.step(len(rows))
+        cn0 = _cn0(cfg, geo, ant.t_s, streams["cn0"])
+        if cfg.jamming_js:  # J/S jammers (harness/sensors/tracking_jamming.py)
+            from harness.sensors.tracking_jamming import apply_js
+
+            cn0 = apply_js(cn0, ant.t_s, cfg.jamming_js, cfg.jamming_q)
+        used = tracked_mask(cfg, geo, ant, cn0)
+        raw, raw_full = _raw(cfg, self.alm, ant, geo, used, cn0, clk, streams, dt, self.carry)
+        fixes = _fixes(cfg, ant, geo, used, clk, streams["fix"], dt, raw_full, self.carry)
+        return fixes, raw

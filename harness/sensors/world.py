@@ -160,13 +160,16 @@ def tropo_truth_m(cfg, lat_rad, alt_m, el_rad, dt: float, rng) -> np.ndarray:
                                                                                 NIELL_WET_45)
 
 
-def multipath_m(cfg, el_rad, shape, dt: float, rng) -> np.ndarray:
+def multipath_m(cfg, el_rad, shape, dt: float, rng, carry: dict | None = None) -> np.ndarray:
     """Truth multipath (N, S): the environment's sigma(E) and tau in the honest world, the
-    receiver's own DO-229 sigma with ``multipath_corr_time_s`` in the known world."""
+    receiver's own DO-229 sigma with ``multipath_corr_time_s`` in the known world.
+    ``carry`` (a dict, live runs): the unit process's last value is kept there and the next
+    call continues from it (chunks then equal one call)."""
     el = np.maximum(el_rad, 0.0)
     xi = rng.standard_normal(shape)
-    if cfg.world == "known":
-        env = MULTIPATH_ENVIRONMENTS["airborne"]
-        return gauss_markov(xi, 1.0, cfg.multipath_corr_time_s, dt) * env.sigma_m(el)
-    env = MULTIPATH_ENVIRONMENTS[cfg.environment]
-    return gauss_markov(xi, 1.0, env.tau_s, dt) * env.sigma_m(el)
+    env = MULTIPATH_ENVIRONMENTS["airborne" if cfg.world == "known" else cfg.environment]
+    tau = cfg.multipath_corr_time_s if cfg.world == "known" else env.tau_s
+    unit = gauss_markov(xi, 1.0, tau, dt, None if carry is None else carry.get("mp"))
+    if carry is not None and len(unit):
+        carry["mp"] = unit[-1].copy()
+    return unit * env.sigma_m(el)
