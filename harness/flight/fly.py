@@ -214,22 +214,24 @@ def fly(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float | None 
 
 def fly_chunks(profile: Profile, aircraft: AircraftConfig, chunk_s: float,
                truth_rate_hz: float | None = None, seed: int | None = None,
-               vibration: bool | None = None):
+               vibration: bool | None = None, first_chunk_s: float | None = None):
     """The flight of :func:`fly` ("integrated" truth) handed out as it is flown: yields
     Truth frames of consecutive rows, a new one after every control tick that completes
     ``chunk_s`` seconds of truth (the last one at the end), each row exactly the row
     :func:`fly` gives (the rows are dropped once handed out, so memory stays bounded).
     Returns (StopIteration value) a FlightResult with the segments and an empty truth (no
     grading: that needs the whole truth). A physical failure yields the rows flown so far,
-    then raises FlightFailure with ``partial`` None."""
-    if not (math.isfinite(chunk_s) and chunk_s > 0):
-        raise ValueError(f"chunk_s {chunk_s!r}: expected seconds > 0")
+    then raises FlightFailure with ``partial`` None. ``first_chunk_s``: a shorter first
+    chunk (a live stream's first position), default ``chunk_s``."""
+    for v in (chunk_s, first_chunk_s if first_chunk_s is not None else chunk_s):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"chunk_s {v!r}: expected seconds > 0")
     return (yield from _fly_gen(profile, aircraft, truth_rate_hz, seed, False, "integrated",
-                                vibration, chunk_s))
+                                vibration, chunk_s, first_chunk_s))
 
 
 def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments, vibration,
-             chunk_s):
+             chunk_s, first_chunk_s=None):
     """The flight loop of :func:`fly` / :func:`fly_chunks` (``chunk_s`` None: batch)."""
     import time
 
@@ -311,7 +313,8 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                desc=f"fly {profile.name} / {aircraft.name}")
 
     chunk_k = int(round(chunk_s * rate)) if chunk_s else 0
-    next_chunk, taken = max(chunk_k, 1), [0]  # taken: truth index of the recorder's row 0
+    next_chunk = max(int(round((first_chunk_s or chunk_s or 0) * rate)), 1)
+    taken = [0]  # taken: truth index of the recorder's row 0
 
     def take_chunk() -> pd.DataFrame:
         """The rows recorded since the last chunk (live flights), built like result()'s;

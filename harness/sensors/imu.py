@@ -417,7 +417,11 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     """
     n, dt = _decimation(truth, rate_hz)
     t = np.asarray(truth.index, dtype=float)
-    stream = ImuStream(spec_or_instance, rng, rate_hz, (t[-1] - t[0]) / (t.size - 1), n=n)
+    dt_truth = (t[-1] - t[0]) / (t.size - 1)
+    hz = round(1.0 / dt_truth)
+    if hz >= 1 and abs(1.0 / dt_truth - hz) <= 1e-9 * hz:
+        dt_truth = 1.0 / hz  # an integer truth rate: its exact period (what a live run uses)
+    stream = ImuStream(spec_or_instance, rng, rate_hz, dt_truth, n=n)
     return stream.push(truth), stream.inst
 
 

@@ -1,0 +1,241 @@
+"""The pipeline advanced chunk by chunk, for a live stream: flight -> sensors -> navigation.
+
+``live_chunks(...)`` flies the profile with :func:`harness.flight.fly.fly_chunks` and passes
+each truth chunk through the chunk-invariant emulators (:class:`harness.sensors.imu.ImuStream`,
+:class:`harness.sensors.gnss.GnssStream`) and a free-inertial navigation continued from its
+last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
+:func:`harness.nav.free.run_free`). Every row equals the batch run's row for the same
+profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
+
+What runs live: the free scheme, the "integrated" truth, the PVT receiver model in the
+"known" GNSS world. The filter schemes (their forward pass is one call over the whole IMU
+record), the tracking receiver and the honest GNSS world (its fields are drawn per call)
+are computed in batch before a stream starts (:func:`live_supported` says why).
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from harness import conventions as c
+
+FIRST_CHUNK_S = 0.5  # the first chunk is short: the first position goes out at once
+CHUNK_S = 2.0
+
+
+@dataclass(frozen=True)
+class LiveChunk:
+    """One step of the live pipeline: the rows it completed (any may be empty)."""
+
+    truth: pd.DataFrame
+    imu: pd.DataFrame
+    gnss: pd.DataFrame
+    gnss_raw: pd.DataFrame
+    nav: pd.DataFrame
+
+
+def live_supported(scheme: str, gnss_cfg) -> str | None:
+    """None when the run can go live, else why it cannot (one line)."""
+    if scheme != "free":
+        return (f"scheme {scheme!r}: the filter's forward pass runs over the whole record, "
+                "so it is computed before the stream starts (only 'free' runs live)")
+    if gnss_cfg.model == "tracking":
+        return "the tracking receiver model runs in batch only"
+    if gnss_cfg.world != "known":
+        return (f"GNSS world {gnss_cfg.world!r}: its signal-in-space, ionosphere and "
+                "troposphere fields are drawn per call (only the 'known' world runs live)")
+    return None
+
+
+# ------------------------------------------------------------------------ navigation
+def _gradient_nonuniform(f: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """numpy.gradient(f, t, axis=0) as it computes it for non-uniform t (second-order
+    interior differences, first-order one-sided at both ends), element by element."""
+    out = np.empty_like(f)
+    dx = np.diff(t)[:, None]
+    dx1, dx2 = dx[:-1], dx[1:]
+    a = -(dx2) / (dx1 * (dx1 + dx2))
+    b = (dx2 - dx1) / (dx1 * dx2)
+    cc = dx1 / (dx2 * (dx1 + dx2))
+    out[1:-1] = a * f[:-2] + b * f[1:-1] + cc * f[2:]
+    out[0] = (f[1] - f[0]) / dx[0]
+    out[-1] = (f[-1] - f[-2]) / dx[-1]
+    return out
+
+
+class FreeNavStream:
+    """Free-inertial navigation continued chunk by chunk (the "free" scheme of
+    :func:`harness.nav.free.run_free` from a truth start, no initial errors).
+
+    The strapdown state (C_eb, v_e, r_e and the previous increments for the coning and
+    sculling terms) is carried between chunks. A solution row needs the next sample (the
+    body angular acceleration is a central difference), so :meth:`push` returns the rows
+    up to the one before the newest and :meth:`finish` the last one."""
+
+    TAIL = 3  # rows kept for the next chunk: two back for the rate at epoch, one for wdot
+
+    def __init__(self, C_eb0, v_e0, r_e0, lever_b_m, gravity: str = "jsbsim"):
+        from harness.nav.strapdown import gravity_constants
+
+        self.C, self.v, self.r = (np.array(x, dtype=float) for x in (C_eb0, v_e0, r_e0))
+        self.lever = np.asarray(lever_b_m, dtype=float)
+        self.g = gravity_constants(gravity)
+        self._prev = None  # (t, dth_raw, dv_raw) of the last integrated IMU row
+        self._tail = None  # last TAIL rows: t, rate mean, force mean, C, v, r
+        self.n_rows = 0  # IMU rows integrated
+        self.emitted = 0  # global index of the next nav row to hand out
+
+    def _integrate(self, t, dth, dv):
+        """Trajectory at the chunk's rows (the batch kernel, continued)."""
+        from harness.nav.strapdown import _run_corrected
+
+        n = len(t)
+        first = self._prev is None
+        head = 0 if first else 1
+        tt = t if first else np.r_[self._prev[0], t]
+        th = dth if first else np.vstack([self._prev[1], dth])
+        vv = dv if first else np.vstack([self._prev[2], dv])
+        m = len(tt)
+        dt = np.zeros(m)
+        dt[1:] = np.diff(tt)
+        C_out, v_out, r_out = np.empty((m, 3, 3)), np.empty((m, 3)), np.empty((m, 3))
+        C_out[0], v_out[0], r_out[0] = self.C, self.v, self.r
+        dth_c, dv_c = np.zeros((m, 3)), np.zeros((m, 3))
+        if not first:  # previous increments: the coning / sculling terms of the first step
+            dth_c[0], dv_c[0] = self._prev[1], self._prev[2]
+        z = np.zeros(3)
+        gm, j2, a = self.g
+        _run_corrected(self.C, self.v, self.r, np.ascontiguousarray(th),
+                       np.ascontiguousarray(vv), dt, 0, m - 1, z, z, z, z, gm, j2, a,
+                       C_out, v_out, r_out, dth_c, dv_c)
+        self._prev = (t[-1], dth[-1].copy(), dv[-1].copy())
+        return C_out[head:], v_out[head:], r_out[head:]
+
+    def push(self, imu: pd.DataFrame) -> pd.DataFrame:
+        """Navigation rows completed by these IMU rows (all but the newest)."""
+        if len(imu) == 0:
+            return _empty_nav()
+        t = imu.index.to_numpy(dtype=float)
+        C, v, r = self._integrate(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS))
+        new = (t, c.vec(imu, c.RATE_COLS), c.vec(imu, c.SPECIFIC_FORCE_COLS), C, v, r)
+        rows = new if self._tail is None else tuple(
+            np.concatenate([a, b]) for a, b in zip(self._tail, new))
+        self.n_rows += len(t)
+        self._tail = tuple(x[-self.TAIL:] for x in rows)
+        return self._frame(rows, final=False)
+
+    def finish(self) -> pd.DataFrame:
+        """The last navigation row (the run has ended)."""
+        if self._tail is None:
+            return _empty_nav()
+        return self._frame(self._tail, final=True)
+
+    def _frame(self, rows, final: bool) -> pd.DataFrame:
+        """Rows [emitted, last) (or through the last, ``final``) of the window ``rows``
+        whose first row has global index n_rows - len(window)."""
+        t, w_mean, f_mean, C, v, r = rows
+        g0 = self.n_rows - len(t)  # global index of rows[0]
+        w, f = w_mean.copy(), f_mean.copy()
+        late = np.arange(len(t)) + g0 >= 2  # x(t_k) ~ xbar_k + (xbar_k - xbar_{k-1}) / 2
+        late[0] = False  # (its previous row is not in the window; never handed out here)
+        w[late] += 0.5 * (w_mean[late] - w_mean[np.flatnonzero(late) - 1])
+        f[late] += 0.5 * (f_mean[late] - f_mean[np.flatnonzero(late) - 1])
+        if len(t) > 2:
+            wdot = _gradient_nonuniform(w, t)
+        else:
+            wdot = np.zeros_like(w)
+        i0 = self.emitted - g0
+        i1 = len(t) if final else len(t) - 1
+        if i1 <= i0:
+            return _empty_nav()
+        if i0 == 0 and g0 > 0:
+            raise RuntimeError("FreeNavStream: a row to hand out lost its neighbours")
+        sl = slice(i0, i1)
+        self.emitted = g0 + i1
+        return _nav_frame(t[sl], C[sl], v[sl], r[sl], w[sl], wdot[sl], f[sl], self.lever)
+
+
+def _nav_frame(t, C, v, r, w, wdot, f, lever, gps_week0: int = 2300,
+               gps_tow0_s: float = 345600.0) -> pd.DataFrame:
+    """The NavSolution rows of :func:`harness.nav.free.nav_frame` for given rates and
+    angular accelerations (the same kernel and column layout)."""
+    from harness.nav.free import NAV_COLS
+    from harness.nav.kernels import nav_rows
+
+    n = len(t)
+    arr = np.empty((n, len(NAV_COLS)), order="F")
+    C_nb = np.empty((n, 3, 3))
+    nav_rows(np.ascontiguousarray(C), np.ascontiguousarray(r), np.ascontiguousarray(v),
+             np.ascontiguousarray(w), np.ascontiguousarray(wdot), np.ascontiguousarray(f),
+             -lever, c.G0_M_S2, arr, C_nb)
+    arr[:, 13:16] = w
+    arr[:, 16:19] = wdot
+    arr[:, 19:22] = f
+    tow = gps_tow0_s + t
+    arr[:, 25] = gps_week0 + np.floor(tow / 604800.0)
+    arr[:, 26] = np.mod(tow, 604800.0)
+    return pd.DataFrame(arr, columns=list(NAV_COLS), index=pd.Index(t, name=c.INDEX),
+                        copy=False)
+
+
+def _empty_nav() -> pd.DataFrame:
+    from harness.nav.free import NAV_COLS
+
+    return pd.DataFrame(np.empty((0, len(NAV_COLS))), columns=list(NAV_COLS),
+                        index=pd.Index(np.empty(0), name=c.INDEX))
+
+
+# ------------------------------------------------------------------------ the pipeline
+def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
+                truth_rate_hz: float, chunk_s: float = CHUNK_S,
+                first_chunk_s: float = FIRST_CHUNK_S, stop=None) -> Iterator[LiveChunk]:
+    """The free-scheme run of ``profile`` on ``aircraft`` chunk by chunk (see the module
+    docstring). ``imu``: an IMU class name, preset, TOML path or ImuSpec. ``stop()``: asked
+    between chunks; True ends the flight there. Raises what :func:`fly` raises (TrimError,
+    FlightFailure with ``partial`` None after the rows flown were yielded, ValueError)."""
+    from harness.flight.fly import fly_chunks
+    from harness.nav.free import truth_initial_state
+    from harness.sensors.gnss import GnssStream
+    from harness.sensors.imu import ImuStream
+    from harness.sensors.streams import sensor_rngs
+
+    why = live_supported("free", gnss_cfg)
+    if why:
+        raise ValueError(f"live pipeline: {why}")
+    dt_truth = 1.0 / float(truth_rate_hz)
+    rngs = sensor_rngs(seed)
+    imu_stream = ImuStream(imu, rngs["imu"], imu_rate_hz, dt_truth)
+    gnss_stream = GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"], dt_truth)
+    lever = aircraft.imu_lever_arm_b_m
+    nav = None
+    flight = fly_chunks(profile, aircraft, chunk_s, truth_rate_hz=truth_rate_hz, seed=seed,
+                        first_chunk_s=first_chunk_s)
+    for truth in flight:
+        imu_rows = imu_stream.push(truth)
+        fixes, raw = gnss_stream.push(truth)
+        if nav is None and len(imu_rows):
+            C0, v0, r0 = truth_initial_state(truth, float(imu_rows.index[0]), lever)
+            nav = FreeNavStream(C0, v0, r0, lever)
+        nav_rows_ = nav.push(imu_rows) if nav is not None else _empty_nav()
+        yield LiveChunk(truth, imu_rows, fixes, raw, nav_rows_)
+        if stop is not None and stop():
+            flight.close()
+            break
+    if nav is not None:
+        empty = truth.iloc[:0]
+        yield LiveChunk(empty, imu_rows.iloc[:0], fixes.iloc[:0], raw.iloc[:0], nav.finish())
+
+
+def imu_instance_of(imu, seed: int):
+    """The IMU instance a live (or batch) run with this seed draws (for config.toml)."""
+    from harness.sensors.imu import ImuInstance, draw
+    from harness.sensors.presets import load_imu_spec
+    from harness.sensors.streams import sensor_rngs
+
+    if isinstance(imu, ImuInstance):
+        return imu
+    draw_rng, _ = sensor_rngs(seed)["imu"].spawn(2)
+    return draw(load_imu_spec(imu), draw_rng)
