@@ -5,9 +5,12 @@
                    [--duration-s N] [--signing-key-file FILE] [--rate NAME=HZ ...]
     harness stream --from RUN_DIR [same stream options]
 
-The run is computed first (fly, sensors, navigation: well over 100x real time) while the
-vehicle already sends HEARTBEAT and answers the ground station, then its timeline is played
-epoch by epoch. See docs/telemetry.md.
+With a PROFILE and the free scheme the run is live: flight, sensors and navigation advance
+chunk by chunk in a producer thread, in lock step with the stream (harness/live.py,
+harness/telemetry/livefeed.py), so the first position goes out about a second after
+launch whatever the profile's length. Other schemes (and ``--batch``) compute the run
+first while the vehicle already sends HEARTBEAT and answers the ground station, then play
+its timeline epoch by epoch. See docs/telemetry.md.
 """
 from __future__ import annotations
 
@@ -52,13 +55,19 @@ def register(sub) -> None:
     p.add_argument("--tlog", help="record every frame sent to this .tlog file (an existing "
                                   "file is refused unless --force or --append)")
     p.add_argument("--force", action="store_true",
-                   help="overwrite an existing --tlog file")
+                   help="overwrite an existing --tlog file / replace a non-empty --out")
     p.add_argument("--append", action="store_true",
                    help="append to an existing --tlog file")
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key (64 hex digits or a "
                                               "passphrase); unsigned input is then ignored")
     p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
                    help="stream rate in Hz of run time, e.g. ATTITUDE=50, SIM_STATE=0 (off)")
+    p.add_argument("--out", metavar="DIR",
+                   help="also write the run folder (truth/imu/gnss/gnss_raw/nav.parquet, "
+                        "config.toml, stream.json) as it is produced; a non-empty DIR is "
+                        "refused unless --force")
+    p.add_argument("--batch", action="store_true",
+                   help="compute the whole run before streaming (not live)")
     p.add_argument("--summary", help="also write the summary as JSON to this file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_stream)
@@ -153,7 +162,7 @@ class _FlightFailed(Exception):
         self.code = code
 
 
-def _compute(args, inputs):
+def _compute(args, inputs, writer=None):
     """Fly, emulate the sensors and navigate (batch; > 100x real time) -> Timeline. The
     stream needs no scoring, so none is computed (run_navigation would score the run)."""
     from harness.flight.fly import FlightFailure, fly
@@ -173,6 +182,10 @@ def _compute(args, inputs):
     sensors = emulate_sensors(truth, aircraft, args.imu, receiver_config(info.scheme, gnss),
                               info.seed, imu_rate_hz=info.imu_rate_hz)  # deep: tracking rx
     res = navigate(info.scheme, truth, sensors, aircraft)
+    if writer is not None:  # the whole run as one chunk
+        from harness.live import LiveChunk
+
+        writer.write(LiveChunk(truth, sensors.imu, sensors.gnss, sensors.gnss_raw, res.nav))
     return Timeline(res.nav, truth, sensors.imu, sensors.gnss, info, sigma=res.sigma,
                     innovations=res.innovations)
 
@@ -216,30 +229,141 @@ def cmd_stream(args) -> int:
     from harness.telemetry.vehicle import Beacon
 
     plan = _plan(args)
+    if args.out and not args.profile:
+        raise ValueError("--out: a replay (--from) writes no run folder; give a PROFILE")
     inputs = _profile_inputs(args) if args.profile else None
+    live = inputs is not None and _goes_live(args, inputs)
     info = inputs[3] if inputs else read_run_info(args.from_dir)
-    vehicle, streams, params = _open_vehicle(args, plan, info)
-    report, code, bar = None, 0, None
+    writer = _run_writer(args, inputs) if args.out else None
+    try:
+        vehicle, streams, params = _open_vehicle(args, plan, info)
+    except BaseException:
+        if writer is not None:
+            writer.discard()
+        raise
+    report, code, bar, timeline = None, 0, None, None
+    status, why = "complete", ""
     try:
         with Beacon(vehicle):
-            timeline = (_compute(args, inputs) if inputs is not None
-                        else load_run_folder(args.from_dir))
+            if live:
+                timeline = _live_timeline(inputs, writer, args.imu).start()
+                _producer_failed(timeline.wait_first)
+            else:
+                timeline = (_compute(args, inputs, writer) if inputs is not None
+                            else load_run_folder(args.from_dir))
         params.set_info(timeline.info)
         gc.collect()  # the batch computation's garbage, before the paced part starts
         bar = _progress(timeline, plan, args.quiet)
         report = _play(timeline, vehicle, streams, plan, bar)
+        if live and timeline.error is not None:
+            _producer_failed(lambda: _raise(timeline.error))
+        if live and not timeline.finished:
+            status, why = "stopped", f"--duration-s {plan.duration_s:g}"
     except _FlightFailed as exc:
         print(str(exc), file=sys.stderr)
-        code = exc.code
+        code, status, why = exc.code, "failed", str(exc)
     except KeyboardInterrupt:
         print("harness stream: interrupted", file=sys.stderr)
-        code = 130
+        code, status, why = 130, "interrupted", "interrupted (Ctrl-C or SIGINT)"
+    except BaseException:
+        status = "discard"
+        raise
     finally:
+        if live and timeline is not None:
+            timeline.stop()
         if bar is not None:
             bar.close()
         vehicle.close()
-    _summary(args, vehicle, report, plan)
+        if writer is not None:
+            _close_writer(writer, status, why, code)
+    _summary(args, vehicle, report, plan, "live" if live else "batch")
     return code
+
+
+def _raise(exc):
+    raise exc
+
+
+def _producer_failed(call):
+    """``call()``, the live producer's trim / flight failures mapped like _compute's."""
+    from harness.flight.fly import FlightFailure
+    from harness.flight.jsbsim_model import TrimError
+
+    try:
+        return call()
+    except TrimError as exc:
+        raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
+    except FlightFailure as exc:
+        raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
+
+
+def _close_writer(writer, status: str, why: str, code: int) -> None:
+    if status == "discard" or (code == 3 and not writer.rows["nav"]):
+        writer.discard()  # bad input or a crash: nothing half-written is left behind
+        return
+    target = writer.close(status, why)
+    print(f"run folder: {target} ({status})", file=sys.stderr)
+
+
+def _goes_live(args, inputs) -> bool:
+    """Live unless --batch or a run the live pipeline cannot do (said on stderr)."""
+    from harness.live import live_supported
+    from harness.pipeline import receiver_config
+
+    if args.batch:
+        return False
+    _, _, gnss, info = inputs
+    why = live_supported(info.scheme, receiver_config(info.scheme, gnss))
+    if why:
+        print(f"harness stream: computing the run before streaming: {why}", file=sys.stderr)
+    return why is None
+
+
+def _run_config(args, inputs) -> dict:
+    """config.toml of the run folder: the resolved inputs, as `harness fly` writes them."""
+    from dataclasses import asdict
+
+    from harness.cli import _resolved_config
+    from harness.live import imu_instance_of
+    from harness.pipeline import instance_table, receiver_config
+    from harness.sensors.gnss_config import gnss_config_to_table
+    from harness.sensors.presets import load_imu_spec
+
+    profile, aircraft, gnss, info = inputs
+    config = _resolved_config(profile, aircraft, info.seed, info.truth_rate_hz)
+    spec = load_imu_spec(args.imu)
+    config["scheme"] = info.scheme
+    config["sensors"] = {
+        "seed": info.seed, "imu_rate_hz": info.imu_rate_hz,
+        "imu_spec": {k: (v.tolist() if hasattr(v, "tolist") else v)
+                     for k, v in asdict(spec).items()},
+        "imu_instance": instance_table(imu_instance_of(spec, info.seed)),
+        "gnss": gnss_config_to_table(receiver_config(info.scheme, gnss))}
+    return config
+
+
+def _run_writer(args, inputs):
+    from harness.telemetry.livefeed import LiveRunWriter
+
+    return LiveRunWriter(args.out, _run_config(args, inputs), force=args.force)
+
+
+def _live_timeline(inputs, writer, imu: str):
+    from functools import partial
+
+    from harness.flight.fly import build_maneuvers
+    from harness.live import live_chunks
+    from harness.telemetry.livefeed import LiveTimeline
+
+    profile, aircraft, gnss, info = inputs
+    expected = sum(m.expected_duration_s() for m in build_maneuvers(profile, aircraft))
+    make = partial(_chunks, live_chunks, profile, aircraft, imu, gnss, info)
+    return LiveTimeline(info, make, writer, expected_s=expected)
+
+
+def _chunks(live_chunks, profile, aircraft, imu, gnss, info, stop):
+    return live_chunks(profile, aircraft, imu, gnss, info.seed, info.imu_rate_hz,
+                       info.truth_rate_hz, stop=stop)
 
 
 def _play(timeline, vehicle, streams, plan, bar):
@@ -262,12 +386,12 @@ def _progress(timeline, plan, quiet):
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s [{elapsed}<{remaining}]")
 
 
-def summary_dict(vehicle, report, plan) -> dict:
+def summary_dict(vehicle, report, plan, mode: str = "batch") -> dict:
     links = [{"to": str(lk.spec), "local": f"{lk.local_address[0]}:{lk.local_address[1]}",
               "datagrams": lk.stats.datagrams_out, "send_errors": dict(lk.stats.send_errors),
               "recv_errors": dict(lk.stats.recv_errors), "no_peer": lk.stats.no_peer}
              for lk in vehicle.links]
-    out = {"sent_total": vehicle.total_sent(), "sent": dict(sorted(vehicle.sent.items())),
+    out = {"mode": mode, "sent_total": vehicle.total_sent(), "sent": dict(sorted(vehicle.sent.items())),
            "send_errors": vehicle.send_errors(), "links": links,
            "received": dict(sorted(vehicle.received.items())),
            "rejected": dict(sorted(vehicle.rejected.items())),
@@ -285,8 +409,8 @@ def summary_dict(vehicle, report, plan) -> dict:
     return out
 
 
-def _summary(args, vehicle, report, plan) -> None:
-    s = summary_dict(vehicle, report, plan)
+def _summary(args, vehicle, report, plan, mode: str = "batch") -> None:
+    s = summary_dict(vehicle, report, plan, mode)
     if report is not None:
         speed = "max" if plan.speed is None else f"{plan.speed:g}x"
         budget = ("unthrottled" if plan.budget_b_s is None

@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from harness.telemetry import messages as m
 from harness.telemetry.schedule import EPS_S, LinkBudget, Pacer
 from harness.telemetry.streams import LinkStreams
+from harness.telemetry.livefeed import LiveTimeline
 from harness.telemetry.timeline import Timeline
 from harness.telemetry.vehicle import Vehicle
 
@@ -27,7 +26,7 @@ class PlayReport:
     budget_wait_s: float = 0.0  # wall time spent waiting for the link budget
 
 
-def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
+def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
          duration_s: float | None = None, progress=None,
          budget: LinkBudget | None = None) -> PlayReport:
     """Stream ``timeline`` from its start for ``duration_s`` of run time (all of it by
@@ -35,10 +34,9 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
     stream then plays slower than ``pacer``'s speed when the link cannot carry it.
     ``progress``: an object with ``update(dt_s)`` (tqdm) or None."""
     t0 = timeline.t_start
-    t_end = timeline.t_end if duration_s is None else min(timeline.t_end, t0 + duration_s)
+    t_limit = math.inf if duration_s is None else t0 + duration_s
     streams.attach(timeline)
-    k_fix = int(_first_at_or_after(timeline.t_deliver, t0))
-    n_fix = timeline.t_deliver.size
+    k_fix = timeline.first_fix_index(t0)
     if vehicle.responder is not None:
         vehicle.responder.t_now = t0
     vehicle.start_timeline(t0)
@@ -51,14 +49,15 @@ def play(timeline: Timeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pace
         vehicle.poll(min(remaining_s, MAX_WAIT_SLICE_S))
 
     pacer.wait = wait
+    if hasattr(timeline, "idle"):  # a live timeline serves the station while it waits
+        timeline.idle = wait
     pacer.start(t0)
     if budget is not None:
         budget.start(vehicle.max_link_bytes())
     t_prev, events, wall_first, wall_last = t0, 0, None, None
     while True:
-        t_fix = timeline.t_deliver[k_fix] if k_fix < n_fix else math.inf
-        t = min(streams.next_due(), t_fix)
-        if t > t_end + EPS_S:
+        t = min(streams.next_due(), timeline.fix_delivery(k_fix))
+        if t > t_limit + EPS_S or t > timeline.end_at(t) + EPS_S:
             break
         pacer.wait_until(t)
         wall_last = pacer.clock()
@@ -88,14 +87,10 @@ def _send_event(t: float, timeline: Timeline, vehicle: Vehicle, streams: LinkStr
     streams.set_epoch(epoch)
     for name, links in streams.pop_due(t):
         vehicle.send(streams.of(links[0] if links else None).build(name, epoch), links=links)
-    n_fix = timeline.t_deliver.size
-    while k_fix < n_fix and timeline.t_deliver[k_fix] <= t + EPS_S:
+    while timeline.fix_delivery(k_fix) <= t + EPS_S:
         links = streams.gps_on_fix_links()
         if links:
             vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)
         k_fix += 1
     return k_fix
 
-
-def _first_at_or_after(values, t: float) -> int:
-    return int(np.searchsorted(values, t - EPS_S, side="left"))

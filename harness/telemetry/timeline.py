@@ -10,6 +10,7 @@ folder (:func:`load_run_folder`) without recomputing anything.
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -192,6 +193,19 @@ class Timeline:
     def fix(self, k: int) -> Row:
         """The k-th fix in delivery order."""
         return Row(self.fixes, k)
+
+    # what the driver asks (a live timeline answers the same, waiting for its producer)
+    def first_fix_index(self, t_s: float) -> int:
+        """Index of the first fix delivered at or after ``t_s``."""
+        return int(np.searchsorted(self.t_deliver, t_s - EPS_S, side="left"))
+
+    def fix_delivery(self, k: int) -> float:
+        """Delivery time of the k-th fix (inf: there is none)."""
+        return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
+
+    def end_at(self, t_s: float) -> float:
+        """The run's last navigation time (a live timeline: inf while it goes on)."""
+        return self.t_end
 
     def latest_fix(self, t_s: float) -> Row | None:
         k = int(np.searchsorted(self.t_deliver, t_s + EPS_S, side="right")) - 1
