@@ -11,10 +11,12 @@ Stages (full / --quick):
                 the import contract: import + loose EKF + RTS (import_wall_s: the reader alone)
     campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
                 local process pool (flying included)
-    stream      `harness stream PROFILE --speed max` (free, tactical) from launch to a
-                ground station on loopback: ``stream_first_position_s`` = launch to the
+    stream      `harness stream PROFILE --speed max` (free, tactical; live) from launch to
+                a ground station on loopback: ``stream_first_position_s`` = launch to the
                 first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
-                process's peak resident set; ``wall_s`` = launch to exit (2 s streamed)
+                process's peak resident set; ``wall_s`` = launch to exit (2 s streamed);
+                ``stream_whole_*``: the whole profile streamed unthrottled (peak RSS of a
+                whole live run, its wall time)
     tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
                 20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
     deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
@@ -282,7 +284,8 @@ def _stage_campaign(ctx: _Ctx, repeat: int) -> dict:
 STREAM_SECONDS = 2.0
 
 
-def _stream_once(profile_path: str) -> tuple[float, float, float]:
+def _stream_once(profile_path: str, extra: tuple = ("--duration-s", str(STREAM_SECONDS))
+                 ) -> tuple[float, float, float]:
     """(launch to first GLOBAL_POSITION_INT, launch to exit, peak RSS MB) of one stream."""
     import os
     import socket
@@ -295,8 +298,7 @@ def _stream_once(profile_path: str) -> tuple[float, float, float]:
     parser = mav.MAVLink(None)
     parser.robust_parsing = True
     cmd = [sys.executable, "-m", "harness.cli", "stream", profile_path, "--speed", "max",
-           "--duration-s", str(STREAM_SECONDS), "--quiet", "--to",
-           f"udpout:127.0.0.1:{sock.getsockname()[1]}"]
+           *extra, "--quiet", "--to", f"udpout:127.0.0.1:{sock.getsockname()[1]}"]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     first = None
@@ -328,7 +330,17 @@ def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
     return {"sim_s": STREAM_SECONDS, "wall_s": statistics.median(r[1] for r in runs),
             "profile": ctx.profile.name,
             "stream_first_position_s": round(statistics.median(r[0] for r in runs), 3),
-            "stream_peak_rss_mb": round(max(r[2] for r in runs), 1)}
+            "stream_peak_rss_mb": round(max(r[2] for r in runs), 1),
+            **_stream_whole(path)}
+
+
+def _stream_whole(path: str) -> dict:
+    """The whole profile streamed live, unthrottled at --speed max (the producer's pace):
+    peak RSS of the whole run (the live pipeline keeps a few chunks, whatever the length)
+    and its wall time."""
+    first, wall, rss = _stream_once(path, ("--unthrottled",))
+    return {"stream_whole_first_position_s": round(first, 3),
+            "stream_whole_wall_s": round(wall, 2), "stream_whole_peak_rss_mb": round(rss, 1)}
 
 
 def _acceptance_truth(ctx: _Ctx):

@@ -1,0 +1,174 @@
+"""Issue 15, "a live stream that starts at once": the pipeline advanced chunk by chunk
+(harness/live.py) gives the batch run's rows exactly, the emulators are chunk-invariant,
+`harness stream --out` writes the run folder as it goes (equal to `harness fly`'s), and a
+stream stopped with Ctrl-C keeps a valid folder of what it produced and says why.
+
+Equality is exact (numpy.array_equal, NaN = NaN): the live path runs the same kernels on
+the same numbers in the same order, so there is no tolerance to derive."""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import PROFILE
+from mav_helpers import _die_with_parent
+
+from harness.config import load_aircraft, load_profile
+from harness.flight.analytic import stationary_truth
+from harness.sensors.gnss import GnssStream, emulate_gnss
+from harness.sensors.gnss_config import gnss_config_from_table
+from harness.sensors.imu import ImuStream, emulate_imu
+from harness.sensors.presets import load_imu_spec
+from harness.sensors.streams import sensor_rngs
+
+IMU_RATE = "200"  # the run_dir fixture's (harness fly's default)
+
+
+def _assert_same(live: pd.DataFrame, batch: pd.DataFrame, what: str) -> None:
+    assert len(live) == len(batch), (what, len(live), len(batch))
+    assert np.array_equal(live.index.to_numpy(), batch.index.to_numpy()), what
+    assert list(live.columns) == list(batch.columns), what
+    for col in batch.columns:
+        a, b = live[col].to_numpy(), batch[col].to_numpy()
+        if a.dtype.kind in "fc":
+            assert np.array_equal(a, b, equal_nan=True), (what, col)
+        else:
+            assert (a.astype(str) == b.astype(str)).all(), (what, col)
+
+
+def _random_chunks(df: pd.DataFrame, seed: int, most: int):
+    rng = np.random.default_rng(seed)
+    i = 0
+    while i < len(df):
+        n = int(rng.integers(1, most))
+        yield df.iloc[i:i + n]
+        i += n
+
+
+@pytest.mark.parametrize("preset", ["tactical", "icm20602"])
+def test_imu_stream_is_chunk_invariant(preset):
+    """Random chunk sizes (1..300 truth rows, so intervals straddle chunks) give
+    emulate_imu's rows bit for bit, with every carried process on: in-run bias, random
+    walk, quantization, temperature (warm-up and an air-temperature ramp through the lag)
+    and vibration rectification (its 1 s window straddles chunks)."""
+    truth = stationary_truth(0.7, 0.1, 100.0, 20.0, 200.0)
+    t = truth.index.to_numpy()
+    truth["air_temperature_degc"] = 15.0 - 0.05 * t
+    # a 13 Hz, 0.5 m/s^2 vibration on x: the rectification's moving variance is not zero
+    truth["dv_b_x_m_s"] = truth["dv_b_x_m_s"] + 0.5 * np.sin(2 * np.pi * 13.0 * t) / 200.0
+    spec = load_imu_spec(preset)
+    from dataclasses import replace
+    spec = replace(spec, accel_vibration_rectification_s2_m=1e-4,
+                   gyro_bias_temp_coeff_rad_s_per_degc=1e-6,
+                   accel_bias_temp_coeff_m_s2_per_degc=1e-4, temp_warmup_rise_degc=5.0)
+    batch, inst = emulate_imu(truth, spec, sensor_rngs(3)["imu"], rate_hz=50.0)
+    assert np.any(inst.accel_vre) and np.any(inst.gyro_temp_coeff)
+    stream = ImuStream(spec, sensor_rngs(3)["imu"], 50.0, 1.0 / 200.0)
+    live = pd.concat([stream.push(ch) for ch in _random_chunks(truth, 1, 300)])
+    _assert_same(live, batch, f"imu {preset}")
+
+
+def test_gnss_stream_is_chunk_invariant(run_frames):
+    """The fixes and raw observables of the 60 s flight fed in random chunks (1..700 truth
+    rows, so 1 Hz epochs fall anywhere in them) equal emulate_gnss's: clock, multipath and
+    fix-error processes carried, noise drawn epoch by epoch."""
+    truth = run_frames["truth"]
+    profile = load_profile(PROFILE)
+    aircraft = load_aircraft(profile.aircraft)
+    cfg = gnss_config_from_table(profile.gnss, "level_short [gnss]")
+    assert cfg.world == "known" and cfg.multipath  # the carried processes are exercised
+    fixes, raw = emulate_gnss(truth, cfg, aircraft.gnss_antenna_b_m, sensor_rngs(5)["gnss"])
+    stream = GnssStream(cfg, aircraft.gnss_antenna_b_m, sensor_rngs(5)["gnss"], 1 / 200.0)
+    parts = [stream.push(ch) for ch in _random_chunks(truth, 2, 700)]
+    _assert_same(pd.concat([p[0] for p in parts]), fixes, "gnss fixes")
+    _assert_same(pd.concat([p[1] for p in parts], ignore_index=True), raw, "gnss raw")
+
+
+def _receiver():
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.2)
+    return sock
+
+
+def _stream_cmd(port: int, out, *extra) -> list[str]:
+    return [sys.executable, "-m", "harness.cli", "stream", str(PROFILE), "--imu", "tactical",
+            "--imu-rate-hz", IMU_RATE, "--quiet", "--to", f"udpout:127.0.0.1:{port}",
+            "--out", str(out), *extra]
+
+
+def test_live_stream_folder_equals_the_batch_run(run_dir, tmp_path):
+    """`harness stream level_short --out DIR` (live: flight, sensors and navigation in lock
+    step with the stream) writes truth/imu/gnss/gnss_raw/nav.parquet equal, row for row
+    and bit for bit, to `harness fly level_short --scheme free` (the batch run, same seed);
+    the folder replays with `--from` (its config.toml is complete)."""
+    sock = _receiver()
+    out = tmp_path / "live"
+    try:
+        r = subprocess.run(_stream_cmd(sock.getsockname()[1], out, "--speed", "max",
+                                       "--unthrottled", "--summary", str(tmp_path / "s.json")),
+                           capture_output=True, text=True, timeout=600)
+    finally:
+        sock.close()
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads((tmp_path / "s.json").read_text())
+    assert summary["mode"] == "live"
+    assert summary["sent"]["GLOBAL_POSITION_INT"] == 601  # 60 s at 10 Hz, both ends
+    for name in ("truth", "imu", "gnss", "gnss_raw", "nav"):
+        _assert_same(pd.read_parquet(out / f"{name}.parquet"),
+                     pd.read_parquet(run_dir / f"{name}.parquet"), name)
+    info = json.loads((out / "stream.json").read_text())
+    assert info["status"] == "complete" and not (out / "failure.json").exists()
+    from harness.telemetry.timeline import read_run_info
+    ri = read_run_info(out)
+    assert (ri.scheme, ri.imu_rate_hz, ri.truth_rate_hz) == ("free", 200.0, 200.0)
+
+
+def test_ctrl_c_keeps_a_valid_folder_of_what_was_streamed(run_dir, tmp_path):
+    """SIGINT a real-time live stream after its first positions: exit 130, the folder is in
+    place (not left in staging) with valid Parquet tables that are a prefix of the batch
+    run's, and stream.json / failure.json say it was interrupted."""
+    sock = _receiver()
+    out = tmp_path / "cut"
+    proc = subprocess.Popen(_stream_cmd(sock.getsockname()[1], out, "--speed", "1"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=_die_with_parent)
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega as mav
+        parser = mav.MAVLink(None)
+        parser.robust_parsing = True
+        positions, t_end = 0, time.monotonic() + 300
+        while positions < 20 and time.monotonic() < t_end and proc.poll() is None:
+            try:
+                msgs = parser.parse_buffer(sock.recv(65535)) or []
+            except socket.timeout:
+                continue
+            positions += sum(m.get_type() == "GLOBAL_POSITION_INT" for m in msgs)
+        assert positions >= 20, proc.stderr.read().decode()[-2000:] if proc.poll() else ""
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(60)
+    finally:
+        sock.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    err = proc.stderr.read().decode()
+    assert rc == 130, err[-2000:]
+    assert "interrupted" in err
+    info = json.loads((out / "stream.json").read_text())
+    failure = json.loads((out / "failure.json").read_text())
+    assert info["status"] == "interrupted" and failure["reason"] == "interrupted"
+    assert not list(tmp_path.glob(".cut.*"))  # the staging folder was moved into place
+    for name in ("truth", "imu", "nav"):
+        part = pd.read_parquet(out / f"{name}.parquet")
+        full = pd.read_parquet(run_dir / f"{name}.parquet")
+        assert 0 < len(part) < len(full), name  # stopped part-way: 2 s of 60 at --speed 1
+        assert len(part) == info["rows"][name]
+        _assert_same(part, full.iloc[:len(part)], name)
