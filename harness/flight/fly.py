@@ -171,14 +171,13 @@ def _mount_vibration(aircraft: AircraftConfig, seed: int, h_s: float, wanted: bo
     """The aircraft's MountVibration, or None (no active [vibration] table, or ``wanted``
     False, or None with the table's ``enabled = false``); its noise comes from
     SeedSequence((seed, "VIB")) so that it never shifts another stream."""
-    from harness.flight.vibration import MountVibration
-
     spec = aircraft.vibration
     if wanted and (spec is None or not spec.active):
         raise ValueError(f"--vibration: {aircraft.path} has no [vibration] table with a "
                          "non-zero amplitude")
     if spec is None or not spec.active or not (spec.enabled if wanted is None else wanted):
         return None
+    from harness.flight.vibration import MountVibration  # scipy.signal: only when used
     rng = np.random.default_rng(np.random.SeedSequence((int(seed), _VIBRATION_STREAM)))
     return MountVibration(spec, rng, h_s)
 

@@ -37,7 +37,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import bilinear, butter, lfilter
 
 _KEYS = ("enabled", "harmonic_orders", "angle_amplitude_rad", "angle_phase_deg",
          "accel_amplitude_m_s2", "accel_phase_deg", "broadband_rate_rad_s_rt_hz",
@@ -156,6 +155,8 @@ class MountVibration:
         self.theta = 0.0  # shaft phase at the first sample of the next block
         self.zi = None
         self.ba = None
+        from scipy.signal import bilinear, butter  # only with a vibration (start-up time)
+
         self.hp = butter(2, spec.bb_low_hz, btype="highpass", fs=1.0 / h_s)
         self.zi_hp = np.zeros((2, 6))
         if spec.isolator_hz > 0.0:
@@ -167,6 +168,8 @@ class MountVibration:
         """(n_new, 6) rate and acceleration samples, white at the internal rate with
         variance N^2 / h (the root-PSD convention of the IMU's ARW/VRW), then high-passed
         at ``bb_low_hz`` and through the isolator."""
+        from scipy.signal import lfilter
+
         sp = self.spec
         sig = np.repeat([sp.bb_rate_rad_s_rt_hz, sp.bb_accel_m_s2_rt_hz], 3) / math.sqrt(self.h)
         x = self.rng.standard_normal((n_new, 6)) * sig

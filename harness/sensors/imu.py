@@ -36,8 +36,7 @@ from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-from scipy.optimize import minimize_scalar
-from scipy.signal import lfilter
+import numba
 
 from harness.conventions import (
     DTHETA_COLS,
@@ -64,6 +63,8 @@ def gm_adev_peak_ratio() -> float:
     how the emulator models the bias instability any more (see ``presets.bias_model``);
     this stays as a reference number for tests.
     """
+    from scipy.optimize import minimize_scalar
+
     res = minimize_scalar(lambda u: -gm_avar_shape(u), bounds=(0.5, 5.0), method="bounded",
                           options={"xatol": 1e-10})
     return float(np.sqrt(-res.fun))
@@ -181,9 +182,25 @@ def gauss_markov(xi: np.ndarray, sigma: float, tau_s: float, dt: float,
         return w
     if x_prev is None:
         w[0] = xi[0] * sigma
-        return lfilter([1.0], [1.0, -phi], w, axis=0)
-    zi = (phi * np.asarray(x_prev, dtype=float))[None, ...]
-    return lfilter([1.0], [1.0, -phi], w, axis=0, zi=zi)[0]
+        prev = np.zeros(w.shape[1:])
+    else:
+        prev = np.asarray(x_prev, dtype=float)
+    shape = w.shape
+    out = np.empty(shape)
+    _ar1(np.ascontiguousarray(w.reshape(shape[0], -1)), float(phi),
+         np.ascontiguousarray(prev.reshape(-1)), out.reshape(shape[0], -1))
+    return out
+
+
+@numba.njit(cache=True)
+def _ar1(w, phi, prev, out):
+    """out_j = phi out_{j-1} + w_j along axis 0 from out_{-1} = prev (the recursion of
+    scipy.signal.lfilter([1], [1, -phi]), same operations, so the same bits)."""
+    for k in range(w.shape[1]):
+        y = prev[k]
+        for j in range(w.shape[0]):
+            y = phi * y + w[j, k]
+            out[j, k] = y
 
 
 def random_walk(xi: np.ndarray, k_rt_s: float, dt: float,
@@ -315,6 +332,8 @@ def sensor_temperature_change(inst: ImuInstance, t_s: np.ndarray,
         dt = float(t_s[1] - t_s[0])
         a = np.exp(-dt / tau)
         air = np.asarray(air_temp_degc, float) - air_temp_degc[0]
+        from scipy.signal import lfilter
+
         d_t = d_t + lfilter([1.0 - a], [1.0, -a], air)
     return d_t
 
@@ -460,6 +479,8 @@ class ImuStream:
             return d_t
         if self._air0 is None:
             self._air0 = air[0]
+        from scipy.signal import lfilter
+
         a = np.exp(-self.dt / inst.temp_warmup_time_s)
         x = air - self._air0
         zi = None if self._air_y is None else np.array([a * self._air_y])
