@@ -297,8 +297,12 @@ def _stream_once(profile_path: str, extra: tuple = ("--duration-s", str(STREAM_S
     sock.settimeout(0.2)
     parser = mav.MAVLink(None)
     parser.robust_parsing = True
+    import tempfile
+
+    summary = Path(tempfile.mkdtemp(prefix="bench-stream-")) / "summary.json"
     cmd = [sys.executable, "-m", "harness.cli", "stream", profile_path, "--speed", "max",
-           *extra, "--quiet", "--to", f"udpout:127.0.0.1:{sock.getsockname()[1]}"]
+           *extra, "--quiet", "--to", f"udpout:127.0.0.1:{sock.getsockname()[1]}",
+           "--summary", str(summary)]
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     first = None
@@ -319,7 +323,13 @@ def _stream_once(profile_path: str, extra: tuple = ("--duration-s", str(STREAM_S
     if proc.returncode != 0 or first is None:
         raise RuntimeError(f"harness stream exit {proc.returncode}: "
                            f"{proc.stderr.read().decode()[-300:]}")
-    return first, wall, usage.ru_maxrss / 1024
+    # peak RSS of the stream process plus its live-pipeline process (a sum: conservative,
+    # the pages they share after the fork are counted twice)
+    s = json.loads(summary.read_text())
+    import shutil
+    shutil.rmtree(summary.parent, ignore_errors=True)
+    rss = s.get("peak_rss_mb", usage.ru_maxrss / 1024) + (s.get("pipeline_peak_rss_mb") or 0.0)
+    return first, wall, rss
 
 
 def _stage_stream(ctx: _Ctx, repeat: int) -> dict:

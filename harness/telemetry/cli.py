@@ -235,24 +235,31 @@ def cmd_stream(args) -> int:
     live = inputs is not None and _goes_live(args, inputs)
     info = inputs[3] if inputs else read_run_info(args.from_dir)
     writer = _run_writer(args, inputs) if args.out else None
-    try:
+    timeline = None
+    try:  # the producer is forked first: before the vehicle's sockets and threads exist
+        if live:
+            timeline = _live_timeline(inputs, writer, args.imu).start()
         vehicle, streams, params = _open_vehicle(args, plan, info)
     except BaseException:
+        if timeline is not None:
+            timeline.stop()
         if writer is not None:
             writer.discard()
         raise
-    report, code, bar, timeline = None, 0, None, None
+    report, code, bar = None, 0, None
     status, why = "complete", ""
     try:
         with Beacon(vehicle):
             if live:
-                timeline = _live_timeline(inputs, writer, args.imu).start()
                 _producer_failed(timeline.wait_first)
             else:
                 timeline = (_compute(args, inputs, writer) if inputs is not None
                             else load_run_folder(args.from_dir))
         params.set_info(timeline.info)
         gc.collect()  # the batch computation's garbage, before the paced part starts
+        gc.freeze()  # what exists now (modules, the run) is never traversed again: a live
+        # stream allocates chunks as it plays, and full collections over the imports
+        # would pause the sender
         bar = _progress(timeline, plan, args.quiet)
         report = _play(timeline, vehicle, streams, plan, bar)
         if live and timeline.error is not None:
@@ -275,8 +282,10 @@ def cmd_stream(args) -> int:
             bar.close()
         vehicle.close()
         if writer is not None:
-            _close_writer(writer, status, why, code)
-    _summary(args, vehicle, report, plan, "live" if live else "batch")
+            _close_writer(writer, status, why, code, timeline.written if live else None)
+    extra = {"pipeline_peak_rss_mb": (timeline.written or {}).get("peak_rss_mb")} if live \
+        else {}
+    _summary(args, vehicle, report, plan, "live" if live else "batch", extra)
     return code
 
 
@@ -285,23 +294,27 @@ def _raise(exc):
 
 
 def _producer_failed(call):
-    """``call()``, the live producer's trim / flight failures mapped like _compute's."""
-    from harness.flight.fly import FlightFailure
-    from harness.flight.jsbsim_model import TrimError
+    """``call()``, the live producer's failures mapped like _compute's: trim 3, flight 4,
+    bad input a ValueError (exit 2), anything else a RuntimeError with its traceback."""
+    from harness.telemetry.livefeed import ProducerError
 
     try:
         return call()
-    except TrimError as exc:
-        raise _FlightFailed(3, f"harness stream: trim failed: {exc}") from exc
-    except FlightFailure as exc:
-        raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
+    except ProducerError as exc:
+        if exc.kind == "trim":
+            raise _FlightFailed(3, f"harness stream: trim failed: {exc.text}") from None
+        if exc.kind == "flight":
+            raise _FlightFailed(4, f"harness stream: the flight failed: {exc.text}") from None
+        if exc.kind == "input":
+            raise ValueError(exc.text) from None
+        raise RuntimeError(f"harness stream: the live pipeline failed:\n{exc.text}") from None
 
 
-def _close_writer(writer, status: str, why: str, code: int) -> None:
-    if status == "discard" or (code == 3 and not writer.rows["nav"]):
-        writer.discard()  # bad input or a crash: nothing half-written is left behind
+def _close_writer(writer, status: str, why: str, code: int, written=None) -> None:
+    if status == "discard" or code == 3:
+        writer.discard()  # bad input, a crash or no flight: nothing half-written is left
         return
-    target = writer.close(status, why)
+    target = writer.close(status, why, written)
     print(f"run folder: {target} ({status})", file=sys.stderr)
 
 
@@ -409,8 +422,12 @@ def summary_dict(vehicle, report, plan, mode: str = "batch") -> dict:
     return out
 
 
-def _summary(args, vehicle, report, plan, mode: str = "batch") -> None:
+def _summary(args, vehicle, report, plan, mode: str = "batch", extra=None) -> None:
+    import resource
+
     s = summary_dict(vehicle, report, plan, mode)
+    s["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    s.update(extra or {})
     if report is not None:
         speed = "max" if plan.speed is None else f"{plan.speed:g}x"
         budget = ("unthrottled" if plan.budget_b_s is None

@@ -1,19 +1,26 @@
-"""A timeline that grows while it is played: the live pipeline in a producer thread.
+"""A timeline that grows while it is played: the live pipeline in a producer process.
 
 :class:`LiveTimeline` runs :func:`harness.live.live_chunks` (flight, sensors, free-inertial
-navigation, chunk by chunk) in a background thread that hands each chunk over through a
-bounded queue, so the producer is never more than ``QUEUE_CHUNKS`` chunks ahead of the
-stream (memory stays bounded whatever the profile length). The driver asks it what a
-batch :class:`~harness.telemetry.timeline.Timeline` answers (``epoch(t)``, the GNSS fix
+navigation, chunk by chunk) in a child process (forked before the vehicle opens its sockets
+or threads) that hands each chunk over through a bounded queue, so the producer is never
+more than ``QUEUE_CHUNKS`` chunks ahead of the stream (memory stays bounded whatever the
+profile length). A process, not a thread: a thread computing the flight holds the GIL in
+bursts, and on a loaded machine the sender then waits for it (measured: 324 ms late at
+--speed 1 with the producer in a thread, 27 ms in batch mode, same load); the process also
+has the second core to itself. The driver asks the timeline what a batch
+:class:`~harness.telemetry.timeline.Timeline` answers (``epoch(t)``, the GNSS fix
 deliveries, the end); a question about a time not yet produced waits for the producer,
 serving the ground station meanwhile (``idle``). Chunks older than the stream's time are
-dropped. Each chunk is also appended to the run folder (:class:`LiveRunWriter`) by the
-producer, before it is queued.
+dropped. The producer appends each chunk to the run folder (:class:`LiveRunWriter`)
+before it queues it; it ignores SIGINT (the parent stops it between two chunks, then
+the files are closed and the folder is committed with the reason).
 """
 from __future__ import annotations
 
 import math
+import os
 import queue
+import signal
 import threading
 from collections import deque
 from pathlib import Path
@@ -66,14 +73,22 @@ class LiveRunWriter:
         if len(chunk.nav):
             self.t_last_s = float(chunk.nav.index[-1])
 
-    def close(self, status: str, reason: str = "") -> Path:
-        """Finish every file, record ``status`` ("complete", "stopped", "interrupted",
-        "failed") and move the folder into place; returns the target."""
-        from harness.io import write_json
-
+    def close_files(self) -> dict:
+        """Finish every Parquet file (each then a valid table of the rows written);
+        returns what was written (rows per table, last navigation time)."""
         for w in self._writers.values():
             w.close()
         self._writers = {}
+        return {"rows": dict(self.rows), "t_last_s": self.t_last_s}
+
+    def close(self, status: str, reason: str = "", written: dict | None = None) -> Path:
+        """Record ``status`` ("complete", "stopped", "interrupted", "failed") and move the
+        folder into place; returns the target. ``written``: what the producer process
+        wrote (its :meth:`close_files`); None: this process wrote it."""
+        from harness.io import write_json
+
+        written = written or self.close_files()
+        self.rows, self.t_last_s = written["rows"], written["t_last_s"]
         info = {"status": status, "reason": reason, "rows": dict(self.rows),
                 "streamed_to_s": self.t_last_s}
         write_json(info, self.path / "stream.json")
@@ -116,21 +131,86 @@ class _Parts:
             self.parts.popleft()
 
 
+def _error_item(exc: BaseException) -> tuple:
+    """An exception as plain data (the harness's exceptions do not all pickle)."""
+    import traceback
+
+    from harness.flight.fly import FlightFailure
+    from harness.flight.jsbsim_model import TrimError
+
+    kind = ("trim" if isinstance(exc, TrimError) else
+            "flight" if isinstance(exc, FlightFailure) else
+            "input" if isinstance(exc, ValueError) else "bug")
+    text = exc.reason if isinstance(exc, FlightFailure) else str(exc)
+    if kind == "bug":
+        text = "".join(traceback.format_exception(exc))[-3000:]
+    return ("error", kind, text)
+
+
+def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
+    """The producer process: every chunk to the run folder, then to the queue; at the end
+    (or when told to stop) the files closed and ("closed", written) sent last."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it stops us
+
+    def stop() -> bool:
+        return stop_event.is_set() or os.getppid() != parent_pid  # the parent died
+
+    def put(item) -> bool:
+        while not stop():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    try:
+        for chunk in make_chunks(stop):
+            if writer is not None:
+                writer.write(chunk)
+            if not put(("chunk", chunk)):
+                break
+        else:
+            put(("end",))
+    except BaseException as exc:  # reported to the parent, which maps it to an exit code
+        put(_error_item(exc))
+    finally:
+        import resource
+
+        written = writer.close_files() if writer is not None else {}
+        written["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        try:
+            q.put(("closed", written), timeout=30)
+        except queue.Full:
+            pass
+
+
+class ProducerError(Exception):
+    """The live pipeline failed: ``kind`` "trim", "flight", "input" or "bug"."""
+
+    def __init__(self, kind: str, text: str):
+        super().__init__(text)
+        self.kind, self.text = kind, text
+
+
 class LiveTimeline:
     """The Timeline interface of the driver over the live pipeline (see the module)."""
 
     def __init__(self, info, make_chunks, writer: LiveRunWriter | None = None,
                  expected_s: float = 0.0):
         """``make_chunks(stop)``: the chunk iterator (harness.live.live_chunks with its
-        arguments bound). ``expected_s``: the run's expected length (progress bar only)."""
+        arguments bound; run in the producer process). ``expected_s``: the run's expected
+        length (progress bar only)."""
+        import multiprocessing as mp
+
         self.info = info
         self.writer = writer
         self.expected_s = float(expected_s)
-        self._make = make_chunks
-        self._q: queue.Queue = queue.Queue(maxsize=QUEUE_CHUNKS)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._produce, name="live-pipeline",
-                                        daemon=True)
+        ctx = mp.get_context("fork")  # the inputs are already loaded; no re-import
+        self._q = ctx.Queue(maxsize=QUEUE_CHUNKS)
+        self._stop = ctx.Event()
+        self._proc = ctx.Process(target=_produce, name="live-pipeline", daemon=True,
+                                 args=(make_chunks, writer, self._q, self._stop, os.getpid()))
         self.nav, self.truth = _Parts("nav", NAV_NEEDS), _Parts("truth", TRUTH_NEEDS)
         self.imu = _Parts("imu", IMU_NEEDS)
         self._fix_parts: list = []
@@ -138,54 +218,59 @@ class LiveTimeline:
         self.t_deliver = np.empty(0)
         self.home: Row | None = None
         self.finished = False
-        self.error: BaseException | None = None
+        self.error: ProducerError | None = None
+        self.written: dict | None = None  # the producer's last word (files closed)
         self.idle = lambda s: threading.Event().wait(s)
         self.chunks = 0
 
-    # ----------------------------------------------------------------- producer thread
+    # ----------------------------------------------------------------- producer process
     def start(self) -> "LiveTimeline":
-        self._thread.start()
+        """Fork the producer: before any socket or thread of the vehicle exists."""
+        self._proc.start()
         return self
 
-    def _produce(self) -> None:
-        try:
-            for chunk in self._make(self._stop.is_set):
-                if self.writer is not None:
-                    self.writer.write(chunk)
-                if not self._put(("chunk", chunk)):
-                    return
-            self._put(("end", None))
-        except BaseException as exc:  # handed to the consumer, raised or reported there
-            self._put(("error", exc))
+    def stop(self, timeout_s: float = 60.0) -> None:
+        """Stop the producer (between two chunks), take its last word, wait for it."""
+        import time
 
-    def _put(self, item) -> bool:
-        while not self._stop.is_set():
-            try:
-                self._q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def stop(self, timeout_s: float = 30.0) -> None:
-        """Stop the producer (between two chunks) and wait for it."""
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while self.written is None and time.monotonic() < deadline:
+            try:
+                item = self._q.get(timeout=0.2)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    break
+                continue
+            if item[0] == "closed":
+                self.written = item[1]
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5.0)
 
     # ----------------------------------------------------------------- consumer side
     def _pull(self) -> None:
         """Take one item from the producer, or idle a little (serving the station)."""
         try:
-            kind, x = self._q.get_nowait()
+            item = self._q.get_nowait()
         except queue.Empty:
+            if not self._proc.is_alive() and self._q.empty():
+                self.finished = True
+                self.error = self.error or ProducerError(
+                    "bug", f"the live pipeline process ended (exit code "
+                           f"{self._proc.exitcode}) without a word")
             self.idle(0.02)
             return
-        if kind == "chunk":
-            self._add(x)
+        if item[0] == "chunk":
+            self._add(item[1])
+        elif item[0] == "closed":
+            self.written = item[1]
+            self.finished = True
         else:
             self.finished = True
-            self.error = x
+            if item[0] == "error":
+                self.error = ProducerError(item[1], item[2])
 
     def _add(self, chunk) -> None:
         self.chunks += 1
@@ -208,8 +293,8 @@ class LiveTimeline:
         while self.home is None and not self.finished:
             self._pull()
         if self.home is None:
-            raise self.error if self.error is not None else ValueError(
-                "live stream: the run produced no navigation row")
+            raise self.error if self.error is not None else ProducerError(
+                "bug", "live stream: the run produced no navigation row")
 
     def _ensure(self, t_s: float) -> None:
         while not self.finished and self.nav.t_last < t_s - EPS_S:
