@@ -324,12 +324,13 @@ def _stream_once(profile_path: str, extra: tuple = ("--duration-s", str(STREAM_S
         raise RuntimeError(f"harness stream exit {proc.returncode}: "
                            f"{proc.stderr.read().decode()[-300:]}")
     # peak RSS of the stream process plus its live-pipeline process (a sum: conservative,
-    # the pages they share after the fork are counted twice)
+    # the pages they share after the fork are counted twice); each is in the summary
     s = json.loads(summary.read_text())
     import shutil
     shutil.rmtree(summary.parent, ignore_errors=True)
-    rss = s.get("peak_rss_mb", usage.ru_maxrss / 1024) + (s.get("pipeline_peak_rss_mb") or 0.0)
-    return first, wall, rss
+    own, pipe = s.get("peak_rss_mb", usage.ru_maxrss / 1024), s.get("pipeline_peak_rss_mb")
+    _stream_once.last = (own, pipe)
+    return first, wall, own + (pipe or 0.0)
 
 
 def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
@@ -349,8 +350,11 @@ def _stream_whole(path: str) -> dict:
     peak RSS of the whole run (the live pipeline keeps a few chunks, whatever the length)
     and its wall time."""
     first, wall, rss = _stream_once(path, ("--unthrottled",))
+    own, pipe = _stream_once.last
     return {"stream_whole_first_position_s": round(first, 3),
-            "stream_whole_wall_s": round(wall, 2), "stream_whole_peak_rss_mb": round(rss, 1)}
+            "stream_whole_wall_s": round(wall, 2), "stream_whole_peak_rss_mb": round(rss, 1),
+            "stream_whole_sender_rss_mb": round(own, 1),
+            "stream_whole_pipeline_rss_mb": round(pipe or 0.0, 1)}
 
 
 def _acceptance_truth(ctx: _Ctx):

@@ -90,7 +90,7 @@ class LiveRunWriter:
         written = written or self.close_files()
         self.rows, self.t_last_s = written["rows"], written["t_last_s"]
         info = {"status": status, "reason": reason, "rows": dict(self.rows),
-                "streamed_to_s": self.t_last_s}
+                "produced_to_s": self.t_last_s}
         write_json(info, self.path / "stream.json")
         if status in ("interrupted", "failed"):
             write_json({"status": "failed", "reason": status, "detail": reason,
@@ -242,6 +242,9 @@ class LiveTimeline:
                 if not self._proc.is_alive():
                     break
                 continue
+            except Exception:  # a read cut by Ctrl-C: the files are closed before the
+                self._proc.join(max(deadline - time.monotonic(), 0.0))  # last word anyway
+                break
             if item[0] == "closed":
                 self.written = item[1]
         self._proc.join(5.0)
