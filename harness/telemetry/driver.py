@@ -13,6 +13,7 @@ from harness.telemetry.timeline import Timeline
 from harness.telemetry.vehicle import Vehicle
 
 MAX_WAIT_SLICE_S = 0.25  # longest single wait, so requests are served while pacing
+ABSORB_SLACK_S = 0.005  # a live chunk is taken in a wait only with this much time to spare
 
 
 @dataclass(frozen=True)
@@ -45,12 +46,20 @@ def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStrea
         f"harness {timeline.info.profile} {timeline.info.aircraft} {timeline.info.imu} "
         f"{timeline.info.scheme} seed {timeline.info.seed}"))
 
-    def wait(remaining_s: float) -> None:
+    absorb = getattr(timeline, "absorb", None)  # a live timeline's produced chunks
+
+    def poll(remaining_s: float) -> None:
         vehicle.poll(min(remaining_s, MAX_WAIT_SLICE_S))
 
+    def wait(remaining_s: float) -> None:
+        # take a produced chunk while there is slack, not at a deadline when it is needed
+        if absorb is not None and remaining_s > ABSORB_SLACK_S and absorb():
+            return
+        poll(remaining_s)
+
     pacer.wait = wait
-    if hasattr(timeline, "idle"):  # a live timeline serves the station while it waits
-        timeline.idle = wait
+    if absorb is not None:  # waiting for the producer, the vehicle serves the station
+        timeline.idle = poll
     pacer.start(t0)
     if budget is not None:
         budget.start(vehicle.max_link_bytes())

@@ -291,6 +291,14 @@ class LiveTimeline:
                           for c in cols}
             self.t_deliver = self.fixes["t_deliver_s"].astype(float)
 
+    def absorb(self) -> bool:
+        """Take one produced chunk if one is waiting (never blocks); True if it did."""
+        if self.finished or self._q.empty():
+            return False
+        n = self.chunks
+        self._pull()
+        return self.chunks > n or self.finished
+
     def wait_first(self) -> None:
         """Wait for the first navigation row (or the end: a trim failure, say)."""
         while self.home is None and not self.finished:
