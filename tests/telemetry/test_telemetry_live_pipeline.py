@@ -172,3 +172,23 @@ def test_ctrl_c_keeps_a_valid_folder_of_what_was_streamed(run_dir, tmp_path):
         assert 0 < len(part) < len(full), name  # stopped part-way: 2 s of 60 at --speed 1
         assert len(part) == info["rows"][name]
         _assert_same(part, full.iloc[:len(part)], name)
+
+
+def test_out_is_checked_before_anything_flies(tmp_path, run_dir, capsys):
+    """A non-empty --out is refused (exit 2 naming it and --force) before flying or
+    sending, and leaves the folder as it was; --out with a replay (--from) is bad input."""
+    from mav_helpers import free_udp_port
+
+    from harness.cli import main
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("an earlier run")
+    to = ["--to", f"udpout:127.0.0.1:{free_udp_port()}", "--quiet"]
+    assert main(["stream", str(PROFILE), "--out", str(out), *to]) == 2
+    err = capsys.readouterr().err
+    assert str(out) in err and "--force" in err
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+    assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
+    assert main(["stream", "--from", str(run_dir), "--out", str(tmp_path / "r"), *to]) == 2
+    assert "--out" in capsys.readouterr().err
