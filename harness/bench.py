@@ -329,7 +329,7 @@ def _stream_once(profile_path: str, extra: tuple = ("--duration-s", str(STREAM_S
     import shutil
     shutil.rmtree(summary.parent, ignore_errors=True)
     own, pipe = s.get("peak_rss_mb", usage.ru_maxrss / 1024), s.get("pipeline_peak_rss_mb")
-    _stream_once.last = (own, pipe)
+    _stream_once.last = (own, pipe, s.get("pipeline_private_mb"), s.get("first_position"))
     return first, wall, own + (pipe or 0.0)
 
 
@@ -350,11 +350,13 @@ def _stream_whole(path: str) -> dict:
     peak RSS of the whole run (the live pipeline keeps a few chunks, whatever the length)
     and its wall time."""
     first, wall, rss = _stream_once(path, ("--unthrottled",))
-    own, pipe = _stream_once.last
+    own, pipe, private, fp = _stream_once.last
     return {"stream_whole_first_position_s": round(first, 3),
             "stream_whole_wall_s": round(wall, 2), "stream_whole_peak_rss_mb": round(rss, 1),
             "stream_whole_sender_rss_mb": round(own, 1),
-            "stream_whole_pipeline_rss_mb": round(pipe or 0.0, 1)}
+            "stream_whole_pipeline_rss_mb": round(pipe or 0.0, 1),
+            "stream_whole_pipeline_private_mb": round(private or 0.0, 1),
+            "stream_first_position_cpu_s": fp}
 
 
 def _acceptance_truth(ctx: _Ctx):

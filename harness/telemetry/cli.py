@@ -246,12 +246,13 @@ def cmd_stream(args) -> int:
         if writer is not None:
             writer.discard()
         raise
-    report, code, bar = None, 0, None
+    report, code, bar, first = None, 0, None, None
     status, why = "complete", ""
     try:
         with Beacon(vehicle):
             if live:
                 _producer_failed(timeline.wait_first)
+                first = _first_position_record(timeline)
             else:
                 timeline = (_compute(args, inputs, writer) if inputs is not None
                             else load_run_folder(args.from_dir))
@@ -283,10 +284,32 @@ def cmd_stream(args) -> int:
         vehicle.close()
         if writer is not None:
             _close_writer(writer, status, why, code, timeline.written if live else None)
-    extra = {"pipeline_peak_rss_mb": (timeline.written or {}).get("peak_rss_mb")} if live \
-        else {}
+    extra = {"pipeline_peak_rss_mb": (timeline.written or {}).get("peak_rss_mb"),
+             "pipeline_private_mb": (timeline.written or {}).get("private_mb"),
+             "first_position": first} if live else {}
     _summary(args, vehicle, report, plan, "live" if live else "batch", extra)
     return code
+
+
+def _first_position_record(timeline) -> dict:
+    """When the first navigation row is in (the first position goes out at once): seconds
+    since this process started (Linux /proc; None elsewhere) and the CPU seconds the sender
+    and the pipeline process had used; on a loaded machine the CPU figures say what the
+    wall time would be on an idle one."""
+    import os
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    since = None
+    try:
+        stat = Path("/proc/self/stat").read_text()
+        start_ticks = int(stat[stat.rindex(")") + 2:].split()[19])  # field 22, starttime
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        since = round(uptime - start_ticks / os.sysconf("SC_CLK_TCK"), 3)
+    except (OSError, ValueError, IndexError):
+        pass
+    return {"after_launch_s": since, "sender_cpu_s": round(ru.ru_utime + ru.ru_stime, 3),
+            "pipeline_cpu_s": timeline.first_chunk_cpu_s}
 
 
 def _raise(exc):

@@ -164,11 +164,13 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
                 continue
         return False
 
+    import time
+
     try:
         for chunk in make_chunks(stop):
             if writer is not None:
                 writer.write(chunk)
-            if not put(("chunk", chunk)):
+            if not put(("chunk", chunk, time.process_time())):
                 break
         else:
             put(("end",))
@@ -179,10 +181,24 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
 
         written = writer.close_files() if writer is not None else {}
         written["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        written["private_mb"] = _private_mb()
         try:
             q.put(("closed", written), timeout=30)
         except queue.Full:
             pass
+
+
+def _private_mb() -> float | None:
+    """This process's private memory now (MB; Linux smaps_rollup): its RSS without the pages
+    it still shares with the parent it was forked from."""
+    try:
+        kb = 0
+        for line in Path("/proc/self/smaps_rollup").read_text().splitlines():
+            if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                kb += int(line.split()[1])
+        return kb / 1024
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 class ProducerError(Exception):
@@ -222,6 +238,7 @@ class LiveTimeline:
         self.written: dict | None = None  # the producer's last word (files closed)
         self.idle = lambda s: threading.Event().wait(s)
         self.chunks = 0
+        self.first_chunk_cpu_s: float | None = None
 
     # ----------------------------------------------------------------- producer process
     def start(self) -> "LiveTimeline":
@@ -266,6 +283,8 @@ class LiveTimeline:
             self.idle(0.02)
             return
         if item[0] == "chunk":
+            if self.chunks == 0:
+                self.first_chunk_cpu_s = item[2]  # the producer's CPU time until then
             self._add(item[1])
         elif item[0] == "closed":
             self.written = item[1]
