@@ -1,0 +1,375 @@
+"""A timeline that grows while it is played: the live pipeline in a producer process.
+
+:class:`LiveTimeline` runs :func:`harness.live.live_chunks` (flight, sensors, free-inertial
+navigation, chunk by chunk) in a child process (forked before the vehicle opens its sockets
+or threads) that hands each chunk over through a bounded queue, so the producer is never
+more than ``QUEUE_CHUNKS`` chunks ahead of the stream (memory stays bounded whatever the
+profile length). A process, not a thread: a thread computing the flight holds the GIL in
+bursts, and on a loaded machine the sender then waits for it (measured: 324 ms late at
+--speed 1 with the producer in a thread, 27 ms in batch mode, same load); the process also
+has the second core to itself. The driver asks the timeline what a batch
+:class:`~harness.telemetry.timeline.Timeline` answers (``epoch(t)``, the GNSS fix
+deliveries, the end); a question about a time not yet produced waits for the producer,
+serving the ground station meanwhile (``idle``). Chunks older than the stream's time are
+dropped. The producer appends each chunk to the run folder (:class:`LiveRunWriter`)
+before it queues it; it ignores SIGINT (the parent stops it between two chunks, then
+the files are closed and the folder is committed with the reason).
+"""
+from __future__ import annotations
+
+import math
+import os
+import queue
+import signal
+import threading
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from harness.telemetry.messages import FilterSnapshot
+from harness.telemetry.timeline import (EPS_S, IMU_NEEDS, NAV_NEEDS, TRUTH_NEEDS, Epoch,
+                                        Row, Table)
+
+QUEUE_CHUNKS = 8  # chunks the producer may be ahead of the stream (8 x 2 s by default)
+KEEP_S = 2.0  # played chunks kept this long behind the stream's time (requests)
+
+
+class LiveRunWriter:
+    """The run folder written as the run is produced: each table a Parquet file written by
+    row groups (pyarrow.ParquetWriter) in a staging folder (:class:`harness.io.RunFolder`),
+    which replaces the target atomically at :meth:`close`. A stream that stops early
+    (Ctrl-C, ``--duration-s``, a flight failure) closes every file it opened, so the folder
+    holds valid tables of what was produced, and says why in stream.json (and failure.json,
+    the harness's record of a run that did not finish, unless it was stopped on purpose)."""
+
+    TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav")
+
+    def __init__(self, target, config: dict, force: bool = False):
+        from harness.io import RunFolder, write_toml
+
+        self.folder = RunFolder(target, force=force, flag="--out")
+        self.path = self.folder.path
+        self._writers: dict = {}
+        self.rows = {k: 0 for k in self.TABLES}
+        self.t_last_s = 0.0
+        write_toml(config, self.path / "config.toml")
+
+    def write(self, chunk) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        for name in self.TABLES:
+            df = getattr(chunk, name)
+            if not len(df):
+                continue
+            table = pa.Table.from_pandas(df, preserve_index=name != "gnss_raw")
+            w = self._writers.get(name)
+            if w is None:
+                w = self._writers[name] = pq.ParquetWriter(self.path / f"{name}.parquet",
+                                                           table.schema)
+            w.write_table(table.cast(w.schema))
+            self.rows[name] += len(df)
+        if len(chunk.nav):
+            self.t_last_s = float(chunk.nav.index[-1])
+
+    def close_files(self) -> dict:
+        """Finish every Parquet file (each then a valid table of the rows written);
+        returns what was written (rows per table, last navigation time)."""
+        for w in self._writers.values():
+            w.close()
+        self._writers = {}
+        return {"rows": dict(self.rows), "t_last_s": self.t_last_s}
+
+    def close(self, status: str, reason: str = "", written: dict | None = None) -> Path:
+        """Record ``status`` ("complete", "stopped", "interrupted", "failed") and move the
+        folder into place; returns the target. ``written``: what the producer process
+        wrote (its :meth:`close_files`); None: this process wrote it."""
+        from harness.io import write_json
+
+        written = written or self.close_files()
+        self.rows, self.t_last_s = written["rows"], written["t_last_s"]
+        info = {"status": status, "reason": reason, "rows": dict(self.rows),
+                "produced_to_s": self.t_last_s}
+        write_json(info, self.path / "stream.json")
+        if status in ("interrupted", "failed"):
+            write_json({"status": "failed", "reason": status, "detail": reason,
+                        "stage": "stream", "flown_s": self.t_last_s},
+                       self.path / "failure.json")
+        return self.folder.commit()
+
+    def discard(self) -> None:
+        for w in self._writers.values():
+            w.close()
+        self.folder.discard()
+
+
+class _Parts:
+    """Consecutive chunks of one record as Tables, for 'latest row at or before t'."""
+
+    def __init__(self, name: str, needs):
+        self.name, self.needs = name, needs
+        self.parts: deque[Table] = deque()
+        self.t_last = -math.inf
+
+    def add(self, df) -> None:
+        if len(df):
+            self.parts.append(Table(df, self.name, self.needs))
+            self.t_last = float(self.parts[-1].t[-1])
+
+    def at(self, t_s: float) -> Row | None:
+        for tab in reversed(self.parts):
+            if tab.t[0] <= t_s + EPS_S:
+                return tab.at(t_s)
+        return None
+
+    def first(self) -> Row | None:
+        return self.parts[0].row(0) if self.parts else None
+
+    def drop_before(self, t_s: float) -> None:
+        while len(self.parts) > 2 and self.parts[1].t[-1] < t_s:
+            self.parts.popleft()
+
+
+def _error_item(exc: BaseException) -> tuple:
+    """An exception as plain data (the harness's exceptions do not all pickle)."""
+    import traceback
+
+    from harness.flight.fly import FlightFailure
+    from harness.flight.jsbsim_model import TrimError
+
+    kind = ("trim" if isinstance(exc, TrimError) else
+            "flight" if isinstance(exc, FlightFailure) else
+            "input" if isinstance(exc, ValueError) else "bug")
+    text = exc.reason if isinstance(exc, FlightFailure) else str(exc)
+    if kind == "bug":
+        text = "".join(traceback.format_exception(exc))[-3000:]
+    return ("error", kind, text)
+
+
+def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
+    """The producer process: every chunk to the run folder, then to the queue; at the end
+    (or when told to stop) the files closed and ("closed", written) sent last."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it stops us
+
+    def stop() -> bool:
+        return stop_event.is_set() or os.getppid() != parent_pid  # the parent died
+
+    def put(item) -> bool:
+        while not stop():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    import time
+
+    try:
+        for chunk in make_chunks(stop):
+            if writer is not None:
+                writer.write(chunk)
+            if not put(("chunk", chunk, time.process_time())):
+                break
+        else:
+            put(("end",))
+    except BaseException as exc:  # reported to the parent, which maps it to an exit code
+        put(_error_item(exc))
+    finally:
+        import resource
+
+        written = writer.close_files() if writer is not None else {}
+        written["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        written["private_mb"] = _private_mb()
+        try:
+            q.put(("closed", written), timeout=30)
+        except queue.Full:
+            pass
+
+
+def _private_mb() -> float | None:
+    """This process's private memory now (MB; Linux smaps_rollup): its RSS without the pages
+    it still shares with the parent it was forked from."""
+    try:
+        kb = 0
+        for line in Path("/proc/self/smaps_rollup").read_text().splitlines():
+            if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                kb += int(line.split()[1])
+        return kb / 1024
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+class ProducerError(Exception):
+    """The live pipeline failed: ``kind`` "trim", "flight", "input" or "bug"."""
+
+    def __init__(self, kind: str, text: str):
+        super().__init__(text)
+        self.kind, self.text = kind, text
+
+
+class LiveTimeline:
+    """The Timeline interface of the driver over the live pipeline (see the module)."""
+
+    def __init__(self, info, make_chunks, writer: LiveRunWriter | None = None,
+                 expected_s: float = 0.0):
+        """``make_chunks(stop)``: the chunk iterator (harness.live.live_chunks with its
+        arguments bound; run in the producer process). ``expected_s``: the run's expected
+        length (progress bar only)."""
+        import multiprocessing as mp
+
+        self.info = info
+        self.writer = writer
+        self.expected_s = float(expected_s)
+        ctx = mp.get_context("fork")  # the inputs are already loaded; no re-import
+        self._q = ctx.Queue(maxsize=QUEUE_CHUNKS)
+        self._stop = ctx.Event()
+        self._proc = ctx.Process(target=_produce, name="live-pipeline", daemon=True,
+                                 args=(make_chunks, writer, self._q, self._stop, os.getpid()))
+        self.nav, self.truth = _Parts("nav", NAV_NEEDS), _Parts("truth", TRUTH_NEEDS)
+        self.imu = _Parts("imu", IMU_NEEDS)
+        self._fix_parts: list = []
+        self.fixes: dict = {}
+        self.t_deliver = np.empty(0)
+        self.home: Row | None = None
+        self.finished = False
+        self.error: ProducerError | None = None
+        self.written: dict | None = None  # the producer's last word (files closed)
+        self.idle = lambda s: threading.Event().wait(s)
+        self.chunks = 0
+        self.first_chunk_cpu_s: float | None = None
+
+    # ----------------------------------------------------------------- producer process
+    def start(self) -> "LiveTimeline":
+        """Fork the producer: before any socket or thread of the vehicle exists."""
+        self._proc.start()
+        return self
+
+    def stop(self, timeout_s: float = 60.0) -> None:
+        """Stop the producer (between two chunks), take its last word, wait for it."""
+        import time
+
+        self._stop.set()
+        deadline = time.monotonic() + timeout_s
+        while self.written is None and time.monotonic() < deadline:
+            try:
+                item = self._q.get(timeout=0.2)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    break
+                continue
+            except Exception:  # a read cut by Ctrl-C: the files are closed before the
+                self._proc.join(max(deadline - time.monotonic(), 0.0))  # last word anyway
+                break
+            if item[0] == "closed":
+                self.written = item[1]
+        self._proc.join(5.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5.0)
+
+    # ----------------------------------------------------------------- consumer side
+    def _pull(self) -> None:
+        """Take one item from the producer, or idle a little (serving the station)."""
+        try:
+            item = self._q.get_nowait()
+        except queue.Empty:
+            if not self._proc.is_alive() and self._q.empty():
+                self.finished = True
+                self.error = self.error or ProducerError(
+                    "bug", f"the live pipeline process ended (exit code "
+                           f"{self._proc.exitcode}) without a word")
+            self.idle(0.02)
+            return
+        if item[0] == "chunk":
+            if self.chunks == 0:
+                self.first_chunk_cpu_s = item[2]  # the producer's CPU time until then
+            self._add(item[1])
+        elif item[0] == "closed":
+            self.written = item[1]
+            self.finished = True
+        else:
+            self.finished = True
+            if item[0] == "error":
+                self.error = ProducerError(item[1], item[2])
+
+    def _add(self, chunk) -> None:
+        self.chunks += 1
+        self.nav.add(chunk.nav)
+        self.truth.add(chunk.truth)
+        self.imu.add(chunk.imu)
+        if self.home is None:
+            self.home = self.nav.first()
+        if len(chunk.gnss):
+            fx = chunk.gnss.sort_values("t_deliver_s", kind="stable")
+            cols = {c: fx[c].to_numpy() for c in fx.columns}
+            cols["t_s"] = np.asarray(fx.index, dtype=float)
+            self._fix_parts.append(cols)
+            self.fixes = {c: np.concatenate([p[c] for p in self._fix_parts])
+                          for c in cols}
+            self.t_deliver = self.fixes["t_deliver_s"].astype(float)
+
+    def absorb(self) -> bool:
+        """Take one produced chunk if one is waiting (never blocks); True if it did."""
+        if self.finished or self._q.empty():
+            return False
+        n = self.chunks
+        self._pull()
+        return self.chunks > n or self.finished
+
+    def wait_first(self) -> None:
+        """Wait for the first navigation row (or the end: a trim failure, say)."""
+        while self.home is None and not self.finished:
+            self._pull()
+        if self.home is None:
+            raise self.error if self.error is not None else ProducerError(
+                "bug", "live stream: the run produced no navigation row")
+
+    def _ensure(self, t_s: float) -> None:
+        while not self.finished and self.nav.t_last < t_s - EPS_S:
+            self._pull()
+
+    @property
+    def t_start(self) -> float:
+        return float(self.home["t_s"])
+
+    @property
+    def t_end(self) -> float:
+        """The expected end (for a progress bar); the real end is :meth:`end_at`'s."""
+        return self.nav.t_last if self.finished else max(self.expected_s, self.nav.t_last)
+
+    @property
+    def nav_period_s(self) -> float:
+        return 1.0 / self.info.imu_rate_hz
+
+    def end_at(self, t_s: float) -> float:
+        """The last navigation time if the run ends before ``t_s``, else inf (waits until
+        the producer has reached ``t_s``)."""
+        self._ensure(t_s)
+        return self.nav.t_last if self.finished else math.inf
+
+    def first_fix_index(self, t_s: float) -> int:
+        return int(np.searchsorted(self.t_deliver, t_s - EPS_S, side="left"))
+
+    def fix_delivery(self, k: int) -> float:
+        while k >= self.t_deliver.size and not self.finished:
+            self._pull()
+        return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
+
+    def fix(self, k: int) -> Row:
+        return Row(self.fixes, k)
+
+    def latest_fix(self, t_s: float) -> Row | None:
+        k = int(np.searchsorted(self.t_deliver, t_s + EPS_S, side="right")) - 1
+        return None if k < 0 else Row(self.fixes, k)
+
+    def epoch(self, t_s: float) -> Epoch:
+        self._ensure(t_s)
+        for p in (self.nav, self.truth, self.imu):
+            p.drop_before(t_s - KEEP_S)
+        nav = self.nav.at(t_s) or self.nav.first()
+        truth = self.truth.at(t_s) or self.truth.first()
+        return Epoch(t_s, nav, truth, self.imu.at(t_s), self.latest_fix(t_s),
+                     FilterSnapshot(sigma=None, aided=False), self.home)
+
