@@ -15,14 +15,16 @@ NIGHTLY = ROOT / "trajectories" / "nightly.toml"
 def test_shipped_nightly_matrix():
     m = load_matrix(NIGHTLY)
     assert m.name == "nightly"
-    # acceptance: 5 classes x (free, loose) x 3 seeds x 2 outage scenarios; cruise_1h: 5 x 2.
-    assert len(m.runs) == 5 * 2 * 3 * 2 + 5 * 2 and len(m.flights) == 2
+    # acceptance: 5 classes x (free, loose) x 3 seeds x 2 outage scenarios, deep with 2
+    # classes x 3 seeds x 2 outage scenarios; cruise_1h: 5 x 2.
+    assert len(m.runs) == 5 * 2 * 3 * 2 + 2 * 3 * 2 + 5 * 2 and len(m.flights) == 2
     assert {r.imu for r in m.runs} == set(CLASS_NAMES)
-    assert {r.scheme for r in m.runs} == {"free", "loose"}
+    assert {r.scheme for r in m.runs} == {"free", "loose", "deep"}
+    assert {r.imu for r in m.runs if r.scheme == "deep"} == {"tactical", "automotive"}
     assert len({r.run_id for r in m.runs}) == len(m.runs)
     # Each truth is flown once and shared by every run on it.
     per_flight = {f.flight_id: sum(r.flight_id == f.flight_id for r in m.runs) for f in m.flights}
-    assert sorted(per_flight.values()) == [10, 60]
+    assert sorted(per_flight.values()) == [10, 72]
     gap = next(r for r in m.runs if r.outage == "gap_60s")
     assert gap.gnss.outages == ((300.0, 60.0),)
     assert load_matrix(NIGHTLY).fingerprint == m.fingerprint  # deterministic
@@ -30,7 +32,8 @@ def test_shipped_nightly_matrix():
 
 def test_ci_tiny_matrix():
     m = load_matrix(ROOT / "tests" / "campaign" / "tiny.toml")  # used by nightly.yml
-    assert len(m.flights) == 1 and len(m.runs) == 16
+    assert len(m.flights) == 1 and len(m.runs) == 16 + 1  # + one deep run
+    assert [r.scheme for r in m.runs].count("deep") == 1
 
 
 def test_run_ids_survive_matrix_edits(tmp_path):

@@ -16,7 +16,7 @@ def test_shipped_nightly_under_20_minutes(tmp_path):
     wall = time.monotonic() - t0
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "rep" / "summary.json").read_text())
-    assert s["meta"]["counts"]["runs"] == 70
+    assert s["meta"]["counts"]["runs"] == 82
     failed = s["failed"]
     assert all(f["key"]["scheme"] != "free" for f in failed), failed
     assert wall < 20 * 60
