@@ -102,6 +102,51 @@ def test_predictions_are_the_tight_rows_model():
     np.testing.assert_allclose(rr[0], dz[S:] + d, atol=1e-9)
 
 
+def test_carrier_aided_pseudorange_is_the_code_at_the_interval_end():
+    """A prediction error that grows within the interval (rate error delta, e.g. the
+    receiver clock's frequency wander): the mean of the DLL outputs is the code error at
+    mid-interval, half an interval behind; moved to the end with the carrier (the FLL
+    outputs and the NCO phases) it is the true code at the end, to rounding."""
+    from harness.nav.coupling.deep_track import carrier_aided_pr
+    from harness.sensors import tracking_config as tc
+    from harness.sensors.constellation import L1_WAVELENGTH_M
+
+    m, t, v, delta, e0 = 50, 0.02, 120.0, 0.3, 0.7       # epochs, s, m/s, m/s, m
+    lam = L1_WAVELENGTH_M
+    start = np.arange(m) * t
+    rows = np.zeros((m, 1, tc.N_LOG))
+    # NCOs (code and carrier) at the predicted rate v - delta; true range r0 + v t
+    r0, p0 = 2.0e7, 2.0e7 + 3.0
+    rows[:, 0, tc.L_CODE_M] = r0 - e0 + (v - delta) * start
+    rows[:, 0, tc.L_CODE_RATE] = v - delta
+    rows[:, 0, tc.L_PHASE_M] = p0 + (v - delta) * start
+    rows[:, 0, tc.L_FREQ_M_S] = v - delta
+    mid = start + t / 2
+    rows[:, 0, tc.L_DISC_DLL] = (e0 + delta * mid) / CHIP_M       # true - NCO at mid-epoch
+    rows[:, 0, tc.L_DISC_FLL] = 2 * np.pi / lam * delta           # phase error rate, rad/s
+    t_end = m * t
+    code_end = np.array([r0 - e0 + (v - delta) * t_end])
+    phase_end = np.array([p0 + (v - delta) * t_end])
+    pr = carrier_aided_pr(rows, code_end, phase_end, t, CHIP_M, lam)
+    assert pr[0] == pytest.approx(r0 + v * t_end, abs=1e-6)
+    plain = code_end[0] + rows[:, 0, tc.L_DISC_DLL].mean() * CHIP_M
+    assert plain - (r0 + v * t_end) == pytest.approx(-delta * t_end / 2, abs=1e-6)
+
+
+def test_channels_tracking_at_the_start_are_used_from_the_first_epoch():
+    """The channels the receiver tracked before the record (start_locked: their C/N0
+    estimate is the signal's) give deep measurements at the first GNSS epoch, as they
+    give the tight filter its first observables."""
+    truth = _turn(6.0)
+    cfg = GnssConfig(model="tracking")
+    s = emulate_sensors(truth, AC, "tactical", cfg, 1, imu_rate_hz=100.0)
+    first = {}
+    for sch in ("tight", "deep"):
+        inn = navigate(sch, truth, s, AC).innovations
+        first[sch] = float(inn[inn.kind == "pr"].t_s.min())
+    assert first["deep"] == first["tight"] == 1.0, first
+
+
 def test_discriminator_noise_follows_theory():
     """sigma_pr of one 20 ms epoch is the DLL per-sample variance d / (4 T c)(1 + 1/(T c)):
     a loop of noise bandwidth Bn averaging it (2 Bn T samples) gives the Betz &
@@ -120,21 +165,17 @@ def test_discriminator_noise_follows_theory():
         DeepConfig(cn0_min_db_hz=60.0)
 
 
-@pytest.mark.parametrize("world", [
-    "honest",
-    pytest.param("known", marks=pytest.mark.xfail(strict=True, reason=(
-        "known weakness: when the receiver's models are exact (no slow range errors), "
-        "tight reaches 0.34 m horizontal on this turn and deep only 0.45 m (32 % worse): "
-        "deep's pre-filtered discriminators carry more noise than the scalar loops' "
-        "observables; to be investigated, not hidden"))),
-])
+@pytest.mark.parametrize("world", ["honest", "known"])
 def test_deep_on_a_benign_sky_is_as_accurate_as_tight(world):
     """120 s turn, no jamming, seeds 1 and 2: deep's horizontal / vertical position RMS
     within 25 % of tight's on the same sensors (the two use the same rows and noise levels
     at 45 dB-Hz; the seed-to-seed spread of these RMS is ~10-20 %), and the deep
-    receiver's true code tracking errors are those of a locked DLL (metres). In the honest
-    GNSS world (the realistic one) this holds; in the exactly-modelled one it does not
-    yet (xfail above, strict: it fails the suite once it starts to hold)."""
+    receiver's true code tracking errors are those of a locked DLL (metres). In the
+    exactly-modelled world this failed (deep 0.45 m vs tight 0.34 m horizontal) until the
+    deep receiver used the first interval of the channels tracking from the start (it
+    waited one more second for a C/N0 block those channels already had: the initial
+    transient dominated the RMS); now deep 0.37 m vs tight 0.34 m horizontal, 0.40 vs
+    0.45 m vertical (docs/deep.md)."""
     truth = _turn(120.0)
     cfg = GnssConfig(model="tracking", world=world)
     rms = {"tight": [], "deep": []}

@@ -31,6 +31,7 @@ from harness.nav.coupling.base import CouplingBase, EpochState
 from harness.nav.coupling.deep_track import (
     DeepConfig,
     SatTable,
+    carrier_aided_pr,
     lock_summary,
     nco_commands,
     predict,
@@ -48,6 +49,7 @@ from harness.sensors.tracking_config import (
     N_LOG,
     S_CODE,
     S_CODE_RATE,
+    S_PHASE,
     S_TRACKING,
     S_X1,
     S_X2,
@@ -103,9 +105,12 @@ class DeepCoupling(CouplingBase):
         self.bank = rx.bank.clone(tcfg)
         self.sats = SatTable(rx.sky.ant.t_s, rx.full, rx.sat)
         n = self.bank.signal.n_channels
-        self.since = np.zeros(n, dtype=np.int64)    # epochs tracked since (re)acquisition
-        self.last_try = np.full(n, -np.inf)
         self.block = int(round(tcfg.cn0_block_s / tcfg.t_int_s))
+        # epochs tracked since (re)acquisition; channels tracking at the first epoch ran
+        # before the record (the bank's start_locked: their C/N0 estimate is the signal's),
+        # so they count as a full C/N0 block old and their first interval is usable
+        self.since = np.where(self.bank.state[:, S_TRACKING] == 1.0, self.block, 0)
+        self.last_try = np.full(n, -np.inf)
 
     # ------------------------------------------------------------------ helpers
     def _k(self, t: float) -> int:
@@ -198,7 +203,10 @@ class DeepCoupling(CouplingBase):
         else:  # scalar loops: their filtered rate at the boundary
             st = self.bank.state
             rr_nco = st[:, S_X2] - 0.5 * self.bank.cfg.t_int_s * st[:, S_X1]
-        pr = self.bank.state[:, S_CODE] + eps * CHIP_M
+        st = self.bank.state
+        pr = carrier_aided_pr(rows, st[:, S_CODE], st[:, S_PHASE], self.bank.cfg.t_int_s,
+                              CHIP_M, L1_WAVELENGTH_M) if self.cfg.carrier_aided else (
+            st[:, S_CODE] + eps * CHIP_M)
         rr = rr_nco + fll * L1_WAVELENGTH_M / (2.0 * np.pi)
         tc = self.bank.cfg
         s_pr, s_rr = sigmas(rows[-1, :, L_CN0_EST], len(rows), tc.t_int_s, tc.spacing_chips,

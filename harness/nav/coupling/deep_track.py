@@ -19,6 +19,16 @@ estimated C/N0 c (linear, Hz):
     divided by its length (the differences telescope), so with the Costas-type phase noise
     per prompt sigma_phi^2 = (1 / (2 T c)) (1 + 1 / (2 T c)) rad^2 (K&H eq. 5.10 with
     2 Bn T = 1):  sigma_rr^2 = (lambda / 2 pi)^2 2 sigma_phi^2 / (M T)^2 (+ a floor).
+Pseudorange at the end of the interval, carrier-aided (a Hatch filter within the interval,
+Hatch 1982, "The synergism of GPS code and carrier measurements"): each epoch i's code measurement, the NCO at
+its middle plus the DLL output, is moved to the end t_v with the carrier's own change,
+    pr(t_v) = mean_i [ code_NCO(m_i) + eps_i chip + (phase_NCO(t_v) - phase_NCO(m_i))
+                       + (phi(t_v) - phi_i) lambda / (2 pi) ],
+    phi(t_v) - phi_i = T sum_{j > i} f_FLL,j + (T / 2) mean(f_FLL)
+(the code-carrier divergence 2 dI/dt over < 1 s, mm, is neglected). The plain mean of the
+DLL outputs is the interval's mean code error, half an interval (0.5 s) behind t_v: any
+prediction error that changes within the interval (the receiver clock's frequency wander,
+~0.2 m/s RMS at 1 Hz updates) became a pseudorange error at the epoch.
 """
 from __future__ import annotations
 
@@ -47,6 +57,9 @@ class DeepConfig:
     #: (unmodelled clock / g-sensitivity change over one interval)
     rr_floor_m_s: float = 0.02
     pr_floor_m: float = 0.1
+    #: pseudorange moved to the interval's end with the carrier (carrier_aided_pr); False:
+    #: the plain mean of the DLL outputs on the code NCO at the end (the interval's mean)
+    carrier_aided: bool = True
 
     def __post_init__(self):
         if not 0.0 <= self.cn0_min_db_hz <= 45.0:
@@ -133,6 +146,27 @@ def nco_commands(pr_b: np.ndarray, rr_m: np.ndarray, code_next: np.ndarray, t_in
     code[0] = (pr_b[1] - code_next) / t_int
     code[1:] = np.diff(pr_b[1:], axis=0) / t_int
     return code, rr_m
+
+
+def carrier_aided_pr(rows: np.ndarray, code_end: np.ndarray, phase_end: np.ndarray,
+                     t_int: float, chip_m: float, lam_m: float) -> np.ndarray:
+    """(C,) pseudorange at the interval's end from its M (C, N_LOG) log rows and the NCO
+    code / phase at the end boundary (module docstring); the first row's FLL output (it
+    spans the previous interval's last epoch) is not used."""
+    from harness.sensors.tracking_config import (
+        L_CODE_M, L_CODE_RATE, L_DISC_DLL, L_DISC_FLL, L_FREQ_M_S, L_PHASE_M)
+
+    half = 0.5 * t_int
+    code_mid = rows[:, :, L_CODE_M] + half * rows[:, :, L_CODE_RATE]
+    phase_mid = rows[:, :, L_PHASE_M] + half * rows[:, :, L_FREQ_M_S]
+    fll = np.nan_to_num(rows[1:, :, L_DISC_FLL])
+    # phi(t_v) - phi_i: the FLL outputs after epoch i, then half an epoch at the mean rate
+    after = np.concatenate([np.cumsum(fll[::-1], axis=0)[::-1], np.zeros((1, rows.shape[1]))])
+    tail = half * (fll.mean(axis=0) if len(fll) else 0.0)
+    dphi = t_int * after + tail
+    each = (code_mid + rows[:, :, L_DISC_DLL] * chip_m + (phase_end - phase_mid)
+            + dphi * lam_m / (2.0 * np.pi))
+    return each.mean(axis=0)
 
 
 def sigmas(cn0_db_hz, m_epochs: int, t_int: float, spacing: float, disc: str,
