@@ -16,9 +16,12 @@ from harness.sensors.tracking_signal import epl_cholesky
 
 # ---------------------------------------------------------------- named indices
 #: channel state columns
+#: (S_NP_SUM / S_WBP_SUM: the block's sums of narrow- and wide-band power, S_NP_COUNT its
+#: epochs)
 (S_CODE, S_CODE_RATE, S_PHASE, S_FREQ, S_X1, S_X2, S_PREV_I, S_PREV_Q, S_HAS_PREV, S_ILPF,
- S_QLPF, S_NP_SUM, S_NP_COUNT, S_CN0_EST, S_TRACKING, S_PLOCK, S_ACQ_TIMER) = range(17)
-N_STATE = 17
+ S_QLPF, S_NP_SUM, S_NP_COUNT, S_CN0_EST, S_TRACKING, S_PLOCK, S_ACQ_TIMER,
+ S_WBP_SUM) = range(18)
+N_STATE = 18
 #: per-epoch log columns (the true errors are of the epoch's mean; NCO values at its start)
 (L_TAU_CHIPS, L_PHI_RAD, L_DF_HZ, L_CN0_TRUE, L_CN0_EST, L_TRACKING, L_PLOCK, L_DISC_DLL,
  L_DISC_PLL, L_DISC_FLL, L_IP, L_QP, L_CODE_M, L_CODE_RATE, L_PHASE_M, L_FREQ_M_S,

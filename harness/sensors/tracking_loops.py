@@ -11,7 +11,9 @@ Per channel and coherent integration T (Kaplan & Hegarty 2nd ed. ch. 5, "K&H"):
   * code: 1st-order carrier-aided DLL, rate = f + 4 Bn_dll * eps * chip length, with the
     dot-product (L - E).P / (2 A^2) or the early-minus-late power
     (|L|^2 - |E|^2) / (2 (2 - d) A^2) discriminator (chips; A^2 = 2 (C/N0)_est T).
-  * C/N0: narrow/wide-band power ratio averaged over a block of K epochs (K&H §5.11.1).
+  * C/N0: narrow/wide-band power ratio over a block of K epochs (K&H §5.11.1), the ratio
+    of the block's power sums (the mean of per-epoch ratios is biased low at low C/N0 and
+    fell to the clamp, -73 dB-Hz, in some blocks near 15 dB-Hz).
   * locks: phase lock when LPF(|I_P|) > K2 LPF(|Q_P|) (K&H §5.11.2, K2 = 1.5); code lock
     (the channel is tracking) until a block's C/N0 estimate falls below ``cn0_lost_db_hz``.
   * reacquisition: a lost channel searches; it is acquired once the signal's C/N0 has stayed
@@ -80,6 +82,7 @@ from harness.sensors.tracking_config import (  # noqa: F401  (re-exported)
     S_ILPF,
     S_NP_COUNT,
     S_NP_SUM,
+    S_WBP_SUM,
     S_PHASE,
     S_PLOCK,
     S_PREV_I,
@@ -116,7 +119,8 @@ def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u):
     st[c, S_X1] = 0.0
     st[c, S_CODE_RATE] = f
     st[c, S_CN0_EST] = 10.0 * np.log10(max(cn0_lin, 1e-3))
-    for i in (S_NP_SUM, S_NP_COUNT, S_HAS_PREV, S_ILPF, S_QLPF, S_PLOCK, S_ACQ_TIMER):
+    for i in (S_NP_SUM, S_WBP_SUM, S_NP_COUNT, S_HAS_PREV, S_ILPF, S_QLPF, S_PLOCK,
+              S_ACQ_TIMER):
         st[c, i] = 0.0
     st[c, S_TRACKING] = 1.0
 
@@ -174,19 +178,23 @@ def _carrier_filter(st, c, pll, fll, par):
 
 @numba.njit(cache=True)
 def _cn0_and_locks(st, c, i_p, q_p, cn0_lin, df, par, gam):
-    """NWPR block estimate and the phase-lock detector; True when the block says 'lost'."""
+    """NWPR block estimate and the phase-lock detector; True when the block says 'lost'.
+    The block's power ratio is its summed narrow-band power over its summed wide-band power
+    (nwpr_cn0_db_hz: unbiased, unlike the mean of the per-epoch ratios)."""
     t = par[P_T]
     nbp = i_p * i_p + q_p * q_p
-    st[c, S_NP_SUM] += nbp / nwpr_wideband(nbp, cn0_lin, df, t, par[P_M], gam)
+    st[c, S_NP_SUM] += nbp
+    st[c, S_WBP_SUM] += nwpr_wideband(nbp, cn0_lin, df, t, par[P_M], gam)
     st[c, S_NP_COUNT] += 1.0
     a = par[P_ALPHA]
     st[c, S_ILPF] += a * (abs(i_p) - st[c, S_ILPF])
     st[c, S_QLPF] += a * (abs(q_p) - st[c, S_QLPF])
     st[c, S_PLOCK] = 1.0 if st[c, S_ILPF] > par[P_K2] * st[c, S_QLPF] else 0.0
     if st[c, S_NP_COUNT] >= par[P_K]:
-        est = nwpr_cn0_db_hz(st[c, S_NP_SUM] / st[c, S_NP_COUNT], par[P_M], t)
+        est = nwpr_cn0_db_hz(st[c, S_NP_SUM] / st[c, S_WBP_SUM], par[P_M], t)
         st[c, S_CN0_EST] = est
         st[c, S_NP_SUM] = 0.0
+        st[c, S_WBP_SUM] = 0.0
         st[c, S_NP_COUNT] = 0.0
         return est < par[P_LOST]
     return False

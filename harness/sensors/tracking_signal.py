@@ -34,7 +34,8 @@ CHIP_M = C_M_S / CHIP_RATE_HZ
 BIT_PERIOD_S = 0.020
 
 __all__ = ["CHIP_M", "CHIP_RATE_HZ", "L1_WAVELENGTH_M", "BIT_PERIOD_S", "autocorr",
-           "epl_cholesky", "correlators", "nwpr_wideband", "nwpr_cn0_db_hz", "data_bits"]
+           "epl_cholesky", "correlators", "nwpr_wideband", "nwpr_cn0_db_hz", "data_bits",
+           "NWPR_FLOOR_DB_HZ", "NWPR_CEILING_DB_HZ"]
 
 
 @numba.njit(cache=True)
@@ -110,11 +111,27 @@ def nwpr_wideband(p_power, cn0_lin, df, t_int, m_sub, gamma_unit):
     return (p_power + lost) / m_sub + 2.0 * gamma_unit / m_sub
 
 
+#: the range of a block's C/N0 estimate (dB-Hz): a power ratio at or below 1 (noise alone
+#: can give it) means no signal detected in the block, reported as the floor, not as the
+#: -73 dB-Hz a clamp at 1 + 1e-9 gave; a ratio at or above M (high C/N0 and noise) as the
+#: ceiling, above any received GNSS signal
+NWPR_FLOOR_DB_HZ = 0.0
+NWPR_CEILING_DB_HZ = 60.0
+
+
 @numba.njit(cache=True)
-def nwpr_cn0_db_hz(mean_np, m_sub, t_int):
-    """C/N0 (dB-Hz) from the block mean of NBP / WBP: (1 / T_sub) (mu - 1) / (M - mu)."""
-    mu = min(max(mean_np, 1.0 + 1e-9), m_sub - 1e-9)
-    return 10.0 * np.log10((mu - 1.0) / (m_sub - mu) * m_sub / t_int)
+def nwpr_cn0_db_hz(mu, m_sub, t_int):
+    """C/N0 (dB-Hz) of a block from its narrow/wide-band power ratio mu = sum NBP / sum WBP:
+    (1 / T_sub) (mu - 1) / (M - mu) (K&H §5.11.1, T_sub = T / M). With E[NBP] =
+    2 (C/N0) T + 2 and E[WBP] = 2 (C/N0) T / M + 2 (unit-variance arms) the ratio of the
+    expectations is exactly (C/N0 T + 1) / (C/N0 T / M + 1), which the formula inverts;
+    clipped to [NWPR_FLOOR_DB_HZ, NWPR_CEILING_DB_HZ]."""
+    if not mu > 1.0:
+        return NWPR_FLOOR_DB_HZ
+    if mu >= m_sub:
+        return NWPR_CEILING_DB_HZ
+    est = 10.0 * np.log10((mu - 1.0) / (m_sub - mu) * m_sub / t_int)
+    return min(max(est, NWPR_FLOOR_DB_HZ), NWPR_CEILING_DB_HZ)
 
 
 def data_bits(n_epochs: int, n_channels: int, t_int_s: float,

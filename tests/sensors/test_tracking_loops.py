@@ -55,6 +55,47 @@ def _jitter_run(t_int, pll_bn, disc="dot", seconds=120.0):
     return cfg, phi_deg, np.sqrt((tau**2).mean(axis=(0, 2))), log
 
 
+def test_cn0_blocks_unbiased_and_without_outliers_on_a_steady_signal():
+    """Monte Carlo through the channel bank (scalar loops, 20 ms, static signal), 6
+    channels per level, 60 s: every 1 s block's NWPR estimate. Mean within the issue's
+    1 dB of the true C/N0 (measured: 0.1 dB low at 30 dB-Hz, the prompt power the code
+    jitter really loses, R(tau)^2 ~ 0.98; 0.0 at 45), and no block more than 3 dB low or
+    high: a factor 2 in power, > 10 block standard deviations (0.25 dB at 30 dB-Hz, the
+    estimator's own spread for 50 epochs)."""
+    per, t_int = 6, 0.02
+    cfg = tl.TrackingConfig(t_int_s=t_int, cn0_lost_db_hz=0.0)
+    sig = synthetic(int(60.0 / t_int), len(CN0S) * per, t_int, np.repeat(CN0S, per), seed=5)
+    log = tl.ChannelBank(sig, cfg, np.random.default_rng(11)).run()
+    assert np.all(log.column(tl.L_TRACKING) == 1.0)
+    # a block's estimate is logged from the epoch after it completes: one per 50 epochs
+    blocks = log.column(tl.L_CN0_EST)[50::50].reshape(-1, len(CN0S), per)
+    err = blocks - CN0S[None, :, None]
+    np.testing.assert_allclose(err.mean(axis=(0, 2)), 0.0, atol=1.0)
+    assert np.abs(err).max() < 3.0, np.abs(err).max(axis=(0, 2))
+
+
+def test_cn0_blocks_at_low_cn0_under_external_nco_commands():
+    """The deep receiver's regime: channels kept on the signal by external NCO commands
+    (here the true rates: a perfect prediction) down to 15 dB-Hz, every 1 s block's
+    estimate through the kernel. Unbiased within 0.3 dB (standard error of the mean
+    <= 0.1 dB over 8 x 59 blocks, the block sd being 1.7 dB at 15 dB-Hz); a block at the
+    floor (ratio <= 1) only at 15 dB-Hz, where the block ratio's expectation 1.58 is ~3
+    of its sds above 1 (~0.2 % of blocks), never at 20 or 25. The mean of per-epoch
+    ratios was 0.5 dB low at 15 dB-Hz and its such blocks fell to a -73 dB-Hz clamp
+    (each dragging the mean 0.2 dB down here)."""
+    levels, per, t_int = np.array([15.0, 20.0, 25.0]), 8, 0.02
+    cfg = tl.TrackingConfig(t_int_s=t_int, cn0_lost_db_hz=0.0, acq_cn0_db_hz=10.0)
+    n = int(60.0 / t_int)
+    sig = synthetic(n, len(levels) * per, t_int, np.repeat(levels, per), seed=6)
+    bank = tl.ChannelBank(sig, cfg, np.random.default_rng(12))
+    zero = np.zeros((n, len(levels) * per))  # static range: true code and carrier rates 0
+    log = bank.advance(zero, zero)
+    assert np.all(log[:, :, tl.L_TRACKING] == 1.0)
+    blocks = log[50::50, :, tl.L_CN0_EST].reshape(-1, len(levels), per)
+    np.testing.assert_allclose(blocks.mean(axis=(0, 2)), levels, atol=0.3)
+    assert np.mean(blocks[:, 0] == 0.0) < 0.01 and blocks[:, 1:].min() > 10.0
+
+
 def test_pll_jitter_matches_kaplan_hegarty_for_small_bn_t():
     # Bn T = 0.05: the continuous-time formula applies. Standard error of the RMS over
     # 115 s x 4 channels with ~0.05 s correlation time: < 1 %.

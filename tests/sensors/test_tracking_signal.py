@@ -53,12 +53,50 @@ def test_narrow_wide_band_power_ratio_recovers_cn0(cn0):
     nbp = out[:, 1] ** 2 + out[:, 4] ** 2
     wbp = np.array([ts.nwpr_wideband(p, 10 ** (cn0 / 10), 0.0, t, m, g)
                     for p, g in zip(nbp, rng.gamma(m - 1, 1.0, N))])
-    ratio = nbp / wbp
-    est = ts.nwpr_cn0_db_hz(ratio.mean(), m, t)
-    # tolerance: 4 standard errors of the mean ratio carried through the estimator
-    se = ratio.std() / np.sqrt(N)
-    hi = ts.nwpr_cn0_db_hz(ratio.mean() + 4 * se, m, t)
-    assert est == pytest.approx(cn0, abs=abs(hi - est) + 0.05)  # 0.05 dB: ratio-of-means bias
+    est = ts.nwpr_cn0_db_hz(nbp.sum() / wbp.sum(), m, t)
+    # tolerance: 4 standard errors of the ratio (delta method on the two sums) carried
+    # through the estimator
+    mu = nbp.sum() / wbp.sum()
+    se = np.std(nbp - mu * wbp) / wbp.mean() / np.sqrt(N)
+    hi = ts.nwpr_cn0_db_hz(mu + 4 * se, m, t)
+    assert est == pytest.approx(cn0, abs=abs(hi - est))
+
+
+def _nwpr_blocks(cn0, n_blocks, rng, k=50, t=0.02, m=20):
+    """Block estimates from the exact per-epoch draws (prompt = A + complex unit noise,
+    wide-band power as the tracking kernel draws it): ratio of sums and mean of ratios."""
+    a = np.sqrt(2 * 10 ** (cn0 / 10) * t)
+    p = a + rng.standard_normal((n_blocks, k)) + 1j * rng.standard_normal((n_blocks, k))
+    nbp = np.abs(p) ** 2
+    wbp = nbp / m + 2.0 * rng.gamma(m - 1, 1.0, (n_blocks, k)) / m
+    est = np.vectorize(lambda mu: ts.nwpr_cn0_db_hz(mu, m, t))
+    return est(nbp.sum(1) / wbp.sum(1)), est((nbp / wbp).mean(1))
+
+
+@pytest.mark.parametrize("cn0", [20.0, 25.0, 30.0, 35.0, 40.0, 45.0])
+def test_nwpr_block_estimate_is_unbiased(cn0):
+    """The block's ratio of power sums is unbiased: the ratio of the expectations is the
+    formula's exactly. 2000 blocks of 1 s: standard error of the mean estimate <= 0.02 dB
+    (block sd 0.73 dB at 20 dB-Hz, 0.14 at 45), so 0.1 dB is 5 standard errors. (The mean
+    of the per-epoch ratios, used before, is 0.2 dB low at 20-25 dB-Hz: it fails this.)"""
+    sums, _ = _nwpr_blocks(cn0, 2000, np.random.default_rng(int(cn0)))
+    assert sums.mean() == pytest.approx(cn0, abs=0.1)
+    assert sums.min() > cn0 - 6.0  # > 8 block sd at 20 dB-Hz: no bogus low block
+
+
+def test_nwpr_noise_only_blocks_give_the_floor_not_a_clamp():
+    """A power ratio at or below 1 (noise alone, or a signal far below detection) is the
+    floor (0 dB-Hz), not the -73 dB-Hz of a clamp at 1 + 1e-9; at or above M the ceiling.
+    Near the deep receiver's 14 dB-Hz threshold the mean of ratios fell to the clamp."""
+    m, t = 20, 0.02
+    assert ts.nwpr_cn0_db_hz(0.7, m, t) == ts.NWPR_FLOOR_DB_HZ == 0.0
+    assert ts.nwpr_cn0_db_hz(1.0, m, t) == ts.NWPR_FLOOR_DB_HZ
+    assert ts.nwpr_cn0_db_hz(20.0, m, t) == ts.NWPR_CEILING_DB_HZ == 60.0
+    assert ts.nwpr_cn0_db_hz(float("nan"), m, t) == ts.NWPR_FLOOR_DB_HZ
+    noise, _ = _nwpr_blocks(-np.inf, 500, np.random.default_rng(3))
+    assert noise.min() >= 0.0 and np.mean(noise == 0.0) > 0.3  # about half at the floor
+    sums, ratios = _nwpr_blocks(15.0, 3000, np.random.default_rng(15))
+    assert np.all(sums >= 0.0) and np.all(ratios >= 0.0)
 
 
 def test_effective_cn0_formula_hand_values():
