@@ -7,15 +7,28 @@ the resolved values back for the run's config.toml.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
 from harness.conventions import DEG_TO_RAD
+from harness.field_ranges import check_fields
+from harness.units import NON_NEGATIVE, POSITIVE, Range
 from harness.sensors import clock
 from harness.sensors.constellation import SECONDS_PER_WEEK
 
 _ANGLE_FIELDS = ("elevation_mask_rad", "antenna_mask_rad")
+#: allowed values of GnssConfig's numeric fields; any other float: finite and >= 0
+_RANGES = {"rate_hz": Range(1.0, 20.0), "jamming_q": Range(0.5, 3.0),
+           **{name: Range(-math.pi / 2, math.pi / 2) for name in _ANGLE_FIELDS},
+           **{name: POSITIVE for name in (
+               "corr_time_s", "multipath_corr_time_s", "sise_orbit_corr_time_s",
+               "sise_clock_corr_time_s", "iono_corr_length_m", "iono_corr_time_s",
+               "tropo_corr_time_s")}}
+_NOTES = {"jamming_q": "the spectral separation coefficient: 1 narrowband, 1.5 white, "
+                       "2 matched", "elevation_mask_rad": "an elevation angle",
+          "antenna_mask_rad": "an elevation angle in body axes"}
 
 
 @dataclass(frozen=True)
@@ -93,21 +106,7 @@ class GnssConfig:
     tropo_corr_time_s: float = 3600.0
 
     def __post_init__(self):
-        if not 1.0 <= self.rate_hz <= 20.0:
-            raise ValueError(f"GnssConfig.rate_hz = {self.rate_hz!r}: expected 1 to 20 Hz")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name in _ANGLE_FIELDS:
-                if not (np.isfinite(v) and abs(v) <= np.pi / 2):
-                    raise ValueError(f"GnssConfig.{f.name} = {v!r}: expected an elevation "
-                                     f"angle in [-pi/2, pi/2] rad")
-            elif f.type == "float" and not (np.isfinite(v) and v >= 0.0):
-                raise ValueError(f"GnssConfig.{f.name} = {v!r}: expected a finite value >= 0")
-        for name in ("corr_time_s", "multipath_corr_time_s", "sise_orbit_corr_time_s",
-                     "sise_clock_corr_time_s", "iono_corr_length_m", "iono_corr_time_s",
-                     "tropo_corr_time_s"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"GnssConfig.{name} must be > 0")
+        check_fields(self, _RANGES, default=NON_NEGATIVE, notes=_NOTES)
         _check_world(self)
         clock.oscillator(self.oscillator)
         object.__setattr__(self, "outages", tuple(_window(w, 2, "outages") for w in self.outages))
@@ -119,9 +118,6 @@ class GnssConfig:
         from harness.sensors.tracking_jamming import check_js_windows
 
         object.__setattr__(self, "jamming_js", check_js_windows(self.jamming_js))
-        if not 0.5 <= self.jamming_q <= 3.0:
-            raise ValueError(f"GnssConfig.jamming_q = {self.jamming_q!r}: expected a spectral "
-                             "separation coefficient in 0.5..3 (1 narrowband, 1.5 white, 2 matched)")
         if self.fix_source not in ("lsq", "model"):
             raise ValueError(f"GnssConfig.fix_source = {self.fix_source!r}: expected 'lsq' "
                              "(least squares from the raw observables) or 'model'")

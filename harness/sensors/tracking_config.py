@@ -8,11 +8,13 @@ discrete-time PLL noise bandwidth :func:`realized_pll_bn_hz`. The loops themselv
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from harness.field_ranges import FINITE, check_fields
 from harness.sensors.tracking_signal import epl_cholesky
+from harness.units import POSITIVE, Range
 
 # ---------------------------------------------------------------- named indices
 #: channel state columns
@@ -33,6 +35,12 @@ N_LOG = 17
 N_PAR = 16
 DISCRIMINATORS = {"dot": 0.0, "emlp": 1.0}
 CHUNK_EPOCHS = 4096  # noise is drawn per chunk of epochs: fixed, so results are reproducible
+
+
+#: allowed values of TrackingConfig's numeric fields (any other float: finite)
+_RANGES = {"t_int_s": Range(0.001 - 1e-12, 0.020 + 1e-12), "pll_bn_hz": POSITIVE,
+           "dll_bn_hz": POSITIVE, "cn0_block_s": POSITIVE, "lock_lpf_s": POSITIVE,
+           "log_rate_hz": POSITIVE, "n_channels": Range(1, None)}
 
 
 @dataclass(frozen=True)
@@ -69,26 +77,16 @@ class TrackingConfig:
 
     def __post_init__(self):
         t = self.t_int_s
-        if not 0.001 - 1e-12 <= t <= 0.020 + 1e-12:
-            raise ValueError(f"TrackingConfig.t_int_s = {t!r}: expected 0.001 to 0.020 s")
+        check_fields(self, _RANGES, default=FINITE)
         if self.pll_order not in (2, 3):
             raise ValueError(f"TrackingConfig.pll_order = {self.pll_order!r}: expected 2 or 3")
         if self.dll_discriminator not in DISCRIMINATORS:
             raise ValueError(f"TrackingConfig.dll_discriminator = {self.dll_discriminator!r}: "
                              f"expected one of {sorted(DISCRIMINATORS)}")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.type == "float" and not np.isfinite(v):
-                raise ValueError(f"TrackingConfig.{f.name} = {v!r}: expected a finite number")
-        for name in ("pll_bn_hz", "dll_bn_hz", "cn0_block_s", "lock_lpf_s", "log_rate_hz"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"TrackingConfig.{name} = {getattr(self, name)!r}: must be > 0")
         if self.pll_bn_hz * t > 0.4 or 4.0 * self.dll_bn_hz * t > 0.5:
             raise ValueError(f"TrackingConfig: loop bandwidth x T too large (PLL Bn T = "
                              f"{self.pll_bn_hz * t:.3g} <= 0.4, DLL 4 Bn T <= 0.5) for stability")
         epl_cholesky(self.spacing_chips)
-        if self.n_channels < 1:
-            raise ValueError(f"TrackingConfig.n_channels = {self.n_channels!r}: expected >= 1")
 
     @property
     def m_sub(self) -> int:

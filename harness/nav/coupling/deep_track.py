@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from harness import earth
+from harness.field_ranges import check_fields
+from harness.units import NON_NEGATIVE, POSITIVE, Range
 from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
 from harness.sensors.tracking_signal import CHIP_M, L1_WAVELENGTH_M
 
@@ -62,12 +64,8 @@ class DeepConfig:
     carrier_aided: bool = True
 
     def __post_init__(self):
-        if not 0.0 <= self.cn0_min_db_hz <= 45.0:
-            raise ValueError(f"DeepConfig.cn0_min_db_hz = {self.cn0_min_db_hz!r}: expected "
-                             "0 to 45 dB-Hz")
-        if self.reacq_interval_s <= 0.0:
-            raise ValueError(f"DeepConfig.reacq_interval_s = {self.reacq_interval_s!r}: "
-                             "must be > 0")
+        check_fields(self, {"cn0_min_db_hz": Range(0.0, 45.0), "reacq_interval_s": POSITIVE},
+                     default=NON_NEGATIVE)
 
 
 class SatTable:
