@@ -45,12 +45,18 @@ def register(sub) -> None:
     p.add_argument("--accel-unit", default="auto", choices=("auto", "g", "m_s2"))
     p.add_argument("--gyro-unit", default="auto", choices=("auto", "deg_s", "rad_s"))
     p.add_argument("--out", help="run folder (default runs/process-<input name>)")
+    p.add_argument("--db", help="also record the run in this results history (SQLite, "
+                   "e.g. runs/history.sqlite; `harness history METRIC --db PATH`)")
     p.set_defaults(func=cmd_process)
 
 
 def cmd_process(args) -> int:
+    from harness.history import HistoryError
+
     try:
         return _process(args)
+    except HistoryError:  # --db unusable: the CLI's own exit code for the database
+        raise
     except ValueError as exc:
         print(f"harness process: {exc}", file=sys.stderr)
         return 2
@@ -75,7 +81,38 @@ def _process(args) -> int:
     run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label)
     _write(out, run, log, args, vehicle)
     _print(run["metrics"], out)
+    if getattr(args, "db", None):
+        from harness.history import History
+
+        with History(args.db) as h:
+            record_history(h, out, run["metrics"], _config(args, vehicle, log, ""))
     return 0
+
+
+def record_history(h, out: Path, metrics: dict, config: dict) -> int:
+    """One processed run as a one-run campaign named ``process`` in the results history
+    (the database of `harness campaign` / `nightly`): its key is the recording's name (as
+    profile), the vehicle (as aircraft), the IMU class, the scheme and the outages; the same
+    folder and inputs again replace the run (a campaign is identified by folder and
+    fingerprint). Returns the campaign id."""
+    import hashlib
+    import json as _json
+
+    from harness.campaign.provenance import git_commit, package_versions
+    from harness.campaign.work import utc_now
+
+    fp = hashlib.sha256(_json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
+    now = utc_now()
+    key = {"profile": Path(config["inputs"][0]).name, "aircraft": metrics["vehicle"],
+           "env_seed": 0, "imu": metrics["imu"], "scheme": metrics["scheme"], "seed": 0,
+           "outage": ",".join(config["gnss_outage"]) or "none"}
+    cid = h.start_campaign("process", fp, str(out.resolve()), {"command": "process"},
+                           git_commit(), package_versions(), "local", now, 1)
+    h.record_run(cid, {"run_id": "run-0000", "flight_id": key["profile"], "key": key,
+                       "status": "ok", "config_hash": fp[:16], "metrics": metrics,
+                       "started_utc": now, "finished_utc": utc_now()}, config)
+    h.finish_campaign(cid, "complete", utc_now(), 0.0, 1, 0, 0)
+    return cid
 
 
 # ------------------------------------------------------------------------------ reference
