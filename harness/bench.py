@@ -8,7 +8,8 @@ Stages (full / --quick):
     tight       tightly coupled EKF + RTS smoother
     end_to_end  fly + sense + loose + smooth + score
     process     harness process of that flight's 200 Hz IMU and 5 Hz GNSS written as CSV in
-                the import contract: import + loose EKF + RTS (import_wall_s: the reader alone)
+                the import contract: import + loose EKF + RTS (import_wall_s: the reader alone;
+                cpu_s / x_real_time_cpu: process CPU time; parquet_*: the same from Parquet)
     campaign    a campaign of 10 runs (5 classes x 2 seeds, loose) sharing one truth, on the
                 local process pool (flying included)
     stream      `harness stream PROFILE --speed max` (free, tactical) from launch to a
@@ -204,8 +205,8 @@ def _stage_end_to_end(ctx: _Ctx, repeat: int) -> dict:
             "scheme": "loose", "profile": ctx.profile.name}
 
 
-def _process_csv(ctx: _Ctx, truth, folder: Path) -> Path:
-    """The flight's emulated 200 Hz IMU and 5 Hz GNSS as contract CSV files."""
+def _process_csv(ctx: _Ctx, truth, folder: Path, parquet: bool = False) -> Path:
+    """The flight's emulated 200 Hz IMU and 5 Hz GNSS as contract CSV (or Parquet) files."""
     from harness.pipeline import emulate_sensors
     from harness.sensors.gnss_config import GnssConfig
 
@@ -214,12 +215,18 @@ def _process_csv(ctx: _Ctx, truth, folder: Path) -> Path:
                         imu_rate_hz=200.0)
     cols = ["dtheta_b_x_rad", "dtheta_b_y_rad", "dtheta_b_z_rad", "dv_b_x_m_s", "dv_b_y_m_s",
             "dv_b_z_m_s"]
-    s.imu[cols].to_csv(folder / "imu.csv", float_format="%.17g")
-    s.gnss.to_csv(folder / "gnss.csv", float_format="%.17g")
+    if parquet:
+        s.imu[cols].to_parquet(folder / "imu.parquet")
+        s.gnss.to_parquet(folder / "gnss.parquet")
+    else:
+        s.imu[cols].to_csv(folder / "imu.csv", float_format="%.17g")
+        s.gnss.to_csv(folder / "gnss.csv", float_format="%.17g")
     return folder
 
 
 def _stage_process(ctx: _Ctx, repeat: int) -> dict:
+    """Import + loose + RTS + scoring (no reference) of the contract files, CSV then
+    Parquet; ``wall_s`` / ``cpu_s`` are the CSV run's (the slower reader)."""
     from harness.importers import load_log
     from harness.process_cli import process_log
     from harness.sensors.presets import load_imu_spec
@@ -231,18 +238,26 @@ def _stage_process(ctx: _Ctx, repeat: int) -> dict:
     spec = load_imu_spec(IMU_CLASS)
     warm = _process_csv(ctx, truth.iloc[:12001], ctx.cache / "process-warm")
     process_log(load_log([warm], "csv"), veh, spec, "loose", "gnss", (), None, "")
-    full = _process_csv(ctx, truth, ctx.cache / "process-full")
-    imports = []
+    out = {"sim_s": float(truth.index[-1]), "imu_rate_hz": 200.0, "gnss_rate_hz": 5.0,
+           "scheme": "loose", "format": "csv"}
+    for fmt in ("csv", "parquet"):
+        full = _process_csv(ctx, truth, ctx.cache / f"process-{fmt}", fmt == "parquet")
+        imports = []
 
-    def once():
-        t0 = time.perf_counter()
-        log = load_log([full], "csv")
-        imports.append(time.perf_counter() - t0)
-        process_log(log, veh, spec, "loose", "gnss", (), None, "")
-    wall = _timed(once, repeat)
-    return {"sim_s": float(truth.index[-1]), "wall_s": wall, "imu_rate_hz": 200.0,
-            "gnss_rate_hz": 5.0, "import_wall_s": round(statistics.median(imports), 4),
-            "scheme": "loose", "format": "csv"}
+        def once():
+            t0 = time.perf_counter()
+            log = load_log([full], "csv")
+            imports.append(time.perf_counter() - t0)
+            process_log(log, veh, spec, "loose", "gnss", (), None, "")
+        cpu0 = time.process_time()
+        wall = _timed(once, repeat)
+        cpu = (time.process_time() - cpu0) / repeat  # less sensitive than wall to a shared CPU
+        key = "" if fmt == "csv" else "parquet_"
+        out.update({f"{key}wall_s": wall, f"{key}import_wall_s": round(statistics.median(imports), 4),
+                    f"{key}cpu_s": round(cpu, 4),
+                    f"{key}x_real_time_cpu": round(out["sim_s"] / cpu, 1)})
+    out["parquet_wall_s"] = round(out["parquet_wall_s"], 4)
+    return out
 
 
 def _campaign_matrix(ctx: _Ctx, profile_path: str, seeds: list[int]):

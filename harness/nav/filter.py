@@ -28,6 +28,7 @@ import numba
 import numpy as np
 import pandas as pd
 from filterpy.kalman import KalmanFilter
+from scipy.linalg.lapack import dpotrf
 
 from harness import conventions as c
 from harness import frames
@@ -412,9 +413,9 @@ def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
 def _check_pd(kf, counts) -> None:
     """A covariance that stops being positive definite is counted and repaired."""
     kf.P = 0.5 * (kf.P + kf.P.T)
-    try:
-        np.linalg.cholesky(kf.P)
-    except np.linalg.LinAlgError:
+    # LAPACK's Cholesky (what np.linalg.cholesky calls) without numpy's per-call wrapping:
+    # info > 0 = not positive definite (one call per epoch)
+    if dpotrf(kf.P, lower=True, clean=False, overwrite_a=False)[1] != 0:
         counts["non_pd_events"] += 1
         w, V = np.linalg.eigh(kf.P)
         kf.P = (V * np.maximum(w, 1e-12)) @ V.T

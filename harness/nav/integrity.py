@@ -167,15 +167,16 @@ def apply(kf, mz: meas.Measurement, Phi_b_inv, g: Gates, tv, td, log: Innovation
     H = mz.H @ Phi_b_inv
     y = mz.dz - H @ kf.x[:, 0]            # predicted minus measured, after the prior
     S = H @ kf.P @ H.T
-    S[np.diag_indices_from(S)] += mz.R
-    sd = np.sqrt(np.diag(S))
+    S.flat[::len(y) + 1] += mz.R          # S + diag(R) (a strided view: no index arrays)
+    sd = np.sqrt(S.diagonal())
     keep, w = _weights(y, S, mz, g)
     log.add(tv, td, mz, y, sd, keep, w)
-    _count(counts, mz, keep, w)
     nacc = int(keep.sum())
+    plain = nacc == len(y) and bool((w == 1.0).all())  # the usual epoch: all in, unit weight
+    _count(counts, mz, keep, w, plain)
     if nacc:
         kf.dim_z = nacc
-        if np.all(w[keep] == 1.0):
+        if plain or np.all(w[keep] == 1.0):
             R = np.diag(mz.R) if nacc == len(y) else np.diag(mz.R[keep])
         else:
             R = _robust_R(mz, S, keep, w, mz.gate_dof == 3)[np.ix_(keep, keep)]
@@ -186,7 +187,10 @@ def apply(kf, mz: meas.Measurement, Phi_b_inv, g: Gates, tv, td, log: Innovation
     return _by_kind(mz, y, keep)
 
 
-def _count(counts, mz, keep, w) -> None:
+def _count(counts, mz, keep, w, plain: bool = False) -> None:
+    if plain:  # every row accepted at full weight: nothing to tabulate by kind
+        counts["accepted"] += len(keep)
+        return
     nacc = int(keep.sum())
     counts["rejected"] += len(keep) - nacc
     counts["accepted"] += nacc

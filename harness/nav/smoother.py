@@ -16,7 +16,7 @@ pre-feedback value at k+1 (the strapdown runs continuously between them).
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf as _potrf, dpotrs as _potrs
 
 from harness.nav import kernels
 
@@ -38,14 +38,17 @@ def _gain(P_pred, PhiP) -> np.ndarray:
     definite (a state the filter is certain of) is solved on its eigen-decomposition with
     the non-positive eigenvalues set to a floor relative to the largest (pseudo-inverse
     on the certain directions: no correction flows through them)."""
-    try:
-        cf = cho_factor(P_pred, check_finite=False)
-        return cho_solve(cf, PhiP, check_finite=False).T
-    except np.linalg.LinAlgError:
-        w, V = np.linalg.eigh(0.5 * (P_pred + P_pred.T))
-        tol = max(float(w[-1]), 0.0) * P_pred.shape[0] * np.finfo(float).eps
-        inv_w = np.where(w > tol, 1.0 / np.where(w > tol, w, 1.0), 0.0)
-        return ((V * inv_w) @ V.T @ PhiP).T
+    # LAPACK potrf / potrs directly: what cho_factor / cho_solve call, without their
+    # per-call argument handling (one call per epoch; same routines, same numbers)
+    c, info = _potrf(P_pred, lower=False, clean=False, overwrite_a=False)
+    if info == 0:
+        x, info = _potrs(c, PhiP, lower=False, overwrite_b=False)
+        if info == 0:
+            return x.T
+    w, V = np.linalg.eigh(0.5 * (P_pred + P_pred.T))
+    tol = max(float(w[-1]), 0.0) * P_pred.shape[0] * np.finfo(float).eps
+    inv_w = np.where(w > tol, 1.0 / np.where(w > tol, w, 1.0), 0.0)
+    return ((V * inv_w) @ V.T @ PhiP).T
 
 
 def corrections(t, k_epoch, x_s, x_post, fb_mask) -> np.ndarray:
