@@ -45,6 +45,10 @@ def register(sub) -> None:
     p.add_argument("--accel-unit", default="auto", choices=("auto", "g", "m_s2"))
     p.add_argument("--gyro-unit", default="auto", choices=("auto", "deg_s", "rad_s"))
     p.add_argument("--out", help="run folder (default runs/process-<input name>)")
+    p.add_argument("--fixes", default="receiver", choices=("receiver", "spp"),
+                   help="the GNSS fixes the loose filter takes: the log's own (NAV-PVT, "
+                   "GPS messages) or standalone single-point fixes the harness solves from "
+                   "the raw pseudoranges and broadcast ephemerides (u-blox RAWX + SFRBX)")
     p.add_argument("--db", help="also record the run in this results history (SQLite, "
                    "e.g. runs/history.sqlite; `harness history METRIC --db PATH`)")
     p.set_defaults(func=cmd_process)
@@ -75,8 +79,10 @@ def _process(args) -> int:
                          accel_unit=args.accel_unit, gyro_unit=args.gyro_unit)
     log = load_log(args.inputs, args.format, opts)
     ref, ref_label = log.reference, log.reference_label
-    if args.reference:
+    if args.reference:  # (its height datum is judged against the receiver's own fixes)
         ref, ref_label = load_reference(Path(args.reference), log), f"reference {args.reference}"
+    if getattr(args, "fixes", "receiver") == "spp":
+        log = with_spp_fixes(log)
     out = Path(args.out or f"runs/process-{Path(args.inputs[0]).resolve().name}")
     run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label)
     _write(out, run, log, args, vehicle)
@@ -113,6 +119,21 @@ def record_history(h, out: Path, metrics: dict, config: dict) -> int:
                        "started_utc": now, "finished_utc": utc_now()}, config)
     h.finish_campaign(cid, "complete", utc_now(), 0.0, 1, 0, 0)
     return cid
+
+
+def with_spp_fixes(log):
+    """The log with its fixes replaced by the harness's own single-point solutions
+    (harness.importers.spp); the receiver's fixes are kept in ``source`` as a count."""
+    from harness.importers.common import timing_report
+    from harness.importers.spp import IONO_VERTICAL_M, spp_fixes
+
+    g = spp_fixes(log)
+    ok = g[g.fix_type >= 3]
+    src = {**log.source, "fixes": {"kind": "spp", "epochs": int(len(g)), "solved": int(len(ok)),
+                                   "receiver_fixes": int(len(log.gnss)),
+                                   "unmodelled_iono_vertical_sigma_m": IONO_VERTICAL_M}}
+    timing = {**log.timing, "gnss": timing_report(ok.index.to_numpy())}
+    return replace(log, gnss=g, source=src, timing=timing)
 
 
 # ------------------------------------------------------------------------------ reference
@@ -357,6 +378,7 @@ def _config(args, vehicle, log, version) -> dict:
             "inputs": [str(Path(p).resolve()) for p in args.inputs], "format": args.format,
             "imu": args.imu, "scheme": args.scheme, "init": args.init,
             "reference": str(args.reference or ""), "gnss_outage": list(args.gnss_outage),
+            "fixes": getattr(args, "fixes", "receiver"),
             "time_offset_s": args.time_offset_s, "vehicle": vehicle.to_dict(),
             "gps_week0": int(log.gps_week0), "gps_tow0_s": float(log.gps_tow0_s)}
 

@@ -182,3 +182,56 @@ def test_crlf_original_and_lf_copy_give_the_same_times(tmp_path):
     t_lf, v_lf, _ = read_imu_csv(WALK / "imu_1730.csv", tag, ImportOptions())
     t_cr, v_cr, _ = read_imu_csv(crlf, tag, ImportOptions())
     assert np.array_equal(t_lf, t_cr) and np.array_equal(v_lf, v_cr)
+
+
+def test_nav_pvt_equals_the_reference_numbers(log, capsys):
+    """The fact behind the xfail above, printed: NAV-PVT against the .pos reference."""
+    from analysis.reference import track_errors
+    from harness.process_cli import load_reference
+
+    ref = load_reference(WALK / "gnss_1730_sf.pos", log)
+    e = track_errors(log.gnss[log.gnss.fix_type >= 3], ref, max_gap_s=0.6)
+    rms = float(np.sqrt(np.mean(e.h_m**2)))
+    print(f"walk_0827: NAV-PVT fixes vs gnss_1730_sf.pos horizontal RMS {rms * 1000:.2f} mm "
+          f"over {len(e)} epochs")
+    assert rms < 2e-3  # time-tag truncation (1 ms) at walking speed (< 2 m/s): < 2 mm
+
+
+@pytest.fixture(scope="module")
+def spp_run(tmp_path_factory):
+    from harness.cli import main
+
+    need(WALK)
+    out = tmp_path_factory.mktemp("walk_spp") / "run"
+    rc = main(["process", str(WALK), "--scheme", "loose", "--fixes", "spp", "--vehicle",
+               str(VEHICLE), "--reference", str(WALK / "gnss_1730_sf.pos"), "--out", str(out)])
+    assert rc == 0
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_spp_fixes_are_independent_standalone_fixes(log, spp_run):
+    """The harness's own single-point fixes from RAWX + SFRBX (4 GPS satellites, no
+    ionosphere model in the log): standalone level against the RTK reference, i.e. metres
+    (the unmodelled L1 ionosphere is 2-10 m vertical, times DOP), not the receiver's
+    millimetres; a broken solver (wrong clock sign, no Sagnac) is off by hundreds of metres."""
+    m = spp_run
+    fixes = m["gnss_fixes"]["position"]["rms_h_m"]
+    filt, smooth = m["position"]["rms_h_m"], m["smoothed"]["position"]["rms_h_m"]
+    print(f"walk_0827 loose on SPP fixes: filtered horizontal RMS {filt:.2f} m, smoothed "
+          f"{smooth:.2f} m, SPP fixes {fixes:.2f} m against the .pos reference; NEES/6 "
+          f"{m['consistency']['nees_norm']:.1f}")
+    assert m["source"]["fixes"]["kind"] == "spp"
+    assert m["source"]["fixes"]["solved"] > 500  # 528 of 536 epochs have 4 satellites
+    assert 1.0 < fixes < 30.0
+    # the filter follows its fixes: within their own error level of the reference
+    assert filt < 2.0 * fixes
+
+
+@pytest.mark.xfail(strict=True, reason="the SPP error on walk_0827 is a slow bias (mean "
+                   "N 4.1 m, E 7.2 m: the unmodelled ionosphere through a 4-satellite "
+                   "geometry) with 0.7 m of slow wander on it; a filter removes white noise, "
+                   "not a bias common to every fix (filtered ~9.0 m, smoothed ~8.4 m, fixes "
+                   "8.35 m)")
+def test_walk_0827_filter_beats_the_spp_fixes(spp_run):
+    m = spp_run
+    assert m["position"]["rms_h_m"] < m["gnss_fixes"]["position"]["rms_h_m"]
