@@ -30,43 +30,67 @@ def _walk_copy(tmp_path, imu_lines=None, ubx_bytes=None):
     return d
 
 
-def test_truncated_imu_csv(tmp_path, capsys):
-    d = _walk_copy(tmp_path, imu_lines=6)
-    _refused([str(d)], tmp_path / "run", capsys, "imu_1730.csv", "fewer than 10 complete")
+@pytest.mark.parametrize("cut, needles", [
+    ({"imu_lines": 6}, ("imu_1730.csv", "fewer than 10 complete")),
+    # shorter than one NAV-PVT frame (100 bytes)
+    ({"ubx_bytes": 60}, ("gnss_1730.ubx", "NAV-PVT")),
+], ids=["truncated_imu_csv", "truncated_ubx_stream"])
+def test_truncated_logger_folder(tmp_path, capsys, cut, needles):
+    d = _walk_copy(tmp_path, **cut)
+    _refused([str(d)], tmp_path / "run", capsys, *needles)
 
 
-def test_truncated_ubx_stream(tmp_path, capsys):
-    d = _walk_copy(tmp_path, ubx_bytes=60)  # shorter than one NAV-PVT frame (100 bytes)
-    _refused([str(d)], tmp_path / "run", capsys, "gnss_1730.ubx", "NAV-PVT")
+_RATES = "t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,f_ib_b_y_m_s2,f_ib_b_z_m_s2"
+_UNITLESS = "t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z"
+_INCREMENTS_NO_DVZ = "t_s,dtheta_b_x_rad,dtheta_b_y_rad,dtheta_b_z_rad,dv_b_x_m_s,dv_b_y_m_s"
+_FIXES = "t_s,lat_deg,lon_deg,alt_m"
 
 
-def test_csv_with_a_missing_column(tmp_path, capsys):
-    d = tmp_path / "c"
-    d.mkdir()
-    (d / "imu.csv").write_text("t_s,dtheta_b_x_rad,dtheta_b_y_rad,dtheta_b_z_rad,dv_b_x_m_s,"
-                               "dv_b_y_m_s\n" + "".join(f"{k * 0.01},0,0,0,0,0\n"
-                                                        for k in range(100)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n0,47,8,500\n1,47,8,500\n")
-    _refused([str(d), "--format", "csv"], tmp_path / "run", capsys, "imu.csv", "dv_b_z")
+def _rows(fmt: str, n: int) -> str:
+    return "".join(fmt.format(k * 0.01) + "\n" for k in range(n))
 
 
-def test_gnss_csv_without_position(tmp_path, capsys):
-    d = tmp_path / "c"
-    d.mkdir()
-    (d / "imu.csv").write_text("t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z\n" + "".join(
-        f"{k * 0.01},0,0,-1,0,0,0\n" for k in range(100)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,alt_m\n0,47,500\n")
-    _refused([str(d)], tmp_path / "run", capsys, "gnss.csv", "lon_<deg|rad>")
-
-
-def test_implausible_accelerometer_unit(tmp_path, capsys):
-    d = tmp_path / "c"
-    d.mkdir()
+#: (imu.csv, gnss.csv, extra arguments, what the message must name), one contract folder each
+CONTRACT_CASES = {
+    "csv_with_a_missing_column": (
+        _INCREMENTS_NO_DVZ + "\n" + _rows("{},0,0,0,0,0", 100),
+        _FIXES + "\n0,47,8,500\n1,47,8,500\n", ["--format", "csv"], ("imu.csv", "dv_b_z")),
+    "gnss_csv_without_position": (
+        _UNITLESS + "\n" + _rows("{},0,0,-1,0,0,0", 100),
+        "t_s,lat_deg,alt_m\n0,47,500\n", [], ("gnss.csv", "lon_<deg|rad>")),
     # |f| = 0.3: neither 1 g nor 9.8 m/s^2
-    (d / "imu.csv").write_text("t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z\n" + "".join(
-        f"{k * 0.01},0,0,-0.3,0,0,0\n" for k in range(100)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n0,47,8,500\n")
-    _refused([str(d)], tmp_path / "run", capsys, "imu.csv", "specific force")
+    "implausible_accelerometer_unit": (
+        _UNITLESS + "\n" + _rows("{},0,0,-0.3,0,0,0", 100),
+        _FIXES + "\n0,47,8,500\n", [], ("imu.csv", "specific force")),
+    # declared m/s^2 but 1.3 g at rest (a mis-scaled export): refused by the still check
+    "stationary_specific_force_far_from_g": (
+        _RATES + "\n" + _rows("{},0,0,0,0,0,-12.75", 1000),
+        _FIXES + "\n" + "".join(f"{k},47,8,500\n" for k in range(10)), [],
+        ("stationary |specific force| = 12.750",)),
+    "fixes_without_sigmas_for_the_loose_filter": (
+        _RATES + "\n" + _rows("{},0,0,0,0,0,-9.80", 1000),
+        "t_s,lat_deg,lon_deg,alt_m,vn_m_s,ve_m_s,vd_m_s\n"
+        + "".join(f"{k},47,8,500,0,0,0\n" for k in range(10)), ["--scheme", "loose"],
+        ("sigma_n_m", "no accuracy")),
+    "tight_without_raw_observables": (
+        _RATES + "\n" + _rows("{},0,0,0,0,0,-9.80", 1000),
+        _FIXES + "\n" + "".join(f"{k},47,8,500\n" for k in range(10)), ["--scheme", "tight"],
+        ("no raw GNSS",)),
+    "spp_fixes_without_raw_observables": (
+        _RATES + "\n" + _rows("{},0,0,0,0,0,-9.80", 1000),
+        _FIXES + "\n" + "".join(f"{k},47,8,500\n" for k in range(10)), ["--fixes", "spp"],
+        ("--fixes spp", "no raw GNSS")),
+}
+
+
+@pytest.mark.parametrize("case", list(CONTRACT_CASES))
+def test_contract_folder_refused(tmp_path, capsys, case):
+    imu, gnss, extra, needles = CONTRACT_CASES[case]
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "imu.csv").write_text(imu)
+    (d / "gnss.csv").write_text(gnss)
+    _refused([str(d), *extra], tmp_path / "run", capsys, *needles)
 
 
 def test_pos_reference_without_overlap(tmp_path, capsys):
@@ -82,38 +106,3 @@ def test_unknown_vehicle_file(tmp_path, capsys):
     need(WALK)
     _refused([str(WALK), "--vehicle", str(tmp_path / "nope.toml")], tmp_path / "run", capsys,
              "nope.toml")
-
-
-def test_stationary_specific_force_far_from_g(tmp_path, capsys):
-    """Declared m/s^2 but 1.3 g at rest (a mis-scaled export): refused by the still check."""
-    d = tmp_path / "c"
-    d.mkdir()
-    (d / "imu.csv").write_text("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,"
-                               "f_ib_b_y_m_s2,f_ib_b_z_m_s2\n" + "".join(
-                                   f"{k * 0.01},0,0,0,0,0,-12.75\n" for k in range(1000)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n" + "".join(
-        f"{k},47,8,500\n" for k in range(10)))
-    _refused([str(d)], tmp_path / "run", capsys, "stationary |specific force| = 12.750")
-
-
-def test_fixes_without_sigmas_for_the_loose_filter(tmp_path, capsys):
-    d = tmp_path / "c"
-    d.mkdir()
-    (d / "imu.csv").write_text("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,"
-                               "f_ib_b_y_m_s2,f_ib_b_z_m_s2\n" + "".join(
-                                   f"{k * 0.01},0,0,0,0,0,-9.80\n" for k in range(1000)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m,vn_m_s,ve_m_s,vd_m_s\n" + "".join(
-        f"{k},47,8,500,0,0,0\n" for k in range(10)))
-    _refused([str(d), "--scheme", "loose"], tmp_path / "run", capsys, "sigma_n_m",
-             "no accuracy")
-
-
-def test_tight_without_raw_observables(tmp_path, capsys):
-    d = tmp_path / "c"
-    d.mkdir()
-    (d / "imu.csv").write_text("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,"
-                               "f_ib_b_y_m_s2,f_ib_b_z_m_s2\n" + "".join(
-                                   f"{k * 0.01},0,0,0,0,0,-9.80\n" for k in range(1000)))
-    (d / "gnss.csv").write_text("t_s,lat_deg,lon_deg,alt_m\n" + "".join(
-        f"{k},47,8,500\n" for k in range(10)))
-    _refused([str(d), "--scheme", "tight"], tmp_path / "run", capsys, "no raw GNSS")
