@@ -253,7 +253,8 @@ def _stage_process(ctx: _Ctx, repeat: int) -> dict:
         wall = _timed(once, repeat)
         cpu = (time.process_time() - cpu0) / repeat  # less sensitive than wall to a shared CPU
         key = "" if fmt == "csv" else "parquet_"
-        out.update({f"{key}wall_s": wall, f"{key}import_wall_s": round(statistics.median(imports), 4),
+        out.update({f"{key}wall_s": wall,
+                    f"{key}import_wall_s": round(statistics.median(imports), 4),
                     f"{key}cpu_s": round(cpu, 4),
                     f"{key}x_real_time_cpu": round(out["sim_s"] / cpu, 1)})
     out["parquet_wall_s"] = round(out["parquet_wall_s"], 4)

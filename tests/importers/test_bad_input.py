@@ -40,7 +40,8 @@ def test_truncated_logger_folder(tmp_path, capsys, cut, needles):
     _refused([str(d)], tmp_path / "run", capsys, *needles)
 
 
-_RATES = "t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,f_ib_b_y_m_s2,f_ib_b_z_m_s2"
+_RATES = ("t_s,w_ib_b_x_rad_s,w_ib_b_y_rad_s,w_ib_b_z_rad_s,f_ib_b_x_m_s2,f_ib_b_y_m_s2,"
+          "f_ib_b_z_m_s2")
 _UNITLESS = "t_s,accel_x,accel_y,accel_z,gyro_x,gyro_y,gyro_z"
 _INCREMENTS_NO_DVZ = "t_s,dtheta_b_x_rad,dtheta_b_y_rad,dtheta_b_z_rad,dv_b_x_m_s,dv_b_y_m_s"
 _FIXES = "t_s,lat_deg,lon_deg,alt_m"
