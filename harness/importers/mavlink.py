@@ -16,7 +16,9 @@
 DataFlash (.BIN) mapping: IMU (TimeUS, GyrX/Y/Z rad/s, AccX/Y/Z m/s^2), GPS (TimeUS, Lat,
 Lng deg, Alt m, Spd m/s, GCrs deg, VZ m/s, Status, NSats, HDop, GWk, GMS), GPA (HAcc, VAcc
 m, SAcc m/s as sigmas), POS (onboard).
-Not validated on a real .BIN (no recorded ArduPilot log is in the shared data).
+Not validated on a recorded .BIN (no ArduPilot log is in the shared data): tested on a .BIN
+the harness writes in ArduPilot's format (harness.importers.dataflash_write, FMT / UNIT /
+MULT / FMTU self-describing) against pymavlink's mavlogdump (tests/importers/test_dataflash.py).
 """
 from __future__ import annotations
 
