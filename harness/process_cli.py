@@ -72,6 +72,7 @@ def _process(args) -> int:
     from harness.sensors.presets import load_imu_spec
     from harness.vehicle import default_vehicle, load_vehicle
 
+    _check_db(args)
     vehicle = load_vehicle(args.vehicle) if args.vehicle else default_vehicle()
     spec = load_imu_spec(args.imu)
     outages = tuple(parse_outage(x) for x in args.gnss_outage)
@@ -93,6 +94,14 @@ def _process(args) -> int:
         with History(args.db) as h:
             record_history(h, out, run["metrics"], _config(args, vehicle, log, ""))
     return 0
+
+
+def _check_db(args) -> None:
+    """An unusable --db is refused before anything is read or written."""
+    if getattr(args, "db", None):
+        from harness.history import History
+
+        History(args.db).close()
 
 
 def record_history(h, out: Path, metrics: dict, config: dict) -> int:

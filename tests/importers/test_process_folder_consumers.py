@@ -90,3 +90,14 @@ def test_stream_from_replays_the_processed_folder(processed, tmp_path):
     while (msg := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
         pos.append(msg)
     assert len(pos) >= 3  # a few seconds of the estimate went out
+
+
+def test_an_unusable_history_is_refused_before_processing(tmp_path, capsys):
+    """--db that is not an SQLite history: exit 6 (the CLI's database code), no run folder."""
+    bad = tmp_path / "history.sqlite"
+    bad.write_text("not a database")
+    out = tmp_path / "run"
+    assert main(["process", str(tmp_path), "--format", "csv", "--db", str(bad),
+                 "--out", str(out)]) == 6
+    assert "history.sqlite" in capsys.readouterr().err
+    assert not out.exists()
