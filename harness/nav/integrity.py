@@ -204,13 +204,14 @@ def _count(counts, mz, keep, w, plain: bool = False) -> None:
 
 def _by_kind(mz, y, keep) -> list:
     """[(kind, any accepted, largest |innovation|)]; kinds come in contiguous runs."""
-    out, i = [], 0
-    while i < len(y):
-        k = mz.kind[i]
-        j = i
-        while j < len(y) and mz.kind[j] == k:
+    out, i, kinds, ay = [], 0, mz.kind, np.abs(y)
+    n = len(y)
+    while i < n:
+        k = kinds[i]
+        j = i + 1
+        while j < n and kinds[j] == k:
             j += 1
-        out.append((k, bool(keep[i:j].any()), float(np.max(np.abs(y[i:j])))))
+        out.append((k, bool(keep[i:j].any()), float(ay[i:j].max())))
         i = j
     return out
 
