@@ -19,11 +19,11 @@ from harness.vehicle import Vehicle
 
 @pytest.fixture(scope="module")
 def processed(tmp_path_factory):
-    """60 s of a level turn (tactical IMU 100 Hz, 1 Hz fixes) exported as contract CSV and
+    """30 s of a level turn (tactical IMU 100 Hz, 1 Hz fixes) exported as contract CSV and
     processed back with --db."""
     root = tmp_path_factory.mktemp("consumers")
     truth = circular_turn_truth(math.radians(47.0), math.radians(8.0), 500.0, 30.0,
-                                math.radians(10.0), 60.0, 100.0)
+                                math.radians(10.0), 30.0, 100.0)
     veh = Vehicle("test", "aircraft", "", gnss_antenna_b_m=(0.0, 0.0, 0.0))
     s = emulate_sensors(truth, veh, "tactical", GnssConfig(), seed=5, imu_rate_hz=100.0)
     sim = root / "sim"
@@ -59,18 +59,20 @@ def test_the_history_records_the_processed_run(processed, capsys):
 def test_the_same_folder_again_is_the_same_campaign(processed, tmp_path):
     """A campaign is its folder + fingerprint: processing the same inputs into the same
     folder again replaces the run instead of adding a campaign."""
-    out, db, _ = processed
-    cfg = json.loads((out / "metrics.json").read_text())
-    from harness.history import History
-    from harness.process_cli import record_history
     import tomllib
 
-    config = tomllib.loads((out / "config.toml").read_text())
-    config.pop("harness_version", None)
+    from harness.history import History
+    from harness.process_cli import record_history
+
+    out, db, metrics = processed
+    # the run's inputs as `harness process` fingerprinted them (it records with an empty
+    # version field; config.toml carries the real one)
+    config = {**tomllib.loads((out / "config.toml").read_text()), "harness_version": ""}
     with History(db) as h:
         n0 = len(h.campaigns())
-        record_history(h, out, cfg, {**config, "harness_version": ""})
+        record_history(h, out, metrics, config)
         assert len(h.campaigns()) == n0
+        assert len(h.run_records(h.campaigns()[-1]["id"])) == 1
 
 
 @pytest.mark.xfail(strict=True, reason="harness/telemetry/timeline.py check_run_folder "
