@@ -45,12 +45,22 @@ def register(sub) -> None:
     p.add_argument("--accel-unit", default="auto", choices=("auto", "g", "m_s2"))
     p.add_argument("--gyro-unit", default="auto", choices=("auto", "deg_s", "rad_s"))
     p.add_argument("--out", help="run folder (default runs/process-<input name>)")
+    p.add_argument("--fixes", default="receiver", choices=("receiver", "spp"),
+                   help="the GNSS fixes the loose filter takes: the log's own (NAV-PVT, "
+                   "GPS messages) or standalone single-point fixes the harness solves from "
+                   "the raw pseudoranges and broadcast ephemerides (u-blox RAWX + SFRBX)")
+    p.add_argument("--db", help="also record the run in this results history (SQLite, "
+                   "e.g. runs/history.sqlite; `harness history METRIC --db PATH`)")
     p.set_defaults(func=cmd_process)
 
 
 def cmd_process(args) -> int:
+    from harness.history import HistoryError
+
     try:
         return _process(args)
+    except HistoryError:  # --db unusable: the CLI's own exit code for the database
+        raise
     except ValueError as exc:
         print(f"harness process: {exc}", file=sys.stderr)
         return 2
@@ -62,6 +72,7 @@ def _process(args) -> int:
     from harness.sensors.presets import load_imu_spec
     from harness.vehicle import default_vehicle, load_vehicle
 
+    _check_db(args)
     vehicle = load_vehicle(args.vehicle) if args.vehicle else default_vehicle()
     spec = load_imu_spec(args.imu)
     outages = tuple(parse_outage(x) for x in args.gnss_outage)
@@ -69,13 +80,69 @@ def _process(args) -> int:
                          accel_unit=args.accel_unit, gyro_unit=args.gyro_unit)
     log = load_log(args.inputs, args.format, opts)
     ref, ref_label = log.reference, log.reference_label
-    if args.reference:
+    if args.reference:  # (its height datum is judged against the receiver's own fixes)
         ref, ref_label = load_reference(Path(args.reference), log), f"reference {args.reference}"
+    if getattr(args, "fixes", "receiver") == "spp":
+        log = with_spp_fixes(log)
     out = Path(args.out or f"runs/process-{Path(args.inputs[0]).resolve().name}")
     run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label)
     _write(out, run, log, args, vehicle)
     _print(run["metrics"], out)
+    if getattr(args, "db", None):
+        from harness.history import History
+
+        with History(args.db) as h:
+            record_history(h, out, run["metrics"], _config(args, vehicle, log, ""))
     return 0
+
+
+def _check_db(args) -> None:
+    """An unusable --db is refused before anything is read or written."""
+    if getattr(args, "db", None):
+        from harness.history import History
+
+        History(args.db).close()
+
+
+def record_history(h, out: Path, metrics: dict, config: dict) -> int:
+    """One processed run as a one-run campaign named ``process`` in the results history
+    (the database of `harness campaign` / `nightly`): its key is the recording's name (as
+    profile), the vehicle (as aircraft), the IMU class, the scheme and the outages; the same
+    folder and inputs again replace the run (a campaign is identified by folder and
+    fingerprint). Returns the campaign id."""
+    import hashlib
+    import json as _json
+
+    from harness.campaign.provenance import git_commit, package_versions
+    from harness.campaign.work import utc_now
+
+    fp = hashlib.sha256(_json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()
+    now = utc_now()
+    key = {"profile": Path(config["inputs"][0]).name, "aircraft": metrics["vehicle"],
+           "env_seed": 0, "imu": metrics["imu"], "scheme": metrics["scheme"], "seed": 0,
+           "outage": ",".join(config["gnss_outage"]) or "none"}
+    cid = h.start_campaign("process", fp, str(out.resolve()), {"command": "process"},
+                           git_commit(), package_versions(), "local", now, 1)
+    h.record_run(cid, {"run_id": "run-0000", "flight_id": key["profile"], "key": key,
+                       "status": "ok", "config_hash": fp[:16], "metrics": metrics,
+                       "started_utc": now, "finished_utc": utc_now()}, config)
+    h.finish_campaign(cid, "complete", utc_now(), 0.0, 1, 0, 0)
+    return cid
+
+
+def with_spp_fixes(log):
+    """The log with its fixes replaced by the harness's own single-point solutions
+    (harness.importers.spp); the receiver's fixes are kept in ``source`` as a count."""
+    from harness.importers.common import timing_report
+    from harness.importers.spp import IONO_VERTICAL_M, spp_fixes
+
+    g = spp_fixes(log)
+    ok = g[g.fix_type >= 3]
+    src = {**log.source, "fixes": {"kind": "spp", "epochs": int(len(g)), "solved": int(len(ok)),
+                                   "receiver_fixes": int(len(log.gnss)),
+                                   "unmodelled_iono_vertical_sigma_m": IONO_VERTICAL_M}}
+    timing = {**log.timing, "gnss": timing_report(ok.index.to_numpy())}
+    return replace(log, gnss=g, source=src, timing=timing)
 
 
 # ------------------------------------------------------------------------------ reference
@@ -320,6 +387,7 @@ def _config(args, vehicle, log, version) -> dict:
             "inputs": [str(Path(p).resolve()) for p in args.inputs], "format": args.format,
             "imu": args.imu, "scheme": args.scheme, "init": args.init,
             "reference": str(args.reference or ""), "gnss_outage": list(args.gnss_outage),
+            "fixes": getattr(args, "fixes", "receiver"),
             "time_offset_s": args.time_offset_s, "vehicle": vehicle.to_dict(),
             "gps_week0": int(log.gps_week0), "gps_tow0_s": float(log.gps_tow0_s)}
 
