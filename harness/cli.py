@@ -228,6 +228,7 @@ def _init_errors(args):
 
 def _filter_options(args):
     """FilterOptions from the command line (filter schemes only)."""
+    from harness.cliargs import adaptive_options
     from harness.nav.coupling import coupling_class
     from harness.nav.filter import FilterOptions
 
@@ -242,7 +243,8 @@ def _filter_options(args):
         raise ValueError("--init ground needs --align-s (the time stationary on the runway "
                          "from the start, e.g. 300 for ground_align_takeoff)")
     return FilterOptions(scale_factors=args.filter_states == 21, cov_rate_hz=args.cov_rate_hz,
-                         align_s=args.align_s or 0.0, use_doppler=not args.no_doppler)
+                         align_s=args.align_s or 0.0, use_doppler=not args.no_doppler,
+                         adaptive=adaptive_options(args))
 
 
 def _run_scheme(truth, sensors, aircraft, args, out, seed, profile) -> None:
@@ -385,7 +387,7 @@ def cmd_list(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from harness.cliargs import AT_LEAST_ONE, number
+    from harness.cliargs import AT_LEAST_ONE, add_adaptive_flag, number
     from harness.config import SEED_RANGE, TRUTH_RATE_HZ
     from harness.units import Range
 
@@ -437,6 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="covariance propagation sub-step rate (default 10 Hz)")
     fly.add_argument("--no-doppler", action="store_true",
                      help="tight: pseudoranges only (no range-rate measurements)")
+    add_adaptive_flag(fly)
     fly.add_argument("--init-pos-error-m", default="0,0,0", help="N,E,D initial position error")
     fly.add_argument("--init-vel-error-m-s", default="0,0,0", help="N,E,D initial velocity error")
     fly.add_argument("--init-att-error-deg", default="0,0,0",

@@ -24,3 +24,21 @@ def number(kind: type = float, rng: Range = POSITIVE, unit: str = ""):
         return v
     parse.__name__ = kind.__name__  # argparse names the type in its messages
     return parse
+
+
+def add_adaptive_flag(parser) -> None:
+    """``--adaptive`` (fly and process): innovation-based adaptive R and IMU noise
+    (harness.nav.adaptive); off unless given."""
+    parser.add_argument("--adaptive", action="store_true",
+                        help="adapt R per measurement kind and the IMU white noise from a "
+                             "sliding window of innovations (bounded, logged; "
+                             "docs/real_data.md); off by default")
+
+
+def adaptive_options(args):
+    """AdaptiveOptions when ``--adaptive`` was given, else None."""
+    if not getattr(args, "adaptive", False):
+        return None
+    from harness.nav.adaptive import AdaptiveOptions
+
+    return AdaptiveOptions()

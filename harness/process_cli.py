@@ -45,6 +45,9 @@ def register(sub) -> None:
     p.add_argument("--accel-unit", default="auto", choices=("auto", "g", "m_s2"))
     p.add_argument("--gyro-unit", default="auto", choices=("auto", "deg_s", "rad_s"))
     p.add_argument("--out", help="run folder (default runs/process-<input name>)")
+    from harness.cliargs import add_adaptive_flag
+
+    add_adaptive_flag(p)
     p.set_defaults(func=cmd_process)
 
 
@@ -72,7 +75,10 @@ def _process(args) -> int:
     if args.reference:
         ref, ref_label = load_reference(Path(args.reference), log), f"reference {args.reference}"
     out = Path(args.out or f"runs/process-{Path(args.inputs[0]).resolve().name}")
-    run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label)
+    from harness.cliargs import adaptive_options
+
+    run = process_log(log, vehicle, spec, args.scheme, args.init, outages, ref, ref_label,
+                      adaptive=adaptive_options(args))
     _write(out, run, log, args, vehicle)
     _print(run["metrics"], out)
     return 0
@@ -161,14 +167,14 @@ def check_fix_sigmas(gnss: pd.DataFrame, log) -> None:
                          "them; add the sigma columns (docs/import.md)")
 
 
-def filter_options(scheme, init, imu, spec, vehicle):
+def filter_options(scheme, init, imu, spec, vehicle, adaptive=None):
     """FilterOptions for a real log: the ground start-up windows from the data."""
     from harness.importers.motion import stationary_start
     from harness.nav.filter import FilterOptions
 
     if scheme == "free":
         return None, {}
-    kw = {"heading_reset_speed_m_s": HEADING_RESET_SPEED_M_S[vehicle.kind]}
+    kw = {"heading_reset_speed_m_s": HEADING_RESET_SPEED_M_S[vehicle.kind], "adaptive": adaptive}
     info = {}
     if init == "ground":
         st = stationary_start(imu, spec)
@@ -198,7 +204,8 @@ def _check_gravity(imu, spec) -> None:
     check_stationary_gravity(c.vec(imu, c.SPECIFIC_FORCE_COLS), still, where)
 
 
-def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> dict:
+def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label,
+                adaptive=None) -> dict:
     from harness.nav.navigate import navigate
     from harness.pipeline import RunOutputs
 
@@ -210,7 +217,7 @@ def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label) -> di
         raise ValueError(f"--scheme tight: {log.source.get('files')} holds no raw GNSS "
                          "observables with satellite positions (RXM-RAWX + RXM-SFRBX in a "
                          "u-blox stream); use --scheme loose")
-    options, motion = filter_options(scheme, init, log.imu, spec, vehicle)
+    options, motion = filter_options(scheme, init, log.imu, spec, vehicle, adaptive)
     if scheme == "free":
         res = navigate("free", None, sensors, vehicle, init="gnss")
     else:
@@ -321,6 +328,7 @@ def _config(args, vehicle, log, version) -> dict:
             "imu": args.imu, "scheme": args.scheme, "init": args.init,
             "reference": str(args.reference or ""), "gnss_outage": list(args.gnss_outage),
             "time_offset_s": args.time_offset_s, "vehicle": vehicle.to_dict(),
+            "adaptive": bool(getattr(args, "adaptive", False)),
             "gps_week0": int(log.gps_week0), "gps_tow0_s": float(log.gps_tow0_s)}
 
 

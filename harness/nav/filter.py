@@ -33,7 +33,7 @@ from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
-from harness.nav import integrity
+from harness.nav import adaptive, integrity
 from harness.nav.coupling.base import Coupling, EpochState
 from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
 from harness.nav.integrity import InnovationLog
@@ -81,6 +81,7 @@ class FilterOptions:
     dynamic_noise_gain: float = 7.0  # misalignment (and scale-factor) noise, see _dynamic_q
     antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
     #                                  the aircraft file's antenna), CG-referenced body axes
+    adaptive: adaptive.AdaptiveOptions | None = None  # --adaptive (harness.nav.adaptive)
 
 
 @dataclass
@@ -225,6 +226,7 @@ class _Pass:
         self.fp = self._storage(P0, k0)
         self.gates = integrity.Gates.from_options(opts.gate_prob, opts.reject_prob, opts.robust)
         self.runs: dict[str, int] = {}
+        self.adapt = adaptive.make(opts.adaptive, self.em, lay)
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
         self.k_prev, self.f_prev = k0, None
 
@@ -297,8 +299,9 @@ class _Pass:
         Pinv_b = _inv(Phi_b)
         counts, runs = self.counts, self.runs
         for mz in mzs:
-            for kind, ok, worst in integrity.apply(self.kf, mz, Pinv_b, self.gates, tv, td,
-                                                   self.fp.innovations, counts):
+            mz_used = self.adapt.scale(mz) if self.adapt else mz
+            for kind, ok, worst in integrity.apply(self.kf, mz_used, Pinv_b, self.gates, tv,
+                                                   td, self.fp.innovations, counts):
                 if ok and kind in self.coupling.fix_kinds:
                     counts["fixes_used"] += 1
                 runs[kind] = 0 if ok else runs.get(kind, 0) + 1
@@ -308,6 +311,8 @@ class _Pass:
                     integrity.inflate(self.kf, self.lay, kind, worst)
                     self.fp.innovations.mark_inflated(kind)
                     runs[kind] = 0
+            if self.adapt:
+                self.adapt.observe(mz, self.fp.innovations, tv)
 
     def close_epoch(self, j, kd) -> None:
         """Store the posterior, feed the corrections back, reset."""
@@ -337,6 +342,8 @@ def forward(scheme: str | Coupling, imu: pd.DataFrame, sensors, aircraft, start,
     fp, counts = p.fp, p.counts
     fp.bias[0] = 0.0
     counts["rejected_frac"] = counts["rejected"] / max(1, counts["rejected"] + counts["accepted"])
+    if p.adapt:
+        counts["adaptive"] = p.adapt.summary()
     fp.info = counts
     return fp
 

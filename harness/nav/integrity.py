@@ -69,6 +69,13 @@ class InnovationLog:
     accepted: list = field(default_factory=list)
     weight: list = field(default_factory=list)
     inflated: list = field(default_factory=list)
+    #: optional per-row columns (e.g. the adaptive factors), one array per set when used
+    extra: dict = field(default_factory=dict)
+
+    def extra_rows(self, cols: dict) -> None:
+        """Per-row values of optional columns for the last set added."""
+        for name, v in cols.items():
+            self.extra.setdefault(name, []).append(np.asarray(v))
 
     def add(self, tv, td, mz, y, sd, keep, w):
         n = len(y)
@@ -94,12 +101,16 @@ class InnovationLog:
         if not self.kind:
             return pd.DataFrame({k: [] for k in INNOVATION_COLS})
         innov, sig = np.concatenate(self.innovation), np.concatenate(self.sigma)
-        return pd.DataFrame({
+        df = pd.DataFrame({
             "t_s": np.concatenate(self.t_s), "t_update_s": np.concatenate(self.t_update_s),
             "kind": pd.Categorical(self.kind), "channel": pd.Categorical(self.channel),
             "innovation": innov, "sigma": sig, "ratio": innov / sig,
             "accepted": np.concatenate(self.accepted), "weight": np.concatenate(self.weight),
             "inflated": np.concatenate(self.inflated)})[list(INNOVATION_COLS)]
+        for name, parts in self.extra.items():
+            if len(parts) == len(self.innovation):
+                df[name] = np.concatenate(parts)
+        return df
 
 
 @numba.njit(cache=True)

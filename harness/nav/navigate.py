@@ -254,6 +254,7 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
             "epochs": info.pop("epochs"), "heading_resets": info.pop("heading_resets")}
     return NavResult(scheme, nav, nav_s, sigma, sigma_s, innov, _states_frame(fp, fp.x_post),
                      {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align,
+                      **({"adaptive": info.pop("adaptive")} if "adaptive" in info else {}),
                       **getattr(fp.coupling, "extra_info", dict)()},
                      covariance={"t_s": fp.t_epoch, "filtered": cov, "smoothed": cov_s},
                      frames=getattr(fp.coupling, "extra_frames", dict)())
