@@ -145,12 +145,48 @@ def _drop_outages(gnss: pd.DataFrame, raw: pd.DataFrame, outages):
     return g, raw
 
 
+#: fix sources whose velocity is the mean over the measurement interval ending at the fix
+#: time (valid half an interval earlier): u-blox NAV-PVT (walk_0827: the 4 Hz fixes' and the
+#: .pos reference's velocity lag the IMU by 0.1-0.15 s; docs/real_data.md)
+WINDOW_MEAN_VELOCITY_SOURCES = ("UBX-NAV-PVT",)
+
+
+def velocity_window_s(log) -> float:
+    """The fixes' velocity averaging window T (0: instantaneous): one fix interval for the
+    sources in WINDOW_MEAN_VELOCITY_SOURCES."""
+    if log.source.get("fixes") not in WINDOW_MEAN_VELOCITY_SOURCES or len(log.gnss) < 2:
+        return 0.0
+    return float(np.median(np.diff(log.gnss.index.to_numpy(dtype=float))))
+
+
+def retime_reference_velocity(ref: pd.DataFrame, log) -> pd.DataFrame:
+    """A reference that is the receiver's own solution (its positions equal the fixes to
+    within 5 mm, as walk_0827's .pos equals NAV-PVT) carries the same window-mean velocity:
+    each reported velocity is put at t - T/2 and interpolated back to the reference epochs."""
+    T = velocity_window_s(log)
+    if T <= 0.0 or ref is None or len(ref) < 2:
+        return ref
+    g = log.gnss[log.gnss.fix_type >= 3]
+    t, tg = ref.index.to_numpy(float), g.index.to_numpy(float)
+    dn = (np.interp(t, tg, g.lat_rad.to_numpy()) - ref.lat_rad.to_numpy()) * 6.37e6
+    de = (np.interp(t, tg, g.lon_rad.to_numpy()) - ref.lon_rad.to_numpy()) * 6.37e6 * np.cos(
+        ref.lat_rad.to_numpy())
+    if not np.nanmedian(np.hypot(dn, de)) < 5e-3:
+        return ref
+    ref = ref.copy()
+    for col in ("vn_m_s", "ve_m_s", "vd_m_s"):
+        ref[col] = np.interp(t, t - 0.5 * T, ref[col].to_numpy(float))
+    ref.attrs["velocity"] = f"window mean over {T:.3f} s re-timed to the epochs (as the fixes)"
+    return ref
+
+
 def sensors_of(log, spec, outages):
     """SensorOutputs of a recorded log (seed 0: nothing is drawn)."""
     from harness.pipeline import SensorOutputs
     from harness.sensors.gnss_config import GnssConfig
 
     gnss, raw = _drop_outages(log.gnss, log.gnss_raw, outages)
+    gnss["vel_window_s"] = velocity_window_s(log)
     rate = log.timing.get("gnss", {}).get("rate_hz") or 1.0
     cfg = GnssConfig(rate_hz=float(min(max(rate, 1.0), 20.0)), outages=tuple(outages),
                      start_gps_week=int(log.gps_week0), start_tow_s=float(log.gps_tow0_s))
@@ -210,6 +246,7 @@ def process_log(log, vehicle, spec, scheme, init, outages, ref, ref_label,
     from harness.pipeline import RunOutputs
 
     sensors = sensors_of(log, spec, outages)
+    ref = retime_reference_velocity(ref, log)
     _check_gravity(log.imu, spec)
     if scheme == "loose":
         check_fix_sigmas(sensors.gnss, log)

@@ -1,5 +1,12 @@
 """loose: the error-state EKF on the receiver's position / velocity fixes.
 
+Fix velocity as a window mean: a fix table may carry ``vel_window_s`` (per fix; absent or
+0 = instantaneous). A receiver that reports the mean velocity over the measurement interval
+(t - T, t] (time-differenced carrier phase / Doppler averaged over the epoch: u-blox
+NAV-PVT at 4 Hz on walk_0827, see docs/real_data.md) reports the velocity of t - T/2 to
+second order (mean of a linear velocity ramp); its rows are formed with the INS velocity at
+t - T/2 (the error state referred to t: first order, like the delivery latency).
+
 Extra states: the fix's correlated error as a first-order Gauss-Markov process per NED axis
 (the receiver's reported correlated sigma and its time constant), when the receiver
 reports one. R: the reported fix sigmas less that correlated part. Measurement rows:
@@ -42,6 +49,7 @@ class LooseCoupling(CouplingBase):
     def __init__(self):
         self.gm_sigma, self.gm_tau = (0.0, 0.0, 0.0), 1.0
         self.sig_fix = np.zeros((0, 6))
+        self.vel_half_window = np.zeros(0)
 
     @classmethod
     def state_layout(cls, scale_factors: bool, extra: bool = True) -> StateLayout:
@@ -63,6 +71,9 @@ class LooseCoupling(CouplingBase):
         if lay.gnss_gm >= 0:
             P0[lay.GM, lay.GM] = np.diag(np.square(self.gm_sigma))
         self.sig_fix = self._fix_sigmas(filt.sensors.gnss, lay)
+        g = filt.sensors.gnss
+        w = g["vel_window_s"].to_numpy(float) if "vel_window_s" in g else np.zeros(len(g))
+        self.vel_half_window = 0.5 * np.nan_to_num(w)
 
     @staticmethod
     def _fix_sigmas(fixes, lay: StateLayout) -> np.ndarray:
@@ -77,8 +88,21 @@ class LooseCoupling(CouplingBase):
     def measurements(self, filt, ep: EpochState) -> list:
         if not filt.fix_ok[ep.row]:
             return []
-        return [meas.loose(filt.lay, ep.C_eb, ep.v_e_m_s, ep.r_e_m, ep.w_ib_b_rad_s,
-                           ep.lever_b_m, filt.fx[ep.row], self.sig_fix[ep.row])]
+        return [meas.loose(filt.lay, ep.C_eb, self._velocity(filt, ep), ep.r_e_m,
+                           ep.w_ib_b_rad_s, ep.lever_b_m, filt.fx[ep.row],
+                           self.sig_fix[ep.row])]
+
+    def _velocity(self, filt, ep: EpochState) -> np.ndarray:
+        """The INS velocity the fix velocity is compared with: at t_v - T/2 for a window
+        mean over T (module docstring), else at t_v."""
+        half = self.vel_half_window[ep.row] if len(self.vel_half_window) else 0.0
+        if half <= 0.0:
+            return ep.v_e_m_s
+        t_early = ep.t_valid_s - half
+        k = int(np.searchsorted(filt.t, t_early, side="right")) - 1
+        if k < 0:
+            return ep.v_e_m_s
+        return filt.state_at_validity(k, max(0.0, t_early - filt.t[k]))[1]
 
     def sigma_columns(self, lay, sd) -> dict:
         if lay.gnss_gm < 0:
