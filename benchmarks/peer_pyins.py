@@ -5,7 +5,9 @@
 
 Inputs (the issue's car-test recipe on the walk): the walk's IMU as imported by
 ``harness process`` (body axes, the vehicle's mounting applied) and fixes made from the RTK
-reference (gnss_1730_sf.pos) plus seeded white noise with honest sigmas:
+reference (gnss_1730_sf.pos; its velocity, a NAV-PVT window mean, re-timed to the epochs as
+``harness process`` does: process_cli.retime_reference_velocity, so both filters get an
+instantaneous velocity) plus seeded white noise with honest sigmas:
     position: 1.5 m per axis (north, east, down), sigma = hypot(1.5, reference sigma);
     velocity: 0.1 m/s per axis, sigma = hypot(0.1, reference velocity sigma).
 Both filters get the same fixes at the same 4 Hz epochs; both are scored against the
@@ -62,6 +64,12 @@ def noisy_fixes(log, ref: pd.DataFrame, seed: int) -> pd.DataFrame:
     return g
 
 
+def synthetic_log(log, fixes):
+    """The log with its fixes replaced (and named so: no NAV-PVT velocity window)."""
+    return dataclasses.replace(log, gnss=fixes, source={
+        **log.source, "fixes": f"RTK reference + {POS_NOISE_M} m / {VEL_NOISE_M_S} m/s noise"})
+
+
 def _radii(lat):
     """Meridian and prime-vertical radii of curvature (WGS-84; Groves 2nd ed. 2.105-2.106)."""
     a, e2 = 6378137.0, 6.69437999014e-3
@@ -73,8 +81,8 @@ def run_ours(log, fixes, vehicle, spec, ref, outages, adaptive: bool):
     from harness import process_cli as pc
     from harness.nav.adaptive import AdaptiveOptions
 
-    lg = dataclasses.replace(log, gnss=fixes)
-    run = pc.process_log(lg, vehicle, spec, "loose", "ground", tuple(outages), ref,
+    run = pc.process_log(synthetic_log(log, fixes), vehicle, spec, "loose", "ground",
+                         tuple(outages), ref,
                          "RTK reference", adaptive=AdaptiveOptions() if adaptive else None)
     return run["run"].result.nav
 
@@ -188,7 +196,7 @@ def main(argv=None) -> int:
     vehicle = load_vehicle(str(ROOT / "vehicles" / "handheld_walk_0827.toml"))
     spec = load_imu_spec(a.imu)
     log = load_log([str(WALK)], "auto", ImportOptions(vehicle=vehicle))
-    ref = pc.load_reference(WALK / "gnss_1730_sf.pos", log)
+    ref = pc.retime_reference_velocity(pc.load_reference(WALK / "gnss_1730_sf.pos", log), log)
     fixes = noisy_fixes(log, ref, a.seed)
     ours = run_ours(log, fixes, vehicle, spec, ref, outages, a.adaptive)
     peer, st = run_peer(log, fixes, spec, outages, a.peer_noise_factor)
