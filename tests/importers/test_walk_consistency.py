@@ -105,3 +105,26 @@ def test_the_velocity_window_is_what_the_data_says():
 def test_walk_with_the_automotive_class_is_consistent():
     m, inn = walk("automotive")
     assert all(0.7 <= v <= 1.4 for v in _ratios(inn).values())
+
+
+def test_adaptive_on_the_walk_is_bounded_and_logged():
+    """--adaptive on real data: every row carries its factors, within the bounds; the
+    summary is in the metrics (docs/real_data.md has the numbers)."""
+    from harness import process_cli as pc
+    from harness.importers import ImportOptions, load_log
+    from harness.nav.adaptive import AdaptiveOptions
+    from harness.sensors.presets import load_imu_spec
+    from harness.vehicle import load_vehicle
+
+    need(WALK)
+    vehicle = load_vehicle(str(VEHICLE))
+    log = load_log([str(WALK)], "auto", ImportOptions(vehicle=vehicle))
+    ref = pc.load_reference(WALK / "gnss_1730_sf.pos", log)
+    ad = AdaptiveOptions()
+    run = pc.process_log(log, vehicle, load_imu_spec("icm20602"), "loose", "ground", (), ref,
+                         "ref", adaptive=ad)
+    inn, m = run["run"].result.innovations, run["metrics"]
+    assert inn.r_factor.between(ad.r_min, ad.r_max).all()
+    assert inn.q_factor.between(ad.q_min, ad.q_max).all()
+    assert set(m["adaptive"]["r_factor"]) == {"pos", "vel"}
+    assert 0.5 <= m["consistency"]["nees_norm"] <= 2.0, m["consistency"]

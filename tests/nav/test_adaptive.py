@@ -135,3 +135,23 @@ def test_position_nees_returns_to_its_band():
     lo, hi = chi2.ppf(0.005, 3 * k) / k, chi2.ppf(0.995, 3 * k) / k
     assert lo <= nees_a <= hi, (nees_a, lo, hi)
     assert nees_f > hi, nees_f  # the fixed filter told a third of the noise is not
+
+
+def test_flag_on_fly_and_process_and_off_by_default():
+    from harness.cli import build_parser, _filter_options
+
+    p = build_parser()
+    assert p.parse_args(["process", "x", "--adaptive"]).adaptive
+    assert not p.parse_args(["process", "x"]).adaptive
+    fly = p.parse_args(["fly", "acceptance", "--scheme", "loose", "--adaptive"])
+    assert _filter_options(fly).adaptive == AdaptiveOptions()
+    assert _filter_options(p.parse_args(["fly", "acceptance", "--scheme", "loose"])).adaptive \
+        is None
+    assert FilterOptions().adaptive is None
+
+
+@pytest.mark.parametrize("kw", [{"window": 2}, {"r_min": 0.0}, {"r_max": 0.5},
+                                {"q_min": 2.0}, {"min_fill": 100}])
+def test_bad_adaptive_options_are_refused_with_the_allowed_range(kw):
+    with pytest.raises(ValueError, match="allowed"):
+        AdaptiveOptions(**kw)
