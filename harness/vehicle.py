@@ -10,6 +10,9 @@ only the sensor geometry::
     imu_lever_arm_b_m = [0.0, 0.0, 0.0]      # IMU from the body origin, body axes (x fwd, y right, z down)
     gnss_antenna_b_m = [0.0, 0.0, -0.10]     # antenna from the body origin
     imu_mounting_rpy_deg = [180.0, 0.0, -90.0]   # optional: sensor-to-body rotation
+    [constraints]                            # optional; kind "car" only (harness.nav.constraints)
+    nhc_sigma_m_s = 0.1                      # non-holonomic constraint noise (lateral, vertical)
+    wheel_contact_b_m = [-1.2, 0.0, 0.5]     # where it holds (rear axle on the road), body axes
 
 ``imu_mounting_rpy_*`` are the 3-2-1 Euler angles (roll, pitch, yaw) of the sensor axes s
 relative to the body axes b, so that ``v_b = C_bs @ v_s`` with ``C_bs = euler_to_dcm(roll,
@@ -30,9 +33,11 @@ from pathlib import Path
 
 import numpy as np
 
-from harness.units import Param, parse_params
+from harness.units import Param, Range, parse_params
 
 KINDS = ("car", "handheld", "drone", "aircraft", "other")
+#: the kinds that roll on wheels: the non-holonomic constraint applies to them
+WHEELED_KINDS = ("car",)
 REPO_ROOT = Path(__file__).resolve().parents[1]
 VEHICLE_DIRS = (REPO_ROOT / "vehicles", REPO_ROOT / "aircraft")
 _SENSORS = [
@@ -55,6 +60,10 @@ class Vehicle:
     gnss_antenna_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     imu_mounting_rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
     description: str = ""
+    #: non-holonomic constraint (harness.nav.constraints): its 1-sigma and the point where
+    #: the lateral and vertical velocity vanish (default: the body origin); None: no NHC
+    nhc_sigma_m_s: float | None = None
+    wheel_contact_b_m: tuple[float, float, float] | None = None
 
     @property
     def C_bs(self) -> np.ndarray:
@@ -123,7 +132,32 @@ def load_vehicle(name_or_path: str) -> Vehicle:
     mount = _mounting(sensors, f"{where} [sensors]")
     rest = {k: v for k, v in sensors.items() if k not in _MOUNT_KEYS}
     vals = parse_params(rest, _SENSORS, f"{where} [sensors]")
+    nhc = _constraints(data, kind, where)
     return Vehicle(name=name, kind=kind, path=where,
                    imu_lever_arm_b_m=tuple(vals["imu_lever_arm_b"]),
                    gnss_antenna_b_m=tuple(vals["gnss_antenna_b"]),
-                   imu_mounting_rpy_rad=mount, description=str(data.get("description", "")))
+                   imu_mounting_rpy_rad=mount, description=str(data.get("description", "")),
+                   **nhc)
+
+
+_CONSTRAINTS = [
+    Param("nhc_sigma", "speed", range=Range(1e-4, 10.0),
+          doc="non-holonomic constraint 1-sigma (lateral and vertical velocity)"),
+    Param("wheel_contact_b", "vector_length", doc="point where the NHC holds, body axes"),
+]
+
+
+def _constraints(data: dict, kind: str, where: str) -> dict:
+    """The optional [constraints] table: NHC noise and point (wheeled kinds only)."""
+    table = data.get("constraints")
+    if table is None:
+        return {}
+    if not isinstance(table, dict):
+        raise ValueError(f"{where}: 'constraints' must be a table")
+    if kind not in WHEELED_KINDS:
+        raise ValueError(f"{where} [constraints]: the non-holonomic constraint applies to "
+                         f"kind {' or '.join(WHEELED_KINDS)}, not {kind!r}")
+    vals = parse_params(table, _CONSTRAINTS, f"{where} [constraints]")
+    contact = vals["wheel_contact_b"]
+    return {"nhc_sigma_m_s": vals["nhc_sigma"],
+            "wheel_contact_b_m": None if contact is None else tuple(contact)}

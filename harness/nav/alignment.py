@@ -44,9 +44,12 @@ def expected_heading_sigma(gyro_bias_rad_s: float, arw_rad_s_rt_hz: float, lat_r
 
 def coarse_align(imu: pd.DataFrame, lat_rad: float, spec, external_heading_rad: float | None = None,
                  external_heading_sigma_rad: float = math.radians(5.0),
-                 max_sigma_rad: float = MAX_GYROCOMPASS_SIGMA_RAD) -> Alignment:
+                 max_sigma_rad: float = MAX_GYROCOMPASS_SIGMA_RAD,
+                 rocking: bool = False) -> Alignment:
     """Align from a stationary IMU record. ``spec`` is the class the filter believes
-    (an ImuSpec: its gyro bias, ARW and accelerometer bias set the stated accuracy)."""
+    (an ImuSpec: its gyro bias, ARW and accelerometer bias set the stated accuracy).
+    ``rocking``: the record may come from an airframe that rocks on its gear; the stated
+    heading sigma then also covers its mean tilt rate (``rocking_rate``)."""
     dt_total = float(imu.index[-1] - imu.index[0])
     if dt_total <= 0:
         raise ValueError("coarse_align needs a stationary record longer than one sample")
@@ -58,6 +61,17 @@ def coarse_align(imu: pd.DataFrame, lat_rad: float, spec, external_heading_rad: 
     w_l = C_nb_level @ w
     psi_gc = math.atan2(-w_l[1], w_l[0])
     sigma = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, lat_rad, dt_total)
+    if rocking:  # the east part of the body's own mean rotation reads as an east gyro error
+        # psi = atan2(-w_y, w_x) with w_l = W cos L (cos psi, -sin psi, .) gives
+        # d psi = -(sin psi dw_x + cos psi dw_y) / (W cos L) = -(east . dw_l) / (W cos L)
+        w_r, s_r = rocking_rate(imu)
+        e_east = C_nb_level.T @ np.array([math.sin(psi_gc), math.cos(psi_gc), 0.0])  # body axes
+        w_h = earth.OMEGA_IE_RAD_S * math.cos(lat_rad)
+        # heading error -w_E / (W cos L) (as for a gyro bias): its measured value and the
+        # fit's uncertainty both go into the stated sigma (the heading is not corrected:
+        # for a navigation-grade class the fit's noise exceeds the error it would remove)
+        var_e = float(e_east @ w_r) ** 2 + float(e_east**2 @ s_r**2)
+        sigma = math.sqrt(sigma**2 + var_e / w_h**2)
     tilt_sigma = spec.accel_bias_m_s2 / earth.normal_gravity(lat_rad)
     if sigma <= max_sigma_rad:
         return Alignment(roll, pitch, psi_gc, sigma, tilt_sigma, True, "gyrocompass",
@@ -106,3 +120,74 @@ def airborne_init(fixes: pd.DataFrame, lever_b_m=(0.0, 0.0, 0.0),
     vel_sigma = float(max(fx.sigma_vn_m_s, fx.sigma_ve_m_s, fx.sigma_vd_m_s))
     yaw_sigma = math.hypot(crab_allowance_rad, vel_sigma / math.hypot(vn, ve))
     return AirborneInit(C_eb, v, r, pos_sigma, vel_sigma, yaw_sigma, math.radians(3.0))
+
+
+def rocking_rate(imu: pd.DataFrame, block_s: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The mean rotation rate of a "stationary" body relative to the level (an airframe
+    rocking on its gear in turbulence), from the drift of the gravity direction the
+    accelerometers see, and its 1-sigma per body axis.
+
+    u_k = -f_k / |f_bar|, the down direction in body axes, from 1 s block means (they
+    average an engine's vibration out); a straight-line fit u(t) = u0 + du t gives the
+    drift. A body turning at w relative to the level frame sees du/dt = -w x u, so the
+    part of w across the vertical is w = -u0 x du. Its sigma comes from the fit's residual
+    scatter s_u: sigma(du) = s_u / sqrt(sum (t_k - t_bar)^2) (least squares), whatever
+    the residual is made of (sensor noise, vibration, rocking)."""
+    t = imu.index.to_numpy(dtype=float)
+    dv, dts = c.vec(imu, c.DV_COLS)[1:], np.diff(t)
+    n = max(1, int(round(block_s / float(np.median(dts)))))
+    k = len(dv) // n
+    if k < 3:
+        return np.zeros(3), np.full(3, np.inf)
+    fb = dv[:k * n].reshape(k, n, 3).sum(axis=1) / dts[:k * n].reshape(k, n).sum(axis=1)[:, None]
+    tb = t[1:k * n + 1].reshape(k, n).mean(axis=1)
+    u = -fb / np.linalg.norm(fb.mean(axis=0))
+    A = np.stack([np.ones(k), tb - tb.mean()], axis=1)
+    coef = np.linalg.lstsq(A, u, rcond=None)[0]
+    resid = u - A @ coef
+    s_du = resid.std(axis=0, ddof=2) / math.sqrt(float(np.sum((tb - tb.mean()) ** 2)))
+    u0 = coef[0] / np.linalg.norm(coef[0])
+    # sigma of -u0 x du per axis: |u0| = 1, cross mixes the two other axes
+    s_w = np.sqrt(np.array([u0[1]**2 * s_du[2]**2 + u0[2]**2 * s_du[1]**2,
+                            u0[0]**2 * s_du[2]**2 + u0[2]**2 * s_du[0]**2,
+                            u0[0]**2 * s_du[1]**2 + u0[1]**2 * s_du[0]**2]))
+    return -np.cross(u0, coef[1]), s_w
+
+
+#: the residual motion a stationary update always allows (m/s): a parked vehicle's engine
+#: and the float64 rounding of long integrations; far below any sway a sensor can measure
+REST_VELOCITY_FLOOR_M_S = 1e-4
+
+
+def sway_velocity_sigma(imu: pd.DataFrame, spec, window_s: float = 10.0) -> float:
+    """1-sigma of the velocity the IMU point has while "stationary" (an airframe rocking
+    and swaying on its gear, an engine's vibration), measured from the record itself, for
+    the zero-velocity update's noise.
+
+    Per window of T = ``window_s`` (non-overlapping), the velocity excursion is the
+    integral of the specific force about its mean, levelled to first order with the
+    integrated rate about its mean (theta(t) = int (w - w_bar) dt, f_l = f + theta x f_bar,
+    so a tilt oscillation does not alias into velocity through gravity):
+        dv(t) = int_0^t (f_l - f_l_bar) dt,  its variance about its mean s^2 (per axis).
+    For the sensor's white noise alone dv is a Brownian bridge, whose variance about its
+    mean averages VRW^2 T / 12 (E[B(t)^2] = VRW^2 t (T - t) / T averages VRW^2 T / 6, less
+    the variance of the mean, VRW^2 T / 12). The sway is the excess:
+        sigma_sway^2 = max_axis mean_windows(s^2) - VRW^2 T / 12.
+    Returns sqrt(max(sigma_sway^2, 0) + REST_VELOCITY_FLOOR_M_S^2)."""
+    t = imu.index.to_numpy(dtype=float)
+    dv, dth = c.vec(imu, c.DV_COLS)[1:], c.vec(imu, c.DTHETA_COLS)[1:]
+    dt = float(np.median(np.diff(t)))
+    n = max(8, int(round(window_s / dt)))
+    k = len(dv) // n
+    if k < 1:
+        raise ValueError(f"sway_velocity_sigma: record of {t[-1] - t[0]:.1f} s is shorter "
+                         f"than one window ({window_s} s)")
+    s2 = np.zeros(3)
+    for i in range(k):
+        a, b = dv[i * n:(i + 1) * n], dth[i * n:(i + 1) * n]
+        theta = np.cumsum(b - b.mean(axis=0), axis=0)
+        a_l = a + np.cross(theta, a.mean(axis=0))  # dv increments levelled (first order)
+        v = np.cumsum(a_l - a_l.mean(axis=0), axis=0)
+        s2 += v.var(axis=0) / k
+    excess = float(np.max(s2)) - spec.vrw_m_s2_rt_hz**2 * n * dt / 12.0
+    return math.sqrt(max(excess, 0.0) + REST_VELOCITY_FLOOR_M_S**2)

@@ -33,6 +33,7 @@ from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
+from harness.nav import constraints as cons
 from harness.nav import integrity
 from harness.nav.coupling.base import Coupling, EpochState
 from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
@@ -68,7 +69,11 @@ class FilterOptions:
     #                                  rejected before its covariance block is widened
     init_sigma: InitialUncertainty = InitialUncertainty()
     draw_init_errors: bool = True    # init "truth": draw the errors from init_sigma
-    zupt_sigma_m_s: float = 0.02
+    zupt_sigma_m_s: float = 0.02     # align_model "rigid": the alignment's ZUPT noise
+    #: init "ground": "sway" derives the ZUPT noise from the motion the IMU record shows
+    #: (alignment.sway_velocity_sigma) and widens the coarse heading sigma by the airframe's
+    #: rocking (alignment.rocking_rate); "rigid" takes zupt_sigma_m_s as given
+    align_model: str = "sway"
     align_s: float = 0.0             # init "ground": stationary time from the start
     coarse_align_s: float = 60.0     # ... of which coarse alignment (the rest: ZUPT + GNSS)
     settle_s: float = 10.0           # ... skipping the first seconds (the aircraft settling
@@ -81,6 +86,7 @@ class FilterOptions:
     dynamic_noise_gain: float = 7.0  # misalignment (and scale-factor) noise, see _dynamic_q
     antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
     #                                  the aircraft file's antenna), CG-referenced body axes
+    constraints: cons.ConstraintOptions = cons.ConstraintOptions()  # ZUPT/ZARU at rest, NHC
 
 
 @dataclass
@@ -226,6 +232,7 @@ class _Pass:
         self.gates = integrity.Gates.from_options(opts.gate_prob, opts.reject_prob, opts.robust)
         self.runs: dict[str, int] = {}
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
+        self.cons = cons.Constraints(opts.constraints, self.spec, t, aircraft, table)
         self.k_prev, self.f_prev = k0, None
 
     def _storage(self, P0, k0) -> FilterPass:
@@ -288,6 +295,7 @@ class _Pass:
             self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
                                                 tv >= self.align_end, self.counts, tv, dtv)
             C, v, r = self.state_at_validity(kv, dtv)
+        mzs += self.cons.measurements(self, kv, row, C, v, r, w, tv < self.align_end)
         mzs += self.coupling.measurements(self, EpochState(tv, int(row), C, v, r, w,
                                                            self.lever))
         return mzs
@@ -302,7 +310,7 @@ class _Pass:
                 if ok and kind in self.coupling.fix_kinds:
                     counts["fixes_used"] += 1
                 runs[kind] = 0 if ok else runs.get(kind, 0) + 1
-                if runs[kind] == self.opts.max_rejected_run:
+                if runs[kind] == self.opts.max_rejected_run and kind not in cons.KINDS:
                     counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
                                                     "innovation": float(worst)})
                     integrity.inflate(self.kf, self.lay, kind, worst)
@@ -335,6 +343,7 @@ def forward(scheme: str | Coupling, imu: pd.DataFrame, sensors, aircraft, start,
         p.close_epoch(j, kd)
     p.ins.run_to(len(p.t) - 1)
     fp, counts = p.fp, p.counts
+    counts["constraints"] = p.cons.counts
     fp.bias[0] = 0.0
     counts["rejected_frac"] = counts["rejected"] / max(1, counts["rejected"] + counts["accepted"])
     fp.info = counts

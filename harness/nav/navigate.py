@@ -5,6 +5,7 @@ never see it otherwise.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -43,6 +44,8 @@ def navigate(scheme, truth, sensors, aircraft, init: str = "truth",
         return NavResult(cp.name, nav)
     opts = options or FilterOptions()
     start, align = _start(init, truth, sensors, aircraft, errors, opts)
+    if "zupt_sigma_m_s" in align:  # the fine alignment's ZUPT noise, from the record
+        opts = dataclasses.replace(opts, zupt_sigma_m_s=align["zupt_sigma_m_s"])
     try:
         fp = forward(cp, sensors.imu, sensors, aircraft, start, opts, gravity)
         return _outputs(cp.name, fp, sensors, aircraft, opts, align)
@@ -123,9 +126,13 @@ def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
     # on take-off, the others are reset to the GNSS track once rolling
     from harness.nav.alignment import MAX_GYROCOMPASS_SIGMA_RAD
 
+    if opts.align_model not in ("sway", "rigid"):
+        raise ValueError(f"FilterOptions.align_model = {opts.align_model!r}; choose 'sway' "
+                         "or 'rigid'")
+    sway = opts.align_model == "sway"
     al = coarse_align(imu.iloc[k_settle:k0 + 1], fx.lat_rad, sensors.imu_spec,
                       external_heading_rad=0.0, external_heading_sigma_rad=math.radians(60.0),
-                      max_sigma_rad=math.radians(20.0))
+                      max_sigma_rad=math.radians(20.0), rocking=sway)
     heading_known = al.yaw_sigma_rad <= MAX_GYROCOMPASS_SIGMA_RAD
     C_en = frames.C_en(fx.lat_rad, fx.lon_rad)
     C = C_en @ frames.euler_to_dcm(al.roll_rad, al.pitch_rad, al.yaw_rad)
@@ -138,6 +145,10 @@ def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
            "coarse_roll_deg": math.degrees(al.roll_rad), "coarse_pitch_deg": math.degrees(al.pitch_rad),
            "coarse_yaw_deg": math.degrees(al.yaw_rad),
            "yaw_sigma_deg": math.degrees(al.yaw_sigma_rad), "t_s": t[k0]}
+    if sway:
+        from harness.nav.alignment import sway_velocity_sigma
+
+        rec["zupt_sigma_m_s"] = sway_velocity_sigma(imu.iloc[k_settle:k0 + 1], sensors.imu_spec)
     return (k0, C, np.zeros(3), r, u, heading_known), rec
 
 
@@ -252,6 +263,7 @@ def _outputs(scheme, fp: FilterPass, sensors, aircraft, opts, align) -> NavResul
             "robust": opts.robust, "reject_prob": opts.reject_prob,
             "max_rejected_run": opts.max_rejected_run,
             "epochs": info.pop("epochs"), "heading_resets": info.pop("heading_resets")}
+    filt["constraints"] = info.pop("constraints", {})
     return NavResult(scheme, nav, nav_s, sigma, sigma_s, innov, _states_frame(fp, fp.x_post),
                      {"gnss": gnss, "divergence": div, "filter": filt, "alignment": align,
                       **getattr(fp.coupling, "extra_info", dict)()},
