@@ -173,15 +173,15 @@ def sway_velocity_sigma(imu: pd.DataFrame, spec, window_s: float = 10.0) -> floa
     mean averages VRW^2 T / 12 (E[B(t)^2] = VRW^2 t (T - t) / T averages VRW^2 T / 6, less
     the variance of the mean, VRW^2 T / 12). The sway is the excess:
         sigma_sway^2 = max_axis mean_windows(s^2) - VRW^2 T / 12.
+    A record shorter than one window is one window (T its length).
     Returns sqrt(max(sigma_sway^2, 0) + REST_VELOCITY_FLOOR_M_S^2)."""
     t = imu.index.to_numpy(dtype=float)
     dv, dth = c.vec(imu, c.DV_COLS)[1:], c.vec(imu, c.DTHETA_COLS)[1:]
     dt = float(np.median(np.diff(t)))
-    n = max(8, int(round(window_s / dt)))
+    n = min(max(8, int(round(window_s / dt))), len(dv))  # a short record: one window
     k = len(dv) // n
-    if k < 1:
-        raise ValueError(f"sway_velocity_sigma: record of {t[-1] - t[0]:.1f} s is shorter "
-                         f"than one window ({window_s} s)")
+    if n < 8:  # too short to see any motion: the floor alone
+        return REST_VELOCITY_FLOOR_M_S
     s2 = np.zeros(3)
     for i in range(k):
         a, b = dv[i * n:(i + 1) * n], dth[i * n:(i + 1) * n]

@@ -152,3 +152,32 @@ def test_300s_alignment_in_turbulence_20_seeds(flights, imu):
     """ground_align_takeoff's 300 s on the runway, moderate turbulence: 4 turbulence
     seeds x 5 sensor seeds."""
     _check(flights, imu, [(e, s) for e in range(1, 5) for s in range(1, 6)], 300.0)
+
+
+@pytest.mark.parametrize("amp_m_s", [0.0, 0.005])
+def test_sway_velocity_sigma_reads_a_known_sway(amp_m_s):
+    """A body at rest plus a 2 Hz fore-aft sway of velocity amplitude A (RMS A / sqrt 2),
+    tactical noise: the estimate is sqrt(A^2 / 2 + floor^2). The sensor-noise part
+    removed, VRW^2 T / 12 = (0.45 mm/s)^2 here, is known to its sampling spread over 30
+    windows (~25% of it, i.e. < 0.1 mm/s of sway): tolerance 5% of A / sqrt 2, and for
+    A = 0 the estimate stays below the size of the removed noise term."""
+    from harness import conventions as c
+    from harness.flight.analytic import stationary_truth
+    from harness.nav.alignment import REST_VELOCITY_FLOOR_M_S, sway_velocity_sigma
+    from harness.sensors.imu import emulate_imu
+    from harness.sensors.streams import sensor_rngs
+
+    spec = load_imu_spec("tactical")
+    tr = stationary_truth(math.radians(LAT_DEG), 0.0, 400.0, 300.0, 100.0)
+    t = tr.index.to_numpy()
+    v = amp_m_s * np.sin(2 * np.pi * 2.0 * t)
+    dv = tr[list(c.DV_COLS)].to_numpy().copy()
+    dv[1:, 0] += np.diff(v)
+    tr[list(c.DV_COLS)] = dv
+    imu, _ = emulate_imu(tr, spec, sensor_rngs(3)["imu"], rate_hz=100.0)
+    got = sway_velocity_sigma(imu, spec)
+    if amp_m_s:
+        expect = math.hypot(amp_m_s / math.sqrt(2), REST_VELOCITY_FLOOR_M_S)
+        assert got == pytest.approx(expect, rel=0.05)
+    else:
+        assert got < spec.vrw_m_s2_rt_hz * math.sqrt(10.0 / 12.0)

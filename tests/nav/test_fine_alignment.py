@@ -48,9 +48,12 @@ def test_aircraft_class_gyrocompasses_on_the_runway(seed):
     res, e = aligned("aircraft", seed)
     assert res.info["alignment"]["gyrocompassed"]
     assert not res.info["filter"]["heading_resets"]
-    for t in (100.0, 299.0):  # parked: heading within 3 sigma, sigma ~0.1 deg
+    for t in (100.0, 299.0):  # parked: heading within 3 sigma; at the end sigma ~0.1 deg
+        # (at 100 s the coarse sigma still holds the rocking allowance, ~0.2 deg: the
+        # accelerometers resolve a tilt rate over the 50 s coarse window only to
+        # VRW sqrt(12 / T^3) / g, which reads as an east rate; alignment.coarse_align)
         yaw, sig = _at(e, t).psi_d_rad, _at(res.sigma, t).sigma_psi_d_rad
-        assert abs(yaw) < 3 * sig and sig < math.radians(0.15), (t, yaw, sig)
+        assert abs(yaw) < 3 * sig and sig < math.radians(0.15 if t > 200 else 0.3), (t, yaw, sig)
         assert math.hypot(_at(e, t).vn_m_s, _at(e, t).ve_m_s) < 0.02  # ZUPT
     end = e.index[-1]
     assert abs(_at(e, end).psi_d_rad) < math.radians(0.05)
