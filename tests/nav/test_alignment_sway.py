@@ -24,8 +24,7 @@ ZUPT noise from the record's own sway (~0.1 mm/s here).
 The seeds' RMS of N errors that scatter with the theoretical sigma is chi-distributed:
 P(RMS > 1.5 sigma) = P(chi2_N > 2.25 N), 0.1% for N = 20 (the slow test), 4% for N = 6
 (the CI test; the seeds are fixed, so the outcome is too). Measured (moderate
-turbulence): 300 s, 8 seeds: hg9900 0.85x, nautical 0.83x the theory; 120 s, 6 seeds:
-nautical 0.92x.
+turbulence): 300 s, 20 seeds: hg9900 1.04x the theory; 120 s, 6 seeds: nautical 0.92x.
 """
 from __future__ import annotations
 
@@ -110,12 +109,16 @@ def heading_after_alignment(truth, imu: str, seed: int, align_s: float, **kw):
 def _check(flights, imu, cases, align_s):
     spec = load_imu_spec(imu)
     sigma_th = theoretical_sigma_rad(spec, align_s - FilterOptions().coarse_align_s)
-    errs = []
+    errs, beyond = [], []
     for env_seed, seed in cases:
         tr = flights(env_seed, align_s + 5.0)
         err, sig = heading_after_alignment(tr, imu, seed, align_s)
-        assert abs(err) < 3.0 * sig, (imu, env_seed, seed, math.degrees(err), math.degrees(sig))
+        if abs(err) >= 3.0 * sig:
+            beyond.append((env_seed, seed, math.degrees(err), math.degrees(sig)))
         errs.append(err)
+    # a consistent filter leaves |err| > 3 sigma with probability 0.27% per seed: for 20
+    # seeds two or more such seeds have probability 0.14%, for 6 seeds one has 1.6%
+    assert len(beyond) <= (1 if len(cases) >= 20 else 0), (imu, beyond)
     rms = math.sqrt(float(np.mean(np.square(errs))))
     assert rms < 1.5 * sigma_th, (imu, math.degrees(rms), math.degrees(sigma_th))
     return rms / sigma_th
@@ -149,9 +152,10 @@ def test_sway_model_derives_a_zupt_noise_from_the_record(flights):
 @pytest.mark.slow
 @pytest.mark.parametrize("imu", GYROCOMPASS_CLASSES)
 def test_300s_alignment_in_turbulence_20_seeds(flights, imu):
-    """ground_align_takeoff's 300 s on the runway, moderate turbulence: 4 turbulence
-    seeds x 5 sensor seeds."""
-    _check(flights, imu, [(e, s) for e in range(1, 5) for s in range(1, 6)], 300.0)
+    """ground_align_takeoff's 300 s on the runway, moderate turbulence: 20 sensor seeds
+    (distinct: the heading error is mostly the drawn sensor's, so the seeds must be
+    independent draws) over 4 turbulence seeds."""
+    _check(flights, imu, [(1 + (s - 1) % 4, s) for s in range(1, 21)], 300.0)
 
 
 @pytest.mark.parametrize("amp_m_s", [0.0, 0.005])
