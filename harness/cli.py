@@ -241,8 +241,11 @@ def _filter_options(args):
     if args.init == "ground" and args.align_s is None:
         raise ValueError("--init ground needs --align-s (the time stationary on the runway "
                          "from the start, e.g. 300 for ground_align_takeoff)")
+    from harness.nav.constraints import ConstraintOptions
+
     return FilterOptions(scale_factors=args.filter_states == 21, cov_rate_hz=args.cov_rate_hz,
-                         align_s=args.align_s or 0.0, use_doppler=not args.no_doppler)
+                         align_s=args.align_s or 0.0, use_doppler=not args.no_doppler,
+                         constraints=ConstraintOptions(stationary=args.stationary_updates))
 
 
 def _run_scheme(truth, sensors, aircraft, args, out, seed, profile) -> None:
@@ -437,6 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="covariance propagation sub-step rate (default 10 Hz)")
     fly.add_argument("--no-doppler", action="store_true",
                      help="tight: pseudoranges only (no range-rate measurements)")
+    fly.add_argument("--stationary-updates", action="store_true",
+                     help="ZUPT + ZARU whenever the IMU and GNSS show the vehicle at rest "
+                          "(harness/nav/constraints.py; docs/constraints.md)")
     fly.add_argument("--init-pos-error-m", default="0,0,0", help="N,E,D initial position error")
     fly.add_argument("--init-vel-error-m-s", default="0,0,0", help="N,E,D initial velocity error")
     fly.add_argument("--init-att-error-deg", default="0,0,0",
