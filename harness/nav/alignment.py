@@ -8,6 +8,13 @@ The heading error is the east gyro error over the horizontal Earth rate:
     sigma_psi = sqrt(b_g^2 + ARW^2 / T) / (W cos L)
 A class whose sigma_psi exceeds ``max_gyrocompass_sigma`` (default 2 deg) cannot
 gyrocompass: the result says so and takes the heading from another source.
+
+An airframe parked on its gear is not rigid: in turbulence it rocks by millidegrees, and
+its mean tilt rate over the window reads as an east gyro error. ``rocking_rate`` measures
+that rate from the drift of the gravity direction (the accelerometers) and
+``coarse_align(rocking=True)`` widens the stated heading sigma by it; ``sway_velocity_sigma``
+measures the velocity the IMU point really has, for the fine alignment's zero-velocity
+update noise (docs/constraints.md).
 """
 from __future__ import annotations
 
