@@ -133,7 +133,14 @@ def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
     al = coarse_align(imu.iloc[k_settle:k0 + 1], fx.lat_rad, sensors.imu_spec,
                       external_heading_rad=0.0, external_heading_sigma_rad=math.radians(60.0),
                       max_sigma_rad=math.radians(20.0), rocking=sway)
-    heading_known = al.yaw_sigma_rad <= MAX_GYROCOMPASS_SIGMA_RAD
+    # whether the class can gyrocompass is the sensor's property (its bias and ARW over
+    # the window); the rocking allowance only widens the fine alignment's starting sigma
+    from harness.nav.alignment import expected_heading_sigma
+
+    spec = sensors.imu_spec
+    capable = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, fx.lat_rad,
+                                     float(t[k0] - t[k_settle]))
+    heading_known = al.gyrocompassed and capable <= MAX_GYROCOMPASS_SIGMA_RAD
     C_en = frames.C_en(fx.lat_rad, fx.lon_rad)
     C = C_en @ frames.euler_to_dcm(al.roll_rad, al.pitch_rad, al.yaw_rad)
     lev_ant = np.asarray(aircraft.gnss_antenna_b_m, float) - lever
