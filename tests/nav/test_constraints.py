@@ -161,3 +161,32 @@ def test_vehicle_toml_constraints_table(tmp_path):
 def test_bad_constraint_options_name_the_field():
     with pytest.raises(ValueError, match="false_alarm_prob"):
         ConstraintOptions(stationary=True, false_alarm_prob=1.5).check()
+
+
+def test_detector_on_the_walk_0827_recording():
+    """Real data (handheld u-blox + MEMS logger, shared/data/walk_0827), the IMU's
+    datasheet noise (icm20602 preset): the logger lies still for the first second and
+    from about 116 s to 128 s (then it is picked up), and is carried in tight turns in
+    between. The variance
+    test finds the first window at rest and no window at rest while walking (10-110 s),
+    where the statistic exceeds its 1e-3 threshold by orders of magnitude."""
+    sys.path.insert(0, str(Path(__file__).parents[1] / "importers"))
+    from importer_data import WALK, need
+
+    from harness.importers import ImportOptions, load_log
+
+    log = load_log([need(WALK)], "auto",
+                   ImportOptions(vehicle=load_vehicle("handheld_walk_0827")))
+    spec = load_imu_spec("icm20602")
+    t = log.imu.index.to_numpy(float)
+    dt = float(np.median(np.diff(t)))
+    n = int(round(1.0 / dt))
+    s_f, s_w = cons.window_noise(spec, dt)
+    thr = cons.rest_threshold(n, 1e-3)
+    F, W = _windows(log.imu, n)
+    rest = np.array([cons.rest_statistic(f, w, s_f, s_w) <= thr for f, w in zip(F, W)])
+    t_w = t[1:len(rest) * n + 1:n] - t[0]
+    assert rest[0]
+    walking = (t_w > 10.0) & (t_w < 110.0)
+    assert walking.sum() > 80 and not rest[walking].any()
+    assert rest[(t_w > 117.0) & (t_w < 127.0)].all()
