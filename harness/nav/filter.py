@@ -35,6 +35,7 @@ from harness import frames
 from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
 from harness.nav import adaptive, integrity
+from harness.nav import constraints as cons
 from harness.nav.coupling.base import Coupling, EpochState
 from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
 from harness.nav.integrity import InnovationLog
@@ -69,7 +70,11 @@ class FilterOptions:
     #                                  rejected before its covariance block is widened
     init_sigma: InitialUncertainty = InitialUncertainty()
     draw_init_errors: bool = True    # init "truth": draw the errors from init_sigma
-    zupt_sigma_m_s: float = 0.02
+    zupt_sigma_m_s: float = 0.02     # align_model "rigid": the alignment's ZUPT noise
+    #: init "ground": "sway" derives the ZUPT noise from the motion the IMU record shows
+    #: (alignment.sway_velocity_sigma) and widens the coarse heading sigma by the airframe's
+    #: rocking (alignment.rocking_rate); "rigid" takes zupt_sigma_m_s as given
+    align_model: str = "sway"
     align_s: float = 0.0             # init "ground": stationary time from the start
     coarse_align_s: float = 60.0     # ... of which coarse alignment (the rest: ZUPT + GNSS)
     settle_s: float = 10.0           # ... skipping the first seconds (the aircraft settling
@@ -83,6 +88,7 @@ class FilterOptions:
     antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
     #                                  the aircraft file's antenna), CG-referenced body axes
     adaptive: adaptive.AdaptiveOptions | None = None  # --adaptive (harness.nav.adaptive)
+    constraints: cons.ConstraintOptions = cons.ConstraintOptions()  # ZUPT/ZARU at rest, NHC
 
 
 @dataclass
@@ -229,6 +235,7 @@ class _Pass:
         self.runs: dict[str, int] = {}
         self.adapt = adaptive.make(opts.adaptive, self.em, lay)
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
+        self.cons = cons.Constraints(opts.constraints, self.spec, t, aircraft, table)
         self.k_prev, self.f_prev = k0, None
 
     def _storage(self, P0, k0) -> FilterPass:
@@ -291,6 +298,7 @@ class _Pass:
             self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
                                                 tv >= self.align_end, self.counts, tv, dtv)
             C, v, r = self.state_at_validity(kv, dtv)
+        mzs += self.cons.measurements(self, kv, row, C, v, r, w, tv < self.align_end)
         mzs += self.coupling.measurements(self, EpochState(tv, int(row), C, v, r, w,
                                                            self.lever))
         return mzs
@@ -306,7 +314,7 @@ class _Pass:
                 if ok and kind in self.coupling.fix_kinds:
                     counts["fixes_used"] += 1
                 runs[kind] = 0 if ok else runs.get(kind, 0) + 1
-                if runs[kind] == self.opts.max_rejected_run:
+                if runs[kind] == self.opts.max_rejected_run and kind not in cons.KINDS:
                     counts["rejected_runs"].append({"t_s": float(tv), "kind": kind,
                                                     "innovation": float(worst)})
                     integrity.inflate(self.kf, self.lay, kind, worst)
@@ -341,6 +349,7 @@ def forward(scheme: str | Coupling, imu: pd.DataFrame, sensors, aircraft, start,
         p.close_epoch(j, kd)
     p.ins.run_to(len(p.t) - 1)
     fp, counts = p.fp, p.counts
+    counts["constraints"] = p.cons.counts
     fp.bias[0] = 0.0
     counts["rejected_frac"] = counts["rejected"] / max(1, counts["rejected"] + counts["accepted"])
     if p.adapt:
