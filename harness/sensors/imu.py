@@ -47,6 +47,7 @@ from harness.conventions import (
     SPECIFIC_FORCE_COLS,
     vec,
 )
+from harness.sensors import antialias
 from harness.sensors.columns import IMU_COLS
 from harness.sensors.presets import ImuSpec, bias_model, gm_avar_shape, load_imu_spec  # noqa: F401
 
@@ -234,6 +235,23 @@ def _truth_intervals(truth: pd.DataFrame, n: int, dt: float):
     return truth.index[: (m - 1) * n + 1 : n], dth_out, dv_out
 
 
+def _output_intervals(truth: pd.DataFrame, n: int, dt: float, spec):
+    """The truth's increments per output interval (:func:`_truth_intervals`), through the
+    spec's internal sampling and anti-alias filter when it has one (``[anti_alias]``,
+    harness/sensors/antialias.py); row 0 stays the instantaneous rate * dt."""
+    t_out, dth, dv = _truth_intervals(truth, n, dt)
+    if not antialias.enabled(spec) or len(dth) < 2:
+        return t_out, dth, dv
+    n_i = antialias.internal_steps(spec, n / dt, n)
+    body = slice(1, (len(dth) - 1) * n + 1)
+    head = truth.iloc[:1]
+    dth[1:] = antialias.filtered_increments(spec, vec(truth, DTHETA_COLS)[body],
+                                            vec(head, RATE_COLS)[0], n_i, n, dt / n)
+    dv[1:] = antialias.filtered_increments(spec, vec(truth, DV_COLS)[body],
+                                           vec(head, SPECIFIC_FORCE_COLS)[0], n_i, n, dt / n)
+    return t_out, dth, dv
+
+
 def _in_run_bias(components, rrw: float, m: int, dt: float, rng) -> np.ndarray:
     """In-run bias (m, 3): sum of the GM components plus the random walk; the unit normals
     are drawn in a fixed order (random walk, then each component) whatever the values."""
@@ -330,8 +348,9 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     TOML path (then a sensor is drawn). ``rng`` is split with ``rng.spawn(2)`` into the
     instance draw and the noise stream. ``rate_hz`` must divide the truth rate; output
     epochs are every n-th truth epoch starting at the first, increments are the truth's
-    summed over each output interval, columns :data:`~harness.sensors.columns.IMU_COLS`.
-    Row 0 holds zero increments (no interval yet) and the error model applied to the
+    summed over each output interval (through the spec's internal sampling and anti-alias
+    filter when it has an ``[anti_alias]`` table: :func:`_output_intervals`), columns
+    :data:`~harness.sensors.columns.IMU_COLS`. Row 0 holds zero increments (no interval yet) and the error model applied to the
     truth's instantaneous rate and specific force. Truth epochs after the last complete
     output interval are dropped.
     """
@@ -339,7 +358,7 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     draw_rng, noise_rng = rng.spawn(2)
     inst = (spec_or_instance if isinstance(spec_or_instance, ImuInstance)
             else draw(load_imu_spec(spec_or_instance), draw_rng))
-    t_out, dth, dv = _truth_intervals(truth, n, dt)
+    t_out, dth, dv = _output_intervals(truth, n, dt, inst.spec)
     air = (truth[AIR_TEMP_COL].to_numpy(dtype=float)[: (len(dth) - 1) * n + 1 : n]
            if AIR_TEMP_COL in truth.columns else None)
     t_rel = np.asarray(t_out, dtype=float) - float(t_out[0])

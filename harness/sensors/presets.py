@@ -37,6 +37,11 @@ Optional keys (:data:`OPTIONAL_QUANTITIES`, 0 = off, the default of every shippe
 - ``accel_vibration_rectification``: 1-sigma per axis of the vibration rectification
   coefficient (ug/g^2): a bias along the axis of k x the mean-square vibration on it.
   The scale factor, misalignment and gyro g-sensitivity are the required keys above.
+- ``internal_rate_hz`` and a table ``[anti_alias]`` with ``kind`` ("butterworth" or
+  "cic"), ``order`` and ``cutoff_hz``: the sensor's internal sampling rate and its
+  anti-alias / decimation filter (harness/sensors/antialias.py, docs/sensors.md). Off
+  when the table is absent (internal_rate_hz alone changes nothing: without a filter the
+  output increments are the truth's integrals whatever the internal rate).
 """
 from __future__ import annotations
 
@@ -109,9 +114,13 @@ OPTIONAL_QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
     "accel_vibration_rectification": ("accel_vibration_rectification_s2_m",
                                       {"s2_m": 1.0, "ug_g2": 1e-6 / G0_M_S2,
                                        "mg_g2": 1e-3 / G0_M_S2}),
+    # 0 = the truth rate (used only with an [anti_alias] filter)
+    "internal_rate": ("internal_rate_hz", {"hz": 1.0}),
 }
 QUANTITIES = {**QUANTITIES, **OPTIONAL_QUANTITIES}
 TEXT_KEYS = ("name", "description", "grade", "reference")
+#: the optional anti-alias filter table (harness/sensors/antialias.py)
+ANTI_ALIAS_TABLE = "anti_alias"
 _MUST_BE_POSITIVE = ("gyro_bias_corr_time", "accel_bias_corr_time",
                      "gyro_range", "accel_range", "temp_warmup_time")
 _MAY_BE_INF = ("gyro_range", "accel_range")
@@ -152,6 +161,12 @@ class ImuSpec:
     temp_warmup_rise_degc: float = 0.0
     temp_warmup_time_s: float = 600.0
     accel_vibration_rectification_s2_m: float = 0.0
+    #: internal sampling rate (0 = the truth rate) and the anti-alias filter applied
+    #: there ("none" = off, the default; see harness/sensors/antialias.py)
+    internal_rate_hz: float = 0.0
+    anti_alias_kind: str = "none"
+    anti_alias_order: int = 0
+    anti_alias_cutoff_hz: float = 0.0
     description: str = ""
     grade: str = ""
     reference: str = ""
@@ -178,7 +193,7 @@ class ImuSpec:
 
 def _allowed_keys() -> str:
     parts = [f"{q}_<{'|'.join(units)}>" for q, (_, units) in QUANTITIES.items()]
-    return ", ".join(list(TEXT_KEYS) + parts)
+    return ", ".join(list(TEXT_KEYS) + parts + [f"[{ANTI_ALIAS_TABLE}] (kind, order, cutoff_hz)"])
 
 
 def _split_key(key: str) -> tuple[str, str] | None:
@@ -212,6 +227,11 @@ def spec_from_table(table: dict, where: str, default_name: str = "") -> ImuSpec:
     given: dict[str, str] = {}
     text = {"name": default_name, "description": "", "grade": "", "reference": ""}
     for key, value in table.items():
+        if key == ANTI_ALIAS_TABLE:
+            from harness.sensors.antialias import parse_anti_alias
+
+            values.update(parse_anti_alias(value, where))
+            continue
         if key in TEXT_KEYS:
             if not isinstance(value, str):
                 raise ValueError(f"{where}: key '{key}' must be a string, got {value!r}")
