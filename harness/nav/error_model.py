@@ -157,10 +157,169 @@ class NoiseModel:
 
 
 def imu_noise(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0) -> tuple[float, ...]:
-    """(vrw, arw, q_ba, q_bg) of an ImuSpec (the class the filter believes)."""
-    from harness.sensors.presets import bias_model  # the emulator's own spec -> process map
+    """(vrw, arw, q_ba, q_bg) of an ImuSpec (the class the filter believes).
+
+    The bias random walks carry the spec's in-run bias (``bias_model``) plus the margin for
+    its temperature drift (``presets.unmodelled_noise`` with :data:`FILTER_DYNAMICS`: the
+    warm-up and an air-temperature excursion; 0 for a spec without temperature
+    coefficients). The errors proportional to the motion are added per interval by
+    :func:`unmodelled_motion_q`."""
+    from harness.sensors.presets import bias_model, unmodelled_noise
+    un = unmodelled_noise(spec, FILTER_DYNAMICS)
     return (math.hypot(spec.vrw_m_s2_rt_hz, vrw_extra), math.hypot(spec.arw_rad_s_rt_hz, arw_extra),
-            bias_model(spec, "accel").rw_psd, bias_model(spec, "gyro").rw_psd)
+            bias_model(spec, "accel").rw_psd + un.accel_temp_rw_psd,
+            bias_model(spec, "gyro").rw_psd + un.gyro_temp_rw_psd)
+
+
+def _filter_dynamics():
+    from harness.sensors.presets import Dynamics
+
+    # ISA lapse rate 6.5 degC/km: a 3 km altitude span (19.5 degC) flown at up to 5 m/s of
+    # climb or descent (0.0325 degC/s); the sensor sees it through its thermal lag, which
+    # only slows it. A flight-envelope figure, not tuned on any emulated run.
+    return Dynamics(temp_rate_degc_s=6.5e-3 * 5.0, temp_span_degc=6.5e-3 * 3000.0)
+
+
+#: the air-temperature excursion the filter's temperature margin covers (see imu_noise)
+FILTER_DYNAMICS = _filter_dynamics()
+
+
+# ------------------------------------------- errors proportional to the motion (per epoch)
+#: the attitude part of the tracker (one float array, numba-friendly): the 27 attitude
+#: sensitivities A_ij (ECEF 3-vectors, i, j body axes), then the last attitude-error
+#: covariance (3 x 3, ECEF)
+U_A, U_VATT, N_UNMODELLED = 0, 27, 36
+
+
+def unmodelled_sigmas(spec, scale_factors_estimated: bool) -> np.ndarray:
+    """(s_g, m_g, G_g, s_a, m_a, k_vre): the 1-sigma per element of the spec's gyro scale
+    factor, misalignment, g-sensitivity, accel scale factor, misalignment and vibration
+    rectification (the scale factors 0 when the 21-state filter estimates them)."""
+    sf = 0.0 if scale_factors_estimated else 1.0
+    return np.array([sf * spec.gyro_scale_factor, spec.gyro_misalignment_rad,
+                     spec.gyro_g_sensitivity_rad_s_per_m_s2, sf * spec.accel_scale_factor,
+                     spec.accel_misalignment_rad, spec.accel_vibration_rectification_s2_m])
+
+
+@numba.njit(cache=True)
+def interval_motion(t, dth_c, dv_c, k0, k1):
+    """Over the IMU samples (k0, k1]: the body rotation (sum of the corrected increments),
+    the mean specific force and its per-axis variance about that mean (sample rows)."""
+    dth, f_mean, f_var = np.zeros(3), np.zeros(3), np.zeros(3)
+    n = k1 - k0
+    for k in range(k0 + 1, k1 + 1):
+        h = t[k] - t[k - 1]
+        for j in range(3):
+            dth[j] += dth_c[k, j]
+            f = dv_c[k, j] / h
+            f_mean[j] += f
+            f_var[j] += f * f
+    for j in range(3):
+        f_mean[j] /= n
+        f_var[j] = max(f_var[j] / n - f_mean[j] ** 2, 0.0)
+    return dth, f_mean, f_var
+
+
+@numba.njit(cache=True)
+def _row_var(x, s, m, out):
+    """Per-axis variance of (M - I) x for M - I with N(0, s) diagonal and N(0, m)
+    off-diagonal elements: s^2 x_i^2 + m^2 (|x|^2 - x_i^2)."""
+    tot = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
+    for i in range(3):
+        out[i] = s * s * x[i] * x[i] + m * m * (tot - x[i] * x[i])
+
+
+@numba.njit(cache=True)
+def _attitude_q(Q, C, dth, st, s_g, m_g):
+    """The coherent attitude term (see unmodelled_motion_q): Q_att += the positive part of
+    the change of V = sum_ij sigma_ij^2 A_ij A_ij^T, A_ij += C[:, i] dth_j."""
+    V = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            sig2 = s_g * s_g if i == j else m_g * m_g
+            a = st[U_A + 9 * i + 3 * j:U_A + 9 * i + 3 * j + 3]
+            for r in range(3):
+                a[r] += C[r, i] * dth[j]
+            for r in range(3):
+                for c in range(3):
+                    V[r, c] += sig2 * a[r] * a[c]
+    D = V - st[U_VATT:U_VATT + 9].reshape(3, 3)
+    w, E = np.linalg.eigh(0.5 * (D + D.T))
+    for k in range(3):
+        if w[k] > 0.0:
+            for r in range(3):
+                for c in range(3):
+                    Q[I_ATT + r, I_ATT + c] += w[k] * E[r, k] * E[c, k]
+    st[U_VATT:U_VATT + 9] = V.ravel()
+
+
+@numba.njit(cache=True)
+def _bias_q(Q, f_hist, v_hist, p_hist, k, sig):
+    """The bias terms (see UnmodelledTracker): rows 0..k of the histories (row 0 the
+    reference before the start: f = v = 0, nothing accumulated); sets p_hist[k]."""
+    d = np.empty(3)
+    v = np.empty(3)
+    q = np.zeros(6)
+    for u in range(k):
+        for j in range(3):
+            d[j] = f_hist[k, j] - f_hist[u, j]
+        _row_var(d, sig[3], sig[4], v)
+        dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+        for i in range(3):
+            need_a = v[i] + (sig[5] * (v_hist[k, i] - v_hist[u, i])) ** 2
+            need_g = sig[2] * sig[2] * dd
+            q[i] = max(q[i], need_a - (p_hist[k - 1, i] - p_hist[u, i]))
+            q[3 + i] = max(q[3 + i], need_g - (p_hist[k - 1, 3 + i] - p_hist[u, 3 + i]))
+    for i in range(3):
+        Q[I_BA + i, I_BA + i] += q[i]
+        Q[I_BG + i, I_BG + i] += q[3 + i]
+    for i in range(6):
+        p_hist[k, i] = p_hist[k - 1, i] + q[i]
+
+
+class UnmodelledTracker:
+    """Process noise for the IMU errors the filter does not estimate and that follow the
+    motion, from the spec's 1-sigma figures (:func:`unmodelled_sigmas`); one per filter
+    pass, :meth:`add_q` once per filter interval.
+
+    Attitude (gyro scale factor and misalignment, a fixed matrix M_g - I per sensor): the
+    error it leaves is psi = sum_k C_k (M_g - I) dth_k = sum_ij (M_g - I)_ij A_ij with
+    A_ij = sum_k C_k[:, i] dth_k,j (C = C_eb), so over the class its covariance is
+    V = sum_ij sigma_ij^2 A_ij A_ij^T (sigma_ii the scale factor, sigma_ij the misalignment):
+    coherent along the flight (a 90 deg turn leaves sigma pi/2, not sigma pi/2 / sqrt(N)
+    as N independent steps would; a full turn brings the misalignment part back). Adding
+    the positive part of V_k - V_k-1 (its positive eigen-directions) at every epoch makes
+    the accumulated attitude noise at least V at every epoch.
+    Biases: (M_a - I) f, G_g f and the rectification k_vre v (f the interval's mean specific
+    force, v its variance) are biases while f and v hold; between epochs u < k they change
+    by a variance W_uk (per axis s^2 d_i^2 + m^2 (|d|^2 - d_i^2) + sigma_k^2 (v_k - v_u)_i^2
+    for the accelerometer, sigma_G^2 |d|^2 for the gyro, d = f_k - f_u). A random-walk bias
+    state whose increments sum to at least W_uk over every window (u, k] covers the change
+    whatever the filter knew at u; the smallest such q_k, chosen epoch by epoch, is
+        q_k = max(0, max_u (W_uk - sum_{u<j<k} q_j)),
+    with u = 0 the reference before the start (f = v = 0: the bias gravity makes).
+    No correlation time and no gain (the earlier version multiplied independent
+    per-interval terms by a gain of 7 fitted on the emulator's Monte Carlo). Cost: O(k) per
+    epoch (all past epochs), about 0.1 s for an hour of 1 Hz epochs.
+    """
+
+    def __init__(self, sig: np.ndarray):
+        self.sig = np.asarray(sig, dtype=float)
+        self.att = np.zeros(N_UNMODELLED)
+        self.k = 0
+        self._f = np.zeros((64, 3))
+        self._v = np.zeros((64, 3))
+        self._p = np.zeros((64, 6))
+
+    def add_q(self, Q, C, dth, f_mean, f_var) -> None:
+        """Add the interval's margins to Q (ECEF attitude block, body bias blocks)."""
+        _attitude_q(Q, C, dth, self.att, self.sig[0], self.sig[1])
+        self.k += 1
+        if self.k >= len(self._f):
+            self._f, self._v, self._p = (np.vstack([a, np.zeros_like(a)])
+                                         for a in (self._f, self._v, self._p))
+        self._f[self.k], self._v[self.k] = f_mean, f_var
+        _bias_q(Q, self._f, self._v, self._p, self.k, self.sig)
 
 
 def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:

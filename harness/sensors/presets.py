@@ -425,8 +425,9 @@ class Dynamics:
     ``accel_rms_m_s2``: rms of the specific force about its mean (manoeuvres and gravity
     re-projected by attitude changes); ``rate_rms_rad_s``: rms angular rate;
     ``corr_time_s``: correlation time of both; ``vibration_ms_m2_s4``: mean-square
-    vibration (the emulator's 1 s moving variance of f); ``temp_rate_degc_s``: rate of the
-    air-temperature change (e.g. lapse rate x climb rate) over a horizon ``corr_time_s``.
+    vibration (the emulator's 1 s moving variance of f); ``temp_rate_degc_s``: the largest
+    rate of the air-temperature change (e.g. lapse rate x climb rate) and
+    ``temp_span_degc`` the largest excursion of the air temperature from its start.
     """
 
     accel_rms_m_s2: float = 1.0
@@ -434,6 +435,7 @@ class Dynamics:
     corr_time_s: float = 10.0
     vibration_ms_m2_s4: float = 0.0
     temp_rate_degc_s: float = 0.0
+    temp_span_degc: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -453,6 +455,9 @@ class UnmodelledNoise:
     gyro_sf_var: float
     gyro_g_var: float
     accel_vre_var: float
+    #: the temperature part of the bias random-walk margins (in *_bias_rw_psd too)
+    accel_temp_rw_psd: float = 0.0
+    gyro_temp_rw_psd: float = 0.0
 
 
 def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
@@ -473,9 +478,11 @@ def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
     short-term growth of a GM bias, as in BiasModel.rw_psd).
     Temperature drift b = k_T dT: a warm-up dT_w (1 - exp(-t / tau_w)) has a variance
     sigma_kT^2 dT_w^2 (1 - exp(-t/tau_w))^2 <= q t for every t when
-    q = 0.407 sigma_kT^2 dT_w^2 / tau_w (max of (1 - e^-x)^2 / x); an air-temperature ramp
-    r over the horizon T_d adds q = sigma_kT^2 r^2 T_d (the ramp's variance (k r t)^2 equals
-    q t at t = T_d).
+    q = 0.407 sigma_kT^2 dT_w^2 / tau_w (max of (1 - e^-x)^2 / x); an air-temperature
+    change of rate at most r and excursion at most D (seen through the sensor's thermal lag,
+    which only slows it) has a variance sigma_kT^2 min(r t, D)^2 <= q t for every t when
+    q = sigma_kT^2 D r (equality at t = D / r). Both together: Var(X + Y) <= (sqrt(a) +
+    sqrt(b))^2 t when Var X <= a t and Var Y <= b t (Cauchy-Schwarz).
     """
     sf_a = 0.0 if scale_factors_estimated else spec.accel_scale_factor**2
     sf_g = 0.0 if scale_factors_estimated else spec.gyro_scale_factor**2
@@ -485,11 +492,13 @@ def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
     var_vre = (spec.accel_vibration_rectification_s2_m * dyn.vibration_ms_m2_s4) ** 2
     t_d = dyn.corr_time_s
     warm = WARMUP_WALK_FACTOR * spec.temp_warmup_rise_degc**2 / spec.temp_warmup_time_s
-    ramp = dyn.temp_rate_degc_s**2 * t_d
+    ramp = dyn.temp_span_degc * dyn.temp_rate_degc_s
+    temp = (math.sqrt(warm) + math.sqrt(ramp)) ** 2  # degC^2 / s
+    q_ta = spec.accel_bias_temp_coeff_m_s2_per_degc**2 * temp
+    q_tg = spec.gyro_bias_temp_coeff_rad_s_per_degc**2 * temp
     return UnmodelledNoise(
         accel_white_psd=2.0 * var_a * t_d,
         gyro_white_psd=2.0 * (var_g + var_gg) * t_d,
-        accel_bias_rw_psd=2.0 * var_vre / t_d
-        + spec.accel_bias_temp_coeff_m_s2_per_degc**2 * (warm + ramp),
-        gyro_bias_rw_psd=spec.gyro_bias_temp_coeff_rad_s_per_degc**2 * (warm + ramp),
-        accel_sf_var=var_a, gyro_sf_var=var_g, gyro_g_var=var_gg, accel_vre_var=var_vre)
+        accel_bias_rw_psd=2.0 * var_vre / t_d + q_ta, gyro_bias_rw_psd=q_tg,
+        accel_sf_var=var_a, gyro_sf_var=var_g, gyro_g_var=var_gg, accel_vre_var=var_vre,
+        accel_temp_rw_psd=q_ta, gyro_temp_rw_psd=q_tg)

@@ -124,6 +124,29 @@ def test_warm_up_drift_is_bounded_by_the_random_walk_margin():
                                                     * 20.0) ** 2 / 600.0)
 
 
+def test_air_temperature_excursion_is_bounded_by_the_random_walk_margin():
+    """Air cooling at r = 0.03 degC/s for D = 9 degC, then constant (lag 60 s, no warm-up):
+    the bias drift variance over sensors, sigma^2 dT(t)^2 with dT the lagged change, stays
+    below q t, q = sigma^2 D r (Dynamics temp_rate / temp_span), at every t; the bound is
+    reached at t = D / r for an unlagged step and the lag keeps it a little under."""
+    from harness.sensors.imu import sensor_temperature_change
+
+    spec = quiet("tactical", gyro_scale_factor=0.0, gyro_misalignment_rad=0.0,
+                 gyro_g_sensitivity_rad_s_per_m_s2=0.0, temp_warmup_time_s=60.0,
+                 gyro_bias_temp_coeff_rad_s_per_degc=0.2 * np.radians(1.0) / 3600.0)
+    dt, m = 1.0, 1200
+    t = np.arange(m) * dt
+    air = 15.0 - np.minimum(0.03 * t, 9.0)
+    temp = sensor_temperature_change(draw(spec, np.random.default_rng(0)), t, air)
+    eg, _ = _errors(spec, np.zeros((m, 3)), np.zeros((m, 3)), dt, temp)
+    var = np.mean(eg**2, axis=(0, 2))
+    q = unmodelled_noise(spec, Dynamics(temp_rate_degc_s=0.03, temp_span_degc=9.0))
+    assert q.gyro_bias_rw_psd == pytest.approx(spec.gyro_bias_temp_coeff_rad_s_per_degc**2
+                                               * 9.0 * 0.03)
+    assert np.all(var[1:] <= 1.15 * q.gyro_bias_rw_psd * t[1:])  # 15 %: 3 sd of 1000 draws
+    assert np.max(var[1:] / (q.gyro_bias_rw_psd * t[1:])) > 0.6  # and not a loose bound
+
+
 def test_truth_air_temperature_drives_the_bias():
     """A truth with ``air_temperature_degc`` falling 6.5 degC over 1000 s: the gyro bias
     follows k x the lagged change (first-order lag, tau = temp_warmup_time_s)."""
