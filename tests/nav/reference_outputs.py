@@ -11,7 +11,9 @@ touch this test: the sensor inputs (IMU, fixes, raw measurements, the IMU class 
 the GNSS config as emulated at b5cff46, and the first truth rows) are stored in
 tests/nav/data/reference/ (``--freeze`` rewrites them), and the two model functions the
 filter imports from the sensor side, ``imu_noise``'s bias PSD and the P0 bias sigma
-(``bias_model``), are pinned to their b5cff46 definitions during the runs.
+(``bias_model``), are pinned to their b5cff46 definitions during the runs, and so is the
+process noise for the unmodelled IMU errors (``filter._dynamic_q``: the model that
+replaced its gain of 7 is a new model, not a refactor).
 
 The runs: level_short (60 s cruise, calm air) with the tactical IMU for free, loose (15 and
 21 states, truth and gnss init), tight; and a short ground-hold-then-takeoff profile with
@@ -31,6 +33,7 @@ from functools import lru_cache
 from pathlib import Path
 from types import SimpleNamespace
 
+import numba
 import numpy as np
 import pandas as pd
 
@@ -131,15 +134,55 @@ def _bias_model_b5cff46(spec, sensor: str):
     return SimpleNamespace(p0_var=on**2 + (bi / GM_PEAK_RATIO_B5CFF46) ** 2)
 
 
+def _dynamic_q_b5cff46(Q, ins, k_prev, kd, spec, opts, f_prev):
+    """harness.nav.filter._dynamic_q as of b5cff46 (independent per-interval misalignment
+    and scale-factor terms times the gain 7; now error_model.UnmodelledTracker)."""
+    s_g = 0.0 if opts.scale_factors else spec.gyro_scale_factor
+    s_a = 0.0 if opts.scale_factors else spec.accel_scale_factor
+    f = np.empty(3)
+    _dynamic_q_kernel_b5cff46(Q, ins.t, ins.dth_c, ins.dv_c, ins.C_out[kd], k_prev, kd, 7.0,
+                              s_g, spec.gyro_misalignment_rad, s_a,
+                              spec.accel_misalignment_rad,
+                              f_prev if f_prev is not None else f, f_prev is not None, f)
+    return f
+
+
+@numba.njit(cache=True)
+def _dynamic_q_kernel_b5cff46(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a,
+                              f_prev, have_prev, f_out):
+    dth, dvs = np.zeros(3), np.zeros(3)
+    for k in range(k_prev + 1, kd + 1):
+        for j in range(3):
+            dth[j] += dth_c[k, j]
+            dvs[j] += dv_c[k, j]
+    T = t[kd] - t[k_prev]
+    for j in range(3):
+        f_out[j] = dvs[j] / T
+    a2 = dth * dth
+    q = s_g**2 * a2 + m_g**2 * (a2.sum() - a2)
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += C[i, k] * q[k] * C[j, k]
+            Q[6 + i, 6 + j] += g * acc
+    if have_prev:
+        df2 = (f_out - f_prev) ** 2
+        tot = df2.sum()
+        for i in range(3):
+            Q[9 + i, 9 + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
+
+
 @contextmanager
 def _pinned_models():
-    saved = nav_filter.imu_noise, nav_filter.bias_model
+    saved = nav_filter.imu_noise, nav_filter.bias_model, nav_filter._dynamic_q
     nav_filter.imu_noise = _imu_noise_b5cff46
     nav_filter.bias_model = _bias_model_b5cff46
+    nav_filter._dynamic_q = _dynamic_q_b5cff46
     try:
         yield
     finally:
-        nav_filter.imu_noise, nav_filter.bias_model = saved
+        nav_filter.imu_noise, nav_filter.bias_model, nav_filter._dynamic_q = saved
 
 
 def _inputs_key(profile: str, imu: str) -> str:
