@@ -396,6 +396,9 @@ _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage
                 "end_to_end": _stage_end_to_end, "process": _stage_process,
                 "campaign": _stage_campaign, "stream": _stage_stream, "tracking": _stage_tracking,
                 "deep": _stage_deep}
+from harness.imu_bench import stage_imu as _stage_imu  # noqa: E402  (IMU alone, options off/on)
+STAGES += ("imu",)
+_STAGE_FUNCS["imu"] = _stage_imu
 
 
 def main(argv=None) -> int:
