@@ -46,6 +46,7 @@ from harness.conventions import (
     SPECIFIC_FORCE_COLS,
     vec,
 )
+from harness.sensors import antialias
 from harness.sensors.columns import IMU_COLS
 from harness.sensors.presets import ImuSpec, bias_model, gm_avar_shape, load_imu_spec  # noqa: F401
 
@@ -428,8 +429,9 @@ def emulate_imu(truth: pd.DataFrame, spec_or_instance, rng: np.random.Generator,
     TOML path (then a sensor is drawn). ``rng`` is split with ``rng.spawn(2)`` into the
     instance draw and the noise stream. ``rate_hz`` must divide the truth rate; output
     epochs are every n-th truth epoch starting at the first, increments are the truth's
-    summed over each output interval, columns :data:`~harness.sensors.columns.IMU_COLS`.
-    Row 0 holds zero increments (no interval yet) and the error model applied to the
+    summed over each output interval (through the spec's internal sampling and anti-alias
+    filter when it has an ``[anti_alias]`` table: :func:`_output_intervals`), columns
+    :data:`~harness.sensors.columns.IMU_COLS`. Row 0 holds zero increments (no interval yet) and the error model applied to the
     truth's instantaneous rate and specific force. Truth epochs after the last complete
     output interval are dropped. One :class:`ImuStream` chunk: a live run that feeds the
     truth in chunks gets the same rows.
@@ -469,6 +471,7 @@ class ImuStream:
         self._pending = None  # truth rows (t, dtheta, dv, air) of the open interval
         self._t0 = None  # time and air temperature of the first output epoch
         self._air0, self._air_y = None, None
+        self._aa = None  # (n_i, gyro FilterState, accel FilterState) with [anti_alias]
 
     def _temperature(self, t_out: np.ndarray, air: np.ndarray | None) -> np.ndarray:
         """sensor_temperature_change over the output epochs, the air lag continued."""
@@ -498,6 +501,7 @@ class ImuStream:
         first = []
         if self._t0 is None:  # the first epoch: the instantaneous rate and force times dt
             self._t0 = float(t[0])
+            self._start_anti_alias(truth)
             first = [(t[:1], vec(truth.iloc[:1], RATE_COLS) * self.dt,
                       vec(truth.iloc[:1], SPECIFIC_FORCE_COLS) * self.dt,
                       None if air is None else air[:1])]
@@ -509,7 +513,12 @@ class ImuStream:
         m = len(t) // self.n
         k = m * self.n
         self._pending = (t[k:], dth[k:], dv[k:], None if air is None else air[k:])
-        if self.n == 1:
+        if self._aa is not None:  # internal sampling and the anti-alias filter
+            n_i, f_g, f_a = self._aa
+            h = self.dt / self.n
+            sums = (antialias.filtered_increments(self.inst.spec, dth[:k], f_g, n_i, self.n, h),
+                    antialias.filtered_increments(self.inst.spec, dv[:k], f_a, n_i, self.n, h))
+        elif self.n == 1:
             sums = (dth[:k].copy(), dv[:k].copy())
         else:
             sums = tuple(x[:k].reshape(m, self.n, 3).sum(axis=1) for x in (dth, dv))
@@ -519,6 +528,18 @@ class ImuStream:
         return (np.concatenate([p[0] for p in parts]), np.vstack([p[1] for p in parts]),
                 np.vstack([p[2] for p in parts]),
                 None if air is None else np.concatenate([p[3] for p in parts]))
+
+    def _start_anti_alias(self, truth: pd.DataFrame) -> None:
+        """The spec's internal sampling and anti-alias filter (harness/sensors/antialias.py),
+        started in the steady state of the first epoch's rate and specific force."""
+        spec = self.inst.spec
+        if not antialias.enabled(spec):
+            return
+        truth_hz = self.n / self.dt
+        n_i = antialias.internal_steps(spec, truth_hz, self.n)
+        f_i = truth_hz / n_i
+        self._aa = (n_i, antialias.FilterState(spec, vec(truth.iloc[:1], RATE_COLS)[0], f_i),
+                    antialias.FilterState(spec, vec(truth.iloc[:1], SPECIFIC_FORCE_COLS)[0], f_i))
 
     def push(self, truth: pd.DataFrame) -> pd.DataFrame:
         """The IMU rows (columns IMU_COLS) this truth chunk completes."""

@@ -37,6 +37,11 @@ Optional keys (:data:`OPTIONAL_QUANTITIES`, 0 = off, the default of every shippe
 - ``accel_vibration_rectification``: 1-sigma per axis of the vibration rectification
   coefficient (ug/g^2): a bias along the axis of k x the mean-square vibration on it.
   The scale factor, misalignment and gyro g-sensitivity are the required keys above.
+- ``internal_rate_hz`` and a table ``[anti_alias]`` with ``kind`` ("butterworth" or
+  "cic"), ``order`` and ``cutoff_hz``: the sensor's internal sampling rate and its
+  anti-alias / decimation filter (harness/sensors/antialias.py, docs/sensors.md). Off
+  when the table is absent (internal_rate_hz alone changes nothing: without a filter the
+  output increments are the truth's integrals whatever the internal rate).
 """
 from __future__ import annotations
 
@@ -109,9 +114,13 @@ OPTIONAL_QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
     "accel_vibration_rectification": ("accel_vibration_rectification_s2_m",
                                       {"s2_m": 1.0, "ug_g2": 1e-6 / G0_M_S2,
                                        "mg_g2": 1e-3 / G0_M_S2}),
+    # 0 = the truth rate (used only with an [anti_alias] filter)
+    "internal_rate": ("internal_rate_hz", {"hz": 1.0}),
 }
 QUANTITIES = {**QUANTITIES, **OPTIONAL_QUANTITIES}
 TEXT_KEYS = ("name", "description", "grade", "reference")
+#: the optional anti-alias filter table (harness/sensors/antialias.py)
+ANTI_ALIAS_TABLE = "anti_alias"
 _MUST_BE_POSITIVE = ("gyro_bias_corr_time", "accel_bias_corr_time",
                      "gyro_range", "accel_range", "temp_warmup_time")
 _MAY_BE_INF = ("gyro_range", "accel_range")
@@ -152,6 +161,12 @@ class ImuSpec:
     temp_warmup_rise_degc: float = 0.0
     temp_warmup_time_s: float = 600.0
     accel_vibration_rectification_s2_m: float = 0.0
+    #: internal sampling rate (0 = the truth rate) and the anti-alias filter applied
+    #: there ("none" = off, the default; see harness/sensors/antialias.py)
+    internal_rate_hz: float = 0.0
+    anti_alias_kind: str = "none"
+    anti_alias_order: int = 0
+    anti_alias_cutoff_hz: float = 0.0
     description: str = ""
     grade: str = ""
     reference: str = ""
@@ -178,7 +193,7 @@ class ImuSpec:
 
 def _allowed_keys() -> str:
     parts = [f"{q}_<{'|'.join(units)}>" for q, (_, units) in QUANTITIES.items()]
-    return ", ".join(list(TEXT_KEYS) + parts)
+    return ", ".join(list(TEXT_KEYS) + parts + [f"[{ANTI_ALIAS_TABLE}] (kind, order, cutoff_hz)"])
 
 
 def _split_key(key: str) -> tuple[str, str] | None:
@@ -212,6 +227,11 @@ def spec_from_table(table: dict, where: str, default_name: str = "") -> ImuSpec:
     given: dict[str, str] = {}
     text = {"name": default_name, "description": "", "grade": "", "reference": ""}
     for key, value in table.items():
+        if key == ANTI_ALIAS_TABLE:
+            from harness.sensors.antialias import parse_anti_alias
+
+            values.update(parse_anti_alias(value, where))
+            continue
         if key in TEXT_KEYS:
             if not isinstance(value, str):
                 raise ValueError(f"{where}: key '{key}' must be a string, got {value!r}")
@@ -405,8 +425,9 @@ class Dynamics:
     ``accel_rms_m_s2``: rms of the specific force about its mean (manoeuvres and gravity
     re-projected by attitude changes); ``rate_rms_rad_s``: rms angular rate;
     ``corr_time_s``: correlation time of both; ``vibration_ms_m2_s4``: mean-square
-    vibration (the emulator's 1 s moving variance of f); ``temp_rate_degc_s``: rate of the
-    air-temperature change (e.g. lapse rate x climb rate) over a horizon ``corr_time_s``.
+    vibration (the emulator's 1 s moving variance of f); ``temp_rate_degc_s``: the largest
+    rate of the air-temperature change (e.g. lapse rate x climb rate) and
+    ``temp_span_degc`` the largest excursion of the air temperature from its start.
     """
 
     accel_rms_m_s2: float = 1.0
@@ -414,6 +435,7 @@ class Dynamics:
     corr_time_s: float = 10.0
     vibration_ms_m2_s4: float = 0.0
     temp_rate_degc_s: float = 0.0
+    temp_span_degc: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -433,6 +455,9 @@ class UnmodelledNoise:
     gyro_sf_var: float
     gyro_g_var: float
     accel_vre_var: float
+    #: the temperature part of the bias random-walk margins (in *_bias_rw_psd too)
+    accel_temp_rw_psd: float = 0.0
+    gyro_temp_rw_psd: float = 0.0
 
 
 def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
@@ -453,9 +478,11 @@ def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
     short-term growth of a GM bias, as in BiasModel.rw_psd).
     Temperature drift b = k_T dT: a warm-up dT_w (1 - exp(-t / tau_w)) has a variance
     sigma_kT^2 dT_w^2 (1 - exp(-t/tau_w))^2 <= q t for every t when
-    q = 0.407 sigma_kT^2 dT_w^2 / tau_w (max of (1 - e^-x)^2 / x); an air-temperature ramp
-    r over the horizon T_d adds q = sigma_kT^2 r^2 T_d (the ramp's variance (k r t)^2 equals
-    q t at t = T_d).
+    q = 0.407 sigma_kT^2 dT_w^2 / tau_w (max of (1 - e^-x)^2 / x); an air-temperature
+    change of rate at most r and excursion at most D (seen through the sensor's thermal lag,
+    which only slows it) has a variance sigma_kT^2 min(r t, D)^2 <= q t for every t when
+    q = sigma_kT^2 D r (equality at t = D / r). Both together: Var(X + Y) <= (sqrt(a) +
+    sqrt(b))^2 t when Var X <= a t and Var Y <= b t (Cauchy-Schwarz).
     """
     sf_a = 0.0 if scale_factors_estimated else spec.accel_scale_factor**2
     sf_g = 0.0 if scale_factors_estimated else spec.gyro_scale_factor**2
@@ -465,11 +492,13 @@ def unmodelled_noise(spec: ImuSpec, dyn: Dynamics = Dynamics(),
     var_vre = (spec.accel_vibration_rectification_s2_m * dyn.vibration_ms_m2_s4) ** 2
     t_d = dyn.corr_time_s
     warm = WARMUP_WALK_FACTOR * spec.temp_warmup_rise_degc**2 / spec.temp_warmup_time_s
-    ramp = dyn.temp_rate_degc_s**2 * t_d
+    ramp = dyn.temp_span_degc * dyn.temp_rate_degc_s
+    temp = (math.sqrt(warm) + math.sqrt(ramp)) ** 2  # degC^2 / s
+    q_ta = spec.accel_bias_temp_coeff_m_s2_per_degc**2 * temp
+    q_tg = spec.gyro_bias_temp_coeff_rad_s_per_degc**2 * temp
     return UnmodelledNoise(
         accel_white_psd=2.0 * var_a * t_d,
         gyro_white_psd=2.0 * (var_g + var_gg) * t_d,
-        accel_bias_rw_psd=2.0 * var_vre / t_d
-        + spec.accel_bias_temp_coeff_m_s2_per_degc**2 * (warm + ramp),
-        gyro_bias_rw_psd=spec.gyro_bias_temp_coeff_rad_s_per_degc**2 * (warm + ramp),
-        accel_sf_var=var_a, gyro_sf_var=var_g, gyro_g_var=var_gg, accel_vre_var=var_vre)
+        accel_bias_rw_psd=2.0 * var_vre / t_d + q_ta, gyro_bias_rw_psd=q_tg,
+        accel_sf_var=var_a, gyro_sf_var=var_g, gyro_g_var=var_gg, accel_vre_var=var_vre,
+        accel_temp_rw_psd=q_ta, gyro_temp_rw_psd=q_tg)

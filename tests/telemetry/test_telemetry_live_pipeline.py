@@ -75,6 +75,26 @@ def test_imu_stream_is_chunk_invariant(preset):
     _assert_same(live, batch, f"imu {preset}")
 
 
+@pytest.mark.parametrize("kind, order, cutoff_hz", [("butterworth", 4, 20.0), ("cic", 3, 50.0)])
+def test_imu_stream_with_anti_alias_filter_is_chunk_invariant(kind, order, cutoff_hz):
+    """The spec's internal sampling and anti-alias filter carry their state between chunks:
+    random chunkings give emulate_imu's rows bit for bit (a 37 Hz tone on the gyro, above
+    the 25 Hz output Nyquist, keeps the filter busy)."""
+    from dataclasses import replace
+
+    truth = stationary_truth(0.7, 0.1, 100.0, 20.0, 200.0)
+    t = truth.index.to_numpy()
+    truth["dtheta_b_y_rad"] = truth["dtheta_b_y_rad"] + 0.01 * np.sin(2 * np.pi * 37.0 * t) / 200
+    spec = replace(load_imu_spec("tactical"), anti_alias_kind=kind, anti_alias_order=order,
+                   anti_alias_cutoff_hz=cutoff_hz, internal_rate_hz=200.0)
+    batch, _ = emulate_imu(truth, spec, sensor_rngs(4)["imu"], rate_hz=50.0)
+    plain, _ = emulate_imu(truth, load_imu_spec("tactical"), sensor_rngs(4)["imu"], rate_hz=50.0)
+    assert not np.array_equal(batch["dtheta_b_y_rad"].to_numpy(), plain["dtheta_b_y_rad"].to_numpy())
+    stream = ImuStream(spec, sensor_rngs(4)["imu"], 50.0, 1.0 / 200.0)
+    live = pd.concat([stream.push(ch) for ch in _random_chunks(truth, 2, 300)])
+    _assert_same(live, batch, f"imu anti-alias {kind}")
+
+
 def test_gnss_stream_is_chunk_invariant(run_frames):
     """The fixes and raw observables of the 60 s flight fed in random chunks (1..700 truth
     rows, so 1 Hz epochs fall anywhere in them) equal emulate_gnss's: clock, multipath and
