@@ -269,8 +269,21 @@ class ErrorModel:
         self._Phi = np.empty((lay.n_core, lay.n_core))
         self._qc = continuous_q(lay, noise)
         #: per-PRN multipath: stationary sigma (m) and time constant (s), set by the filter
-        self.mp_sigma = np.zeros(lay.N_MP)
+        self.mp_sigma = np.zeros(lay.n - lay.n_core)  # the PRN states (and a common one)
         self.mp_tau_s = 20.0
+        #: per-PRN factor sigma_new / sigma_old applied at the start of the next interval
+        #: (a GM process scaled with its elevation-dependent sigma: e = sigma(E) g), or None
+        self.mp_scale: np.ndarray | None = None
+
+    def start_scaling(self, Phi: np.ndarray) -> np.ndarray:
+        """Phi S with S = diag(1 (core), mp_scale): the per-PRN states rescaled to their
+        new sigma at the start of the interval, then propagated (no-op without a scale)."""
+        if self.mp_scale is None or self.lay.mp < 0:
+            return Phi
+        Phi = Phi.copy()
+        Phi[:, self.lay.mp:] *= self.mp_scale[None, :]
+        self.mp_scale = None
+        return Phi
 
     def transition(self, C_out, r_out, dth_c, dv_c, dt, i0: int, i1: int) -> np.ndarray:
         lay = self.lay

@@ -248,7 +248,7 @@ class _Pass:
         Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, self.k_prev, kv)
         ins.run_to(kd)
         Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
-        Phi = Phi_b @ Phi_a
+        Phi = em.start_scaling(Phi_b @ Phi_a)
         Q = em.process_noise(Phi, self.t[kd] - self.t[self.k_prev])
         self.f_prev = _dynamic_q(Q, ins, self.k_prev, kd, self.spec, self.opts, self.f_prev)
         self.kf.predict(F=Phi, Q=Q)

@@ -33,6 +33,7 @@ import numpy as np
 from harness import frames
 from harness.nav import kernels
 from harness.nav.error_model import StateLayout
+from harness.sensors import budget
 from harness.sensors.constellation import C_M_S, GPS_OMEGA_E_RAD_S
 from harness.sensors.propagation import airborne_multipath_sigma_m
 
@@ -77,10 +78,14 @@ def zupt(lay: StateLayout, C, v, r, sigma_m_s: float) -> Measurement:
 
 
 def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
-          use_doppler: bool = True, multipath: bool = True) -> Measurement:
+          use_doppler: bool = True, multipath: bool = True,
+          full_budget: bool = False) -> Measurement:
     """Pseudoranges (and range rates) of the satellites tracked at one epoch. ``sats``
     holds arrays (S,) / (S, 3) from gnss_raw: pos, vel, pr, rr, sat_clock, sat_clock_drift,
-    iono, tropo, sigma_pr, sigma_rr, elevation, prn (numba kernel kernels.tight_rows)."""
+    iono, tropo, sigma_pr, sigma_rr, elevation, prn (numba kernel kernels.tight_rows).
+    ``full_budget``: the per-PRN states carry the receiver's whole correlated error and the
+    layout's last two states are the common ionospheric and tropospheric residuals d_I, d_T
+    (pr = ... + 0.5 I_K d_I + 0.12 m m(E) d_T: H = -coefficient, harness.sensors.budget)."""
     s = len(sats["pr"])
     m = 2 * s if use_doppler else s
     H = np.empty((m, lay.n))
@@ -93,6 +98,9 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
     R = np.maximum(sats["sigma_pr"], 1e-3) ** 2
     if lay.mp >= 0:  # multipath is a state per PRN: pr = ... + MP  ->  H = -1
         H[np.arange(s), lay.mp + sats["prn"].astype(np.int64) - 1] = -1.0
+        if full_budget and lay.n > lay.mp + lay.N_MP:
+            c = budget.common_sigmas_m(sats["elevation"], sats["iono"])
+            H[:s, lay.mp + lay.N_MP:lay.mp + lay.N_MP + 2] = -c
     elif multipath:
         R = R + airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2
     chan = sats.get("channels") or [f"G{int(p):02d}" for p in sats["prn"]]

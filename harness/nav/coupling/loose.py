@@ -16,21 +16,25 @@ import pandas as pd
 from harness.nav import measurements as meas
 from harness.nav.coupling.base import CouplingBase, EpochState, ins_states
 from harness.nav.error_model import NoiseModel, StateLayout
+from harness.sensors import budget
 
 _FIX_SIGMA_COLS = ["sigma_n_m", "sigma_e_m", "sigma_d_m", "sigma_vn_m_s", "sigma_ve_m_s",
                    "sigma_vd_m_s"]
 _CORR_COLS = ("sigma_corr_n_m", "sigma_corr_e_m", "sigma_corr_d_m")
 
 
-def fix_error_model(fixes: pd.DataFrame, cfg) -> tuple[tuple[float, float, float], float]:
+def fix_error_model(fixes: pd.DataFrame, cfg, raw: pd.DataFrame | None = None
+                    ) -> tuple[tuple[float, float, float], float]:
     """The correlated part of the fix error the filter models as a Gauss-Markov state: the
     receiver's reported correlated sigma (median over the fixes) and its time constant
-    (multipath for least-squares fixes, the configured one for modelled fixes)."""
+    (for least-squares fixes the receiver budget's, harness.sensors.budget.correlated_time_s:
+    a documented typical value, never the emulator's; the configured one for modelled
+    fixes)."""
     ok = fixes["fix_type"].to_numpy() >= 3
     if not ok.any() or not all(col in fixes for col in _CORR_COLS):
         return (0.0, 0.0, 0.0), 1.0
     s = tuple(float(np.nanmedian(fixes[col].to_numpy()[ok])) for col in _CORR_COLS)
-    tau = cfg.corr_time_s if cfg.fix_source == "model" else cfg.multipath_corr_time_s
+    tau = cfg.corr_time_s if cfg.fix_source == "model" else budget.correlated_time_s(cfg, raw)
     return s, tau
 
 
@@ -51,7 +55,8 @@ class LooseCoupling(CouplingBase):
         return StateLayout(n, scale_factors, -1, -1)
 
     def layout(self, scale_factors: bool, sensors) -> StateLayout:
-        self.gm_sigma, self.gm_tau = fix_error_model(sensors.gnss, sensors.gnss_config)
+        self.gm_sigma, self.gm_tau = fix_error_model(sensors.gnss, sensors.gnss_config,
+                                                     sensors.gnss_raw)
         return self.state_layout(scale_factors, max(self.gm_sigma) > 0.0)
 
     def noise(self, sensors, base: NoiseModel) -> NoiseModel:

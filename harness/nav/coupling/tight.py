@@ -1,9 +1,16 @@
 """tight: the error-state EKF on pseudoranges and range rates (Doppler) per satellite.
 
 Extra states: the receiver clock bias and drift (m, m/s; the oscillator's PSDs), and, with
-the receiver's multipath modelled, one Gauss-Markov pseudorange multipath state per PRN
-(stationary sigma the DO-229 airborne value at the satellite's elevation, updated every
-epoch). The clock states start from the first epoch's residuals. Measurement rows:
+the receiver's multipath modelled, one Gauss-Markov pseudorange error state per PRN. When
+the raw observables carry the receiver's correlated range-error budget
+(``sigma_corr_pr_m``, harness.sensors.budget: signal in space, ionosphere and troposphere
+residuals and multipath) the state carries that whole correlated error: e_s = sigma_s(E) g_s,
+g_s a unit Gauss-Markov process of the budget's documented time constant, sigma_s the
+receiver's figure at the satellite's elevation, the state rescaled by sigma_new / sigma_old
+at every epoch (exact for that model: the ionosphere and multipath residuals scale with
+their elevation-dependent sigma). Without the column (older recordings) the state is the
+multipath alone (DO-229 airborne sigma, the receiver's multipath time constant). The clock
+states start from the first epoch's residuals. Measurement rows:
 harness.nav.measurements.tight (numba kernel kernels.tight_rows).
 """
 from __future__ import annotations
@@ -17,6 +24,7 @@ import pandas as pd
 from harness.nav import measurements as meas
 from harness.nav.coupling.base import CouplingBase, EpochState, ins_states
 from harness.nav.error_model import NoiseModel, StateLayout
+from harness.sensors import budget
 from harness.sensors.propagation import airborne_multipath_sigma_m
 
 #: initial 1-sigma of the clock states at their initialisation from the residuals
@@ -36,6 +44,8 @@ def raw_epochs(raw: pd.DataFrame | None) -> dict:
             "iono": raw["iono_m"].to_numpy(), "tropo": raw["tropo_m"].to_numpy(),
             "sigma_pr": raw["sigma_pr_m"].to_numpy(), "sigma_rr": raw["sigma_rr_m_s"].to_numpy(),
             "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy()}
+    if budget.has_budget(raw):
+        cols["sigma_corr"] = raw["sigma_corr_pr_m"].to_numpy()
     edges = np.flatnonzero(np.diff(t)) + 1
     starts = np.concatenate([[0], edges])
     ends = np.concatenate([edges, [len(t)]])
@@ -51,17 +61,22 @@ class TightCoupling(CouplingBase):
 
     def __init__(self):
         self.raw: dict = {}
+        self.full_budget = False  # the per-PRN states carry the receiver's whole budget
 
     @classmethod
-    def state_layout(cls, scale_factors: bool, extra: bool = True) -> StateLayout:
+    def state_layout(cls, scale_factors: bool, extra: bool = True,
+                     iono: bool = False) -> StateLayout:
         n = ins_states(scale_factors)
         clk, n = n, n + 2
-        if extra:  # one multipath Gauss-Markov state per PRN after the clock
-            return StateLayout(n + StateLayout.N_MP, scale_factors, -1, clk, n)
+        if extra:  # one Gauss-Markov state per PRN after the clock (+ the common iono and
+            # tropo ones)
+            return StateLayout(n + StateLayout.N_MP + 2 * int(iono), scale_factors, -1, clk, n)
         return StateLayout(n, scale_factors, -1, clk)
 
     def layout(self, scale_factors: bool, sensors) -> StateLayout:
-        return self.state_layout(scale_factors, sensors.gnss_config.multipath)
+        cfg = sensors.gnss_config
+        honest = cfg.world == "honest" and budget.has_budget(sensors.gnss_raw)
+        return self.state_layout(scale_factors, cfg.multipath or honest, honest)
 
     def noise(self, sensors, base: NoiseModel) -> NoiseModel:
         from harness.sensors import clock
@@ -72,15 +87,30 @@ class TightCoupling(CouplingBase):
     def setup(self, filt, P0) -> None:
         lay, em, cfg = filt.lay, filt.em, filt.sensors.gnss_config
         self.raw = raw_epochs(filt.sensors.gnss_raw)
-        if lay.mp >= 0:
+        self.full_budget = budget.has_budget(filt.sensors.gnss_raw)
+        if lay.mp >= 0 and self.full_budget:
+            # unit placeholder: the first epoch a PRN is seen rescales it to its budget
+            em.mp_tau_s = budget.correlated_time_s(cfg, filt.sensors.gnss_raw)
+            em.mp_sigma[:] = 1.0  # (the common iono / tropo states: unit variables, always)
+            P0[lay.mp:, lay.mp:] = np.eye(lay.n - lay.mp)
+        elif lay.mp >= 0:
             em.mp_tau_s = cfg.multipath_corr_time_s
             sig_low = float(airborne_multipath_sigma_m(np.radians(10.0)))
             em.mp_sigma[:] = sig_low
             P0[lay.MP, lay.MP] = np.eye(lay.N_MP) * sig_low**2
 
     def before_predict(self, filt, t_valid_s: float) -> None:
-        """The multipath states' stationary sigma at the satellites' elevations."""
-        if filt.lay.mp >= 0 and t_valid_s in self.raw:
+        """The per-PRN states' stationary sigma at the satellites' elevations (with the
+        whole budget: and the states rescaled to it)."""
+        if filt.lay.mp >= 0 and t_valid_s in self.raw and self.full_budget:
+            sats = self.raw[t_valid_s]
+            i = sats["prn"].astype(np.int64) - 1
+            new = np.maximum(sats["sigma_corr"], 1e-3)
+            scale = np.ones(len(filt.em.mp_sigma))
+            scale[i] = new / filt.em.mp_sigma[i]
+            filt.em.mp_scale = scale
+            filt.em.mp_sigma[i] = new
+        elif filt.lay.mp >= 0 and t_valid_s in self.raw:
             sats = self.raw[t_valid_s]
             filt.em.mp_sigma[sats["prn"].astype(np.int64) - 1] = airborne_multipath_sigma_m(
                 np.maximum(sats["elevation"], 0.0))
@@ -93,7 +123,7 @@ class TightCoupling(CouplingBase):
         if filt.counts["clock_initialised_s"] is None:
             self._init_clock(filt, meas.clock_guess(*args, sats), ep.t_valid_s)
         return [meas.tight(filt.lay, *args, sats, filt.opts.use_doppler,
-                           filt.sensors.gnss_config.multipath)]
+                           filt.sensors.gnss_config.multipath, self.full_budget)]
 
     @staticmethod
     def _init_clock(filt, guess, tv) -> None:
@@ -106,8 +136,16 @@ class TightCoupling(CouplingBase):
         filt.counts["clock_initialised_s"] = tv
 
     def sigma_columns(self, lay, sd) -> dict:
-        return {"sigma_clock_bias_m": sd[:, lay.clock],
-                "sigma_clock_drift_m_s": sd[:, lay.clock + 1]}
+        out = {"sigma_clock_bias_m": sd[:, lay.clock],
+               "sigma_clock_drift_m_s": sd[:, lay.clock + 1]}
+        if lay.mp >= 0 and lay.n > lay.mp + lay.N_MP:
+            out["sigma_iono_residual"] = sd[:, lay.mp + lay.N_MP]
+            out["sigma_tropo_residual"] = sd[:, lay.mp + lay.N_MP + 1]
+        return out
 
     def state_columns(self, lay, x) -> dict:
-        return {"clock_bias_m": x[:, lay.clock], "clock_drift_m_s": x[:, lay.clock + 1]}
+        out = {"clock_bias_m": x[:, lay.clock], "clock_drift_m_s": x[:, lay.clock + 1]}
+        if lay.mp >= 0 and lay.n > lay.mp + lay.N_MP:
+            out["iono_residual"] = x[:, lay.mp + lay.N_MP]  # x the Klobuchar delay / 2
+            out["tropo_residual"] = x[:, lay.mp + lay.N_MP + 1]  # x 0.12 m zenith
+        return out
