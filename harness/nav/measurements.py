@@ -99,8 +99,10 @@ def tight(lay: StateLayout, C, v, r, w_ib_b, lever_b, sats: dict,
     if lay.mp >= 0:  # multipath is a state per PRN: pr = ... + MP  ->  H = -1
         H[np.arange(s), lay.mp + sats["prn"].astype(np.int64) - 1] = -1.0
         if full_budget and lay.n > lay.mp + lay.N_MP:
-            c = budget.common_sigmas_m(sats["elevation"], sats["iono"])
-            H[:s, lay.mp + lay.N_MP:lay.mp + lay.N_MP + 2] = -c
+            c = budget.common_sigmas_m(sats["elevation"], sats["iono"], sats["azimuth"])
+            H[:s, lay.mp + lay.N_MP:lay.mp + lay.N_MP + c.shape[1]] = -c
+        if full_budget and multipath:  # the fast multipath: white, as in the fixes' R
+            R = R + airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2
     elif multipath:
         R = R + airborne_multipath_sigma_m(np.maximum(sats["elevation"], 0.0)) ** 2
     chan = sats.get("channels") or [f"G{int(p):02d}" for p in sats["prn"]]

@@ -22,13 +22,28 @@ Kaplan & Hegarty 3rd ed. 7.2). Per satellite, at elevation E (all 1-sigma, metre
   the receiver's antenna class.
 - thermal noise: the tracking-loop code sigma at the satellite's C/N0 (``sigma_pr_m``), white.
 
-Between satellites the ionospheric residual is taken as fully correlated: the Klobuchar
-error is dominated by the day's departure of the vertical electron content from the
-model's large-scale shape, which decorrelates over thousands of kilometres in quiet
-conditions (Klobuchar 1987; Misra & Enge 2nd ed. §5.3.1), wider than the spread of one
-receiver's pierce points, so it is one common scale error of the model: residual_s =
-0.5 I_K,s x d with d a common unit variable. The troposphere residual is
-likewise one error of the zenith delay mapped to each satellite: residual_s = 0.12 m
+Between satellites the ionospheric residual is partially correlated: the Klobuchar error
+is the day's departure of the vertical electron content from the model's large-scale
+shape, which decorrelates over 1000-2000 km in quiet mid-latitude conditions (Klobuchar
+1987; Misra & Enge 2nd ed. §5.3.1), comparable with the spread of one receiver's pierce
+points (up to 1283 km from it at 10 deg elevation). The receiver takes a field of
+correlation exp(-d^2 / (2 L^2)), L = ``IONO_CORR_LENGTH_M`` = 1500 km (the middle of that
+range; the same number as world.py's default ``iono_corr_length_m``, chosen from the same
+range: a world with another length is a configuration away, and a budget of L = 1000 km
+was measured 1.7 x conservative in horizontal variance, tests/sensors/test_world_budget.py),
+and represents it by its first-order expansion about the receiver, the value and the two
+horizontal gradients (uncorrelated for a stationary field, the gradients of variance
+1 / L^2: minus the kernel's second derivative at 0), normalised so that each satellite
+keeps the variance (0.5 I_K,s)^2:
+    residual_s = 0.5 I_K,s (d_0 + d_N y_s / L + d_E x_s / L) / sqrt(1 + (x_s^2 + y_s^2) / L^2)
+with (y_s, x_s) the pierce point's north / east offset on the 350 km shell and d_0, d_N,
+d_E common unit variables. The implied correlation between two satellites is the cosine of
+the angle between (1, p_s / L) and (1, p_s' / L), a rank-3 approximation of the kernel:
+zenith and a 10 deg satellite 0.76 (kernel 0.70), two 10 deg satellites 90 deg apart in
+azimuth 0.58 (0.48), opposite 0.16 (0.23). (A single common term, the fully correlated
+model, leaves the gradients out: its horizontal share was 20 x too small.)
+
+The troposphere residual is one error of the zenith delay mapped to each satellite: residual_s = 0.12 m
 m(E_s) x d_T, d_T common (the model's zenith delay is wrong for the whole sky at once:
 pressure and humidity at the antenna; DO-229D's 0.12 m is a zenith figure). The other
 terms (signal in space, multipath) are independent per satellite. A least-squares fix
@@ -44,8 +59,11 @@ over 0.5-1 h: Misra & Enge 2nd ed. §5.3, §10.2; Kaplan & Hegarty 3rd ed. §10.
 multipath decorrelates in seconds: the fixes report it with the white part; a per-satellite
 filter state may carry it with the slow terms (it is the smallest term).
 
-In the "known" world (``GnssConfig.world``) the receiver's models are exact by construction
-and its budget is the multipath and the noise alone (the behaviour before the honest world).
+The budget is what the receiver knows about itself, not about the world it flies in: it is
+chosen by ``GnssConfig.budget`` whatever ``GnssConfig.world`` is. "standard" (the default)
+is the budget above; "multipath" is a receiver that trusts its corrections (multipath and
+noise alone: the behaviour before the honest world, right only in the "known" world whose
+models are exact by construction). A standard budget in the known world is conservative.
 """
 from __future__ import annotations
 
@@ -57,6 +75,11 @@ SIS_URE_SIGMA_M = 0.7
 IONO_RESIDUAL_FRACTION = 0.5
 TROPO_ZENITH_SIGMA_M = 0.12
 CORRELATED_TIME_S = 1800.0
+IONO_CORR_LENGTH_M = 1.5e6
+#: IS-GPS-200's ionospheric shell: 350 km above a 6371 km sphere
+IONO_SHELL_RADIUS_M = 6371e3 + 350e3
+#: the common unit variables: ionosphere value, north and east gradient, troposphere
+COMMON_TERMS = ("iono", "iono_grad_n", "iono_grad_e", "tropo")
 
 
 def tropo_sigma_m(el_rad):
@@ -81,11 +104,49 @@ def correlated_variance_m2(el_rad, honest: bool = True, multipath: bool = True):
     return var
 
 
-def common_sigmas_m(el_rad, iono_m, honest: bool = True) -> np.ndarray:
-    """The per-satellite coefficients (..., 2) of the two common residuals, ionosphere and
-    troposphere: range error_s = c_s,0 d_I + c_s,1 d_T with d_I, d_T unit variables."""
+def pierce_offset_m(el_rad, az_rad) -> tuple[np.ndarray, np.ndarray]:
+    """North / east offset (m, on the shell) of a satellite's ionospheric pierce point from
+    the receiver's zenith: psi = 0.0137 / (E + 0.11) - 0.022 semicircles (IS-GPS-200
+    §20.3.3.5.2.5), distance R_shell psi pi along the azimuth."""
     el = np.maximum(np.asarray(el_rad, dtype=float), 0.0)
-    return np.stack([iono_sigma_m(iono_m, honest), tropo_sigma_m(el) * float(honest)], -1)
+    d = IONO_SHELL_RADIUS_M * np.pi * (0.0137 / (el / np.pi + 0.11) - 0.022)
+    return d * np.cos(az_rad), d * np.sin(az_rad)
+
+
+def iono_coefficients_m(el_rad, az_rad, iono_m, honest: bool = True) -> np.ndarray:
+    """Coefficients (..., 3) of d_0, d_N, d_E in the ionospheric residual (module
+    docstring): 0.5 I_K (1, y / L, x / L) / sqrt(1 + (x^2 + y^2) / L^2)."""
+    y, x = pierce_offset_m(el_rad, az_rad)
+    y, x = y / IONO_CORR_LENGTH_M, x / IONO_CORR_LENGTH_M
+    s = iono_sigma_m(iono_m, honest) / np.sqrt(1.0 + x * x + y * y)
+    return np.stack([s, s * y, s * x], -1)
+
+
+def common_sigmas_m(el_rad, iono_m, az_rad, honest: bool = True) -> np.ndarray:
+    """The per-satellite coefficients (..., 4) of the common residuals (``COMMON_TERMS``):
+    range error_s = sum_k c_s,k d_k with d_k unit variables, three for the ionosphere
+    (:func:`iono_coefficients_m`) and one for the troposphere."""
+    el = np.maximum(np.asarray(el_rad, dtype=float), 0.0)
+    return np.concatenate([iono_coefficients_m(el, az_rad, iono_m, honest),
+                           (tropo_sigma_m(el) * float(honest))[..., None]], -1)
+
+
+def slow_sigma_m(sigma_corr_pr_m, el_rad, multipath: bool = True):
+    """The slow share (signal in space) of the reported ``sigma_corr_pr_m``: less the
+    airborne multipath, which decorrelates in seconds (a filter keeps it white, as the
+    fixes do); floored at 1 mm."""
+    mp = airborne_multipath_sigma_m(np.maximum(np.asarray(el_rad, float), 0.0))
+    var = np.square(sigma_corr_pr_m) - (mp**2 if multipath else 0.0)
+    return np.sqrt(np.maximum(var, 1e-6))
+
+
+BUDGETS = ("standard", "multipath")
+
+
+def full(cfg) -> bool:
+    """The receiver reports the standard budget (signal in space, ionosphere, troposphere
+    residuals besides multipath and noise): ``GnssConfig.budget == "standard"``."""
+    return cfg.budget == "standard"
 
 
 def has_budget(raw) -> bool:
@@ -98,8 +159,8 @@ def has_budget(raw) -> bool:
 def correlated_time_s(cfg, raw) -> float:
     """Time constant a filter gives the receiver's correlated range / fix error: the
     documented ``CORRELATED_TIME_S`` when the budget has the signal-in-space and
-    ionosphere terms (honest world, ``sigma_corr_pr_m`` reported), else the multipath
+    ionosphere terms (standard budget, ``sigma_corr_pr_m`` reported), else the multipath
     time constant of the receiver's configuration (its budget is multipath alone)."""
-    if cfg.world == "honest" and has_budget(raw):
+    if full(cfg) and has_budget(raw):
         return CORRELATED_TIME_S
     return cfg.multipath_corr_time_s

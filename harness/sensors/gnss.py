@@ -27,7 +27,8 @@ environment multipath, which differ from the broadcast / model values the raw co
 (``sat_*``, ``sat_clock_m``, ``iono_m``, ``tropo_m``) and the receiver's fixes use; in the
 "known" world they are the same (I, T above, MP with ``multipath_corr_time_s``).
 The receiver reports what it knows of those residuals as a standard range-error budget
-(:mod:`harness.sensors.budget`): ``sigma_corr_pr_m`` per satellite (its signal-in-space
+(:mod:`harness.sensors.budget`, ``GnssConfig.budget``, independent of the world):
+``sigma_corr_pr_m`` per satellite (its signal-in-space
 and multipath sigma; the common ionosphere and troposphere terms follow from ``iono_m``
 and the elevation), and its least-squares fixes' sigmas carry the whole budget through
 the geometry.
@@ -162,7 +163,7 @@ def _fixes(cfg, ant, geo, used, clk, rng, dt, raw_full=None) -> pd.DataFrame:
         from harness.sensors.pvt import least_squares_fixes
 
         sol = least_squares_fixes(raw_full, used, ant.r_e, ant.v_e, cfg.multipath,
-                                  honest=cfg.world == "honest")
+                                  honest=budget.full(cfg))
         has_fix &= sol.ok
         lat, lon, alt = sol.lat, sol.lon, sol.alt
         v_n = sol.v_n
@@ -251,7 +252,7 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt) -> pd.DataFrame:
         "elevation_rad": geo.elevation_rad, "azimuth_rad": geo.azimuth_rad,
         "sigma_pr_m": sig_pr, "sigma_rr_m_s": sig_rr,
         "sigma_corr_pr_m": np.sqrt(budget.correlated_variance_m2(
-            geo.elevation_rad, cfg.world == "honest", cfg.multipath)),
+            geo.elevation_rad, budget.full(cfg), cfg.multipath)),
         "iono_m": iono, "tropo_m": tropo,
         "sat_clock_m": constellation.C_M_S * dts,
         "sat_clock_drift_m_s": constellation.C_M_S * ddts, "multipath_m": mp,

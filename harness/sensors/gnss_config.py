@@ -72,10 +72,12 @@ class GnssConfig:
     #: orbits/clocks, ionosphere, troposphere and multipath differ from what the receiver
     #: corrects with (its raw columns carry the broadcast / model values); "known" = the
     #: receiver's models are exact (the behaviour before the honest world)
-    #: default "known" until the filters are consistent in the honest world (the honest
-    #: world makes position NEES ~4 today: see docs/gnss_error_budget.md); select it with
-    #: [gnss] world = "honest" in a profile
-    world: str = "known"
+    world: str = "honest"
+    #: what the receiver knows of its own range errors (harness/sensors/budget.py), apart
+    #: from the world: "standard" = the standard user-range-error budget (signal in space,
+    #: ionosphere and troposphere residuals, airborne multipath, code noise); "multipath" =
+    #: a receiver that trusts its corrections (multipath and code noise only)
+    budget: str = "standard"
     #: antenna environment of the truth multipath (world.MULTIPATH_ENVIRONMENTS); the
     #: receiver and the filter are not told it
     environment: str = "airborne"
@@ -133,6 +135,10 @@ def _check_world(cfg: GnssConfig) -> None:
     if cfg.world not in ("honest", "known"):
         raise ValueError(f"GnssConfig.world = {cfg.world!r}: expected 'honest' (the truth "
                          "differs from the receiver's models) or 'known' (models exact)")
+    if cfg.budget not in ("standard", "multipath"):
+        raise ValueError(f"GnssConfig.budget = {cfg.budget!r}: expected 'standard' (the "
+                         "receiver's full range-error budget) or 'multipath' (multipath and "
+                         "noise only: the receiver trusts its corrections)")
     if cfg.environment not in MULTIPATH_ENVIRONMENTS:
         raise ValueError(f"GnssConfig.environment = {cfg.environment!r}: expected one of "
                          f"{sorted(MULTIPATH_ENVIRONMENTS)}")

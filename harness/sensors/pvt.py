@@ -66,7 +66,8 @@ has the signal-in-space, ionosphere and troposphere residual terms (world "hones
     d = raw["range_rate_m_s"] + raw["sat_clock_drift_m_s"]
     sig2 = np.maximum(raw["sigma_pr_m"], 1e-3) ** 2
     mp2 = correlated_variance_m2(raw["elevation_rad"], honest, multipath)
-    a = common_sigmas_m(raw["elevation_rad"], raw["iono_m"], honest)  # iono, tropo (common)
+    a = common_sigmas_m(raw["elevation_rad"], raw["iono_m"], raw["azimuth_rad"],
+                        honest)  # iono (value, gradients), tropo: common
     sig2 = sig2 + mp2 + np.sum(a * a, axis=-1)
     w = np.where(used, 1.0 / sig2, 0.0)
     w_rr = np.where(used, 1.0 / np.maximum(raw["sigma_rr_m_s"], 1e-4) ** 2, 0.0)

@@ -136,7 +136,10 @@ def test_deep_on_a_benign_sky_is_as_accurate_as_tight(world):
     GNSS world (the realistic one) this holds; in the exactly-modelled one it does not
     yet (xfail above, strict: it fails the suite once it starts to hold)."""
     truth = _turn(120.0)
-    cfg = GnssConfig(model="tracking", world=world)
+    # the exactly-modelled world with a receiver that knows it (budget "multipath", the
+    # receiver of before the honest world); the honest world with the standard budget
+    cfg = GnssConfig(model="tracking", world=world,
+                     budget="standard" if world == "honest" else "multipath")
     rms = {"tight": [], "deep": []}
     for seed in (1, 2):
         s = emulate_sensors(truth, AC, "tactical", cfg, seed, imu_rate_hz=100.0)

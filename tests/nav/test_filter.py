@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from analysis.consistency import consistency
+from analysis.consistency import CHANNELS, consistency, epoch_errors
 from analysis.scoring import nav_errors
 from harness import conventions as c
 from harness import frames
@@ -61,10 +61,76 @@ def _rms(x):
     return float(np.sqrt(np.mean(np.square(x))))
 
 
-def _pooled_ratios(runs):
-    """RMS over seeds of each run's RMS(error / sigma), per channel."""
-    per = [consistency(e, r.covariance, "filtered")["rms_ratio"] for r, _, e, _ in runs]
-    return {ch: float(np.sqrt(np.mean([p[ch] ** 2 for p in per]))) for ch in per[0]}
+def _n_eff(z) -> float:
+    """Independent samples in the mean of z^2 over one run: N^2 / sum_ij rho_ij^2, for z
+    Gaussian (cov(z_i^2, z_j^2) = 2 rho_ij^2), rho the autocorrelation of z estimated
+    non-centred (E z = 0 for a consistent filter) and unbiased, summed up to its first
+    non-positive lag (Geyer's initial positive sequence, Geyer 1992): 1 for a constant z,
+    N for a white one."""
+    n = len(z)
+    f = np.fft.rfft(z, 2 * n)
+    ac = np.fft.irfft(f * np.conj(f))[:n]
+    rho = (ac / (n - np.arange(n))) / (ac[0] / n)
+    neg = np.flatnonzero(rho[1:] <= 0.0)
+    k = neg[0] + 1 if len(neg) else n
+    w = n - np.arange(k)
+    return float(np.clip(n * n / (n + 2 * np.sum(w[1:] * rho[1:k] ** 2)), 1.0, n))
+
+
+def _whitened(runs):
+    """Per run (epochs, 9): the errors at the filter epochs, position, velocity and
+    attitude blocks each whitened by the Cholesky factor of its own 3x3 covariance (so the
+    mean of the squares of a block's three columns is its NEES / 3), and per channel the
+    error / sigma (for the per-channel ratios)."""
+    out = []
+    for r, _, e, _ in runs:
+        t = np.asarray(r.covariance["t_s"])
+        P = r.covariance["filtered"]
+        ee = epoch_errors(e, t)
+        ok = np.isfinite(ee).all(axis=1)
+        ee, P = ee[ok], P[ok]
+        w = np.empty_like(ee)
+        for b in (slice(0, 3), slice(3, 6), slice(6, 9)):
+            L = np.linalg.cholesky(P[:, b, b])
+            w[:, b] = np.linalg.solve(L, ee[:, b, None])[..., 0]
+        out.append((w, ee / np.sqrt(np.diagonal(P, axis1=1, axis2=2))))
+    return out
+
+
+def _chi2_band(nu: float, prob: float = 0.999) -> tuple[float, float]:
+    """Two-sided chi-square band of a mean of squares with nu independent samples."""
+    a = 1.0 - prob
+    return chi2.ppf(a / 2, nu) / nu, chi2.ppf(1 - a / 2, nu) / nu
+
+
+def _check_consistency(runs) -> dict:
+    """Monte Carlo consistency, the bands derived from the number of runs and epochs and
+    the errors' time correlation (in the honest GNSS world the fix / range errors are slow,
+    tens of minutes, against a 687 s flight: a run's position error holds only a few
+    independent values, ``_n_eff``). Per channel: the pooled mean of (error / sigma)^2 over
+    runs and epochs in chi2(nu) / nu, nu the sum over runs of the channel's n_eff (99.9 %
+    two-sided, as the NIS); per block (position, velocity, attitude): the pooled NEES / 3
+    in the same band with nu the sum over runs and whitened axes. Replaces the fixed
+    [0.7, 1.4] on the ratios that held a white-noise world, where nu ~ runs x epochs made
+    any consistent filter land inside it; the bands here are narrower than it wherever the
+    errors are fast (velocity: nu ~ 500, 0.89-1.11) and wider only where the data hold
+    fewer independent samples (position: nu ~ 20-40 over 6 runs)."""
+    data = _whitened(runs)
+    out = {}
+    for i, ch in enumerate(CHANNELS):
+        m = np.mean([np.mean(z[:, i] ** 2) for _, z in data])
+        nu = sum(_n_eff(z[:, i]) for _, z in data)
+        lo, hi = _chi2_band(nu)
+        assert lo < m < hi, (ch, np.sqrt(m), np.sqrt(lo), np.sqrt(hi), nu)
+        out[ch] = float(np.sqrt(m))
+    for k, blk in enumerate(("pos", "vel", "att")):
+        b = slice(3 * k, 3 * k + 3)
+        m = np.mean([np.mean(w[:, b] ** 2) for w, _ in data])
+        nu = sum(_n_eff(w[:, j]) for w, _ in data for j in range(3 * k, 3 * k + 3))
+        lo, hi = _chi2_band(nu)
+        assert lo < m < hi, (blk, "NEES/3", m, lo, hi, nu)
+        out[f"{blk}_nees3"] = float(m)
+    return out
 
 
 def _nis_bounds(innov, prob=0.999):
@@ -87,8 +153,7 @@ def _nis_bounds(innov, prob=0.999):
 def test_errors_are_consistent_with_the_covariance(scheme):
     seeds = (1, 2, 3, 4, 5, 6)
     runs = [run(scheme, "tactical", seed) for seed in seeds]
-    ratios = _pooled_ratios(runs)
-    assert all(0.7 <= v <= 1.4 for v in ratios.values()), ratios
+    _check_consistency(runs)
     innov = [r.innovations for r, *_ in runs]
     nis = np.mean(np.concatenate([i["ratio"].to_numpy() ** 2 for i in innov]))
     lo, hi = _nis_bounds(innov[0])
@@ -104,10 +169,7 @@ def test_errors_are_consistent_with_the_covariance(scheme):
 @pytest.mark.parametrize("imu", ["aircraft", "tactical", "automotive"])
 def test_consistency_over_many_seeds(scheme, imu):
     runs = [run(scheme, imu, seed) for seed in range(1, 21)]
-    ratios = _pooled_ratios(runs)
-    assert all(0.7 <= v <= 1.4 for v in ratios.values()), ratios
-    nees = np.mean([consistency(e, r.covariance)["nees_norm"] for r, _, e, _ in runs])
-    assert 0.7 < nees < 1.4
+    _check_consistency(runs)  # bands from 20 runs (see _check_consistency)
 
 
 def test_tactical_biases_converge_to_the_drawn_sensor():

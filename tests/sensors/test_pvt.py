@@ -14,10 +14,11 @@ from harness.sensors.gnss_config import GnssConfig, parse_partial
 
 LAT, LON = np.radians(45.0), np.radians(10.0)
 ARM = np.array([1.5, -0.4, -2.0])
-# the receiver's algebra: its models are exact here (world "known"); the honest world's
-# residuals are tested in test_world.py
+# the receiver's algebra: its models are exact here (world "known") and it knows it (budget
+# "multipath": its reported sigma is the code noise alone); the honest world's residuals
+# and the standard budget are tested in test_world.py / test_world_budget.py
 CLEAN = GnssConfig(sigma_pr_m=0.0, sigma_rr_m_s=0.0, multipath=False, sigma_cn0_db=0.0,
-                   world="known")
+                   world="known", budget="multipath")
 
 
 def _errors(truth, fixes):

@@ -43,7 +43,8 @@ def raw_epochs(raw: pd.DataFrame | None) -> dict:
             "sat_clock_drift": raw["sat_clock_drift_m_s"].to_numpy(),
             "iono": raw["iono_m"].to_numpy(), "tropo": raw["tropo_m"].to_numpy(),
             "sigma_pr": raw["sigma_pr_m"].to_numpy(), "sigma_rr": raw["sigma_rr_m_s"].to_numpy(),
-            "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy()}
+            "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy(),
+            "azimuth": raw["azimuth_rad"].to_numpy()}
     if budget.has_budget(raw):
         cols["sigma_corr"] = raw["sigma_corr_pr_m"].to_numpy()
     edges = np.flatnonzero(np.diff(t)) + 1
@@ -68,14 +69,15 @@ class TightCoupling(CouplingBase):
                      iono: bool = False) -> StateLayout:
         n = ins_states(scale_factors)
         clk, n = n, n + 2
-        if extra:  # one Gauss-Markov state per PRN after the clock (+ the common iono and
-            # tropo ones)
-            return StateLayout(n + StateLayout.N_MP + 2 * int(iono), scale_factors, -1, clk, n)
+        if extra:  # one Gauss-Markov state per PRN after the clock (+ the common ones:
+            # ionosphere value and gradients, troposphere; budget.COMMON_TERMS)
+            n_common = len(budget.COMMON_TERMS) * int(iono)
+            return StateLayout(n + StateLayout.N_MP + n_common, scale_factors, -1, clk, n)
         return StateLayout(n, scale_factors, -1, clk)
 
     def layout(self, scale_factors: bool, sensors) -> StateLayout:
         cfg = sensors.gnss_config
-        honest = cfg.world == "honest" and budget.has_budget(sensors.gnss_raw)
+        honest = budget.full(cfg) and budget.has_budget(sensors.gnss_raw)
         return self.state_layout(scale_factors, cfg.multipath or honest, honest)
 
     def noise(self, sensors, base: NoiseModel) -> NoiseModel:
@@ -87,7 +89,7 @@ class TightCoupling(CouplingBase):
     def setup(self, filt, P0) -> None:
         lay, em, cfg = filt.lay, filt.em, filt.sensors.gnss_config
         self.raw = raw_epochs(filt.sensors.gnss_raw)
-        self.full_budget = budget.has_budget(filt.sensors.gnss_raw)
+        self.full_budget = budget.full(cfg) and budget.has_budget(filt.sensors.gnss_raw)
         if lay.mp >= 0 and self.full_budget:
             # unit placeholder: the first epoch a PRN is seen rescales it to its budget
             em.mp_tau_s = budget.correlated_time_s(cfg, filt.sensors.gnss_raw)
@@ -105,7 +107,8 @@ class TightCoupling(CouplingBase):
         if filt.lay.mp >= 0 and t_valid_s in self.raw and self.full_budget:
             sats = self.raw[t_valid_s]
             i = sats["prn"].astype(np.int64) - 1
-            new = np.maximum(sats["sigma_corr"], 1e-3)
+            new = budget.slow_sigma_m(sats["sigma_corr"], sats["elevation"],
+                                      filt.sensors.gnss_config.multipath)
             scale = np.ones(len(filt.em.mp_sigma))
             scale[i] = new / filt.em.mp_sigma[i]
             filt.em.mp_scale = scale
@@ -139,13 +142,14 @@ class TightCoupling(CouplingBase):
         out = {"sigma_clock_bias_m": sd[:, lay.clock],
                "sigma_clock_drift_m_s": sd[:, lay.clock + 1]}
         if lay.mp >= 0 and lay.n > lay.mp + lay.N_MP:
-            out["sigma_iono_residual"] = sd[:, lay.mp + lay.N_MP]
-            out["sigma_tropo_residual"] = sd[:, lay.mp + lay.N_MP + 1]
+            for k, term in enumerate(budget.COMMON_TERMS):
+                out[f"sigma_{term}_residual"] = sd[:, lay.mp + lay.N_MP + k]
         return out
 
     def state_columns(self, lay, x) -> dict:
         out = {"clock_bias_m": x[:, lay.clock], "clock_drift_m_s": x[:, lay.clock + 1]}
         if lay.mp >= 0 and lay.n > lay.mp + lay.N_MP:
-            out["iono_residual"] = x[:, lay.mp + lay.N_MP]  # x the Klobuchar delay / 2
-            out["tropo_residual"] = x[:, lay.mp + lay.N_MP + 1]  # x 0.12 m zenith
+            # unit variables: x the coefficients of budget.common_sigmas_m
+            for k, term in enumerate(budget.COMMON_TERMS):
+                out[f"{term}_residual"] = x[:, lay.mp + lay.N_MP + k]
         return out
