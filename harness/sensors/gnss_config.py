@@ -71,7 +71,9 @@ class GnssConfig:
     #: the world the pseudoranges are made from (harness/sensors/world.py): "honest" = truth
     #: orbits/clocks, ionosphere, troposphere and multipath differ from what the receiver
     #: corrects with (its raw columns carry the broadcast / model values); "known" = the
-    #: receiver's models are exact (the behaviour before the honest world)
+    #: receiver's models are exact (the behaviour before the honest world; with
+    #: budget = "multipath" the receiver of before). Default "honest": loose and tight are
+    #: consistent there with the standard budget (tests/nav/test_filter.py)
     world: str = "honest"
     #: what the receiver knows of its own range errors (harness/sensors/budget.py), apart
     #: from the world: "standard" = the standard user-range-error budget (signal in space,
