@@ -177,7 +177,10 @@ def test_deep_on_a_benign_sky_is_as_accurate_as_tight(world):
     transient dominated the RMS); now deep 0.37 m vs tight 0.34 m horizontal, 0.40 vs
     0.45 m vertical (docs/deep.md)."""
     truth = _turn(120.0)
-    cfg = GnssConfig(model="tracking", world=world)
+    # the exactly-modelled world with a receiver that knows it (budget "multipath", the
+    # receiver of before the honest world); the honest world with the standard budget
+    cfg = GnssConfig(model="tracking", world=world,
+                     budget="standard" if world == "honest" else "multipath")
     rms = {"tight": [], "deep": []}
     for seed in (1, 2):
         s = emulate_sensors(truth, AC, "tactical", cfg, seed, imu_rate_hz=100.0)
