@@ -20,6 +20,9 @@ Stages (full / --quick):
     deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
                 bank, 20 ms epochs) + RTS smoother over the acceptance flight / the 60 s
                 one (the sensors, scalar receiver included, are built before the timing)
+    fly_speed   cruise_1h on c172x: x real time of JSBSim alone at the integrated internal
+                rate, of fly (integrated) and of fly --truth-increments inverted, and their
+                ratio (harness/flight/speed.py)
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -45,6 +48,7 @@ from pathlib import Path
 
 STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "process", "campaign",
           "stream", "tracking", "deep")
+STAGES += ("fly_speed",)  # JSBSim alone vs fly, integrated and inverted: harness/flight/speed.py
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -396,6 +400,8 @@ _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage
                 "end_to_end": _stage_end_to_end, "process": _stage_process,
                 "campaign": _stage_campaign, "stream": _stage_stream, "tracking": _stage_tracking,
                 "deep": _stage_deep}
+_STAGE_FUNCS["fly_speed"] = lambda ctx, repeat: __import__(
+    "harness.flight.speed", fromlist=["bench_stage"]).bench_stage(ctx, repeat)
 
 
 def main(argv=None) -> int:

@@ -127,6 +127,9 @@ _GAIN_NAMES = (
     "qbar_ref_pa", "steer_kp", "bank_rate_deg_s",
     "windup_gamma_kp", "windup_gamma_ki", "windup_gamma_rate",
 )
+# Feedforwards, 0 = off: load-factor ramp (harness/flight/autopilot.py), wind-up airspeed
+# hold (harness/flight/maneuvers.py WindupTurn).
+_OPTIONAL_GAINS = {"nz_ff": 0.0, "windup_gamma_ff": 0.0}
 
 
 @dataclass(frozen=True)
@@ -182,10 +185,11 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
     start = parse_params(_table(data, "start", where), AIRCRAFT_START, f"{where} [start]")
     gains_raw = _table(data, "autopilot", where)
     gains: dict[str, float] = {}
-    unknown = sorted(set(gains_raw) - set(_GAIN_NAMES))
+    unknown = sorted(set(gains_raw) - set(_GAIN_NAMES) - set(_OPTIONAL_GAINS))
     if unknown:
         raise ValueError(f"{where} [autopilot]: unknown key '{unknown[0]}'; allowed: "
-                         f"{', '.join(_GAIN_NAMES)}")
+                         f"{', '.join(_GAIN_NAMES + tuple(_OPTIONAL_GAINS))}")
+    gains_raw = {**_OPTIONAL_GAINS, **gains_raw}
     missing = [g for g in _GAIN_NAMES if g not in gains_raw]
     if missing:
         raise ValueError(f"{where} [autopilot]: missing key '{missing[0]}'")

@@ -120,6 +120,7 @@ class Autopilot:
         self.bank_rate_c = 0.0
         self.r_lp = 0.0
         self.pitch_cmd = pitch
+        self.nz_c_prev = None
         self.last = (elevator, aileron, rudder, throttle)
 
     def trim_estimate(self) -> tuple[float, float, float, float]:
@@ -198,9 +199,24 @@ class Autopilot:
                            math.radians(-20.0), math.radians(25.0))
         return _clamp(self.i_vs + self.g["vs_kp"] * err, math.radians(-20.0), math.radians(25.0))
 
+    def _nz_cmd_step(self, nz_c: float) -> float:
+        """The change of a smoothly varying load-factor command since the last tick, for the
+        feedforward: a type-1 loop tracks a ramp (a wind-up turn) with a lag of rate/(loop
+        gain), 0.14 g on the 737 in a 0.05 g/s ramp. The integrator is moved by the elevator
+        that the command change needs (``nz_ff``: elevator per g at qbar_ref, the slope of
+        elevator against load factor measured in a wind-up, scheduled with 1/qbar like the
+        other surface gains). Only ramps are fed forward: at most 0.5 g/s, so a step (the
+        roller coaster's reversals) is left to the feedback loop."""
+        prev, self.nz_c_prev = self.nz_c_prev, nz_c
+        if prev is None:
+            return 0.0
+        lim = 0.5 * self.dt
+        return _clamp(nz_c - prev, -lim, lim)
+
     def _elevator(self, s: FlightState, sp: Setpoint, k: float) -> float:
         g = self.g
         if sp.elevator is not None:  # direct input: the integrators keep their trim values
+            self.nz_c_prev = None
             return sp.elevator
         alpha_lim = self.env["alpha_max"] - _ALPHA_MARGIN
         if sp.nz_g is not None:
@@ -208,10 +224,18 @@ class Autopilot:
             if s.alpha > alpha_lim:  # alpha protection: no more pull than now
                 nz_c = min(nz_c, s.nz_g - 2.0 * (s.alpha - alpha_lim))
             err = _clamp(nz_c - s.nz_g, -1.0, 1.0)
-            self.i_nz = _clamp(self.i_nz - k * g["nz_ki"] * err * self.dt, -1.0, 1.0)
+            if self.nz_c_prev is None:
+                # Bumpless hand-over into the load-factor loop: the integrator starts where
+                # the elevator is (a jump of the surface at the switch gave the F-16 a
+                # -0.3 g / +2.2 g transient at the start of a wind-up ramp).
+                self.i_nz = _clamp(self.last[0] + k * (g["nz_kp"] * err - g["nz_kd"] * s.q),
+                                   -1.0, 1.0)
+            self.i_nz = _clamp(self.i_nz - k * g["nz_ki"] * err * self.dt
+                               - k * g.get("nz_ff", 0.0) * self._nz_cmd_step(sp.nz_g), -1.0, 1.0)
             out = self.i_nz - k * (g["nz_kp"] * err - g["nz_kd"] * s.q)
             self.sync_pitch(s.pitch, self.i_nz)
             return _clamp(out, -1.0, 1.0)
+        self.nz_c_prev = None
         theta_c = self._pitch_cmd(s, sp)
         if s.alpha > alpha_lim:  # alpha protection: lower the nose by the excess alpha
             theta_c = min(theta_c, s.pitch - (s.alpha - alpha_lim))

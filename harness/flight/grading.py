@@ -130,11 +130,16 @@ def _windup(d, tg, adv):
     if t0 is None:
         return [_grade("final_nz_g", tg["nz_end_g"], np.nan, TOLERANCES["nz_g"], adv)]
     ramp = d.loc[t0:t0 + dur]
-    end = d.loc[t0 + dur - 2.0:t0 + dur]  # the last 2 s of the ramp
+    # The load factor reached at the end of the ramp: a straight line fitted to the last
+    # 2 s of the ramp, taken at its end (the plain mean of those 2 s would read a perfectly
+    # flown ramp low by rate x 1 s, 0.11 g for a 1.1 -> 3 g ramp over 17 s).
+    end = d.loc[t0 + dur - 2.0:t0 + dur]
+    final = (np.polyval(np.polyfit(end.index - (t0 + dur), end.nz_g, 1), 0.0)
+             if len(end) > 2 else np.nan)
     track = ramp.loc[t0 + 3.0:]
     cmd = tg["nz_start_g"] + (track.index - t0) / dur * (tg["nz_end_g"] - tg["nz_start_g"])
     cas0 = tg.get("cas_m_s", ramp.cas_m_s.iloc[0])
-    return [_grade("final_nz_g", tg["nz_end_g"], np.mean(end.nz_g), TOLERANCES["nz_g"], adv),
+    return [_grade("final_nz_g", tg["nz_end_g"], final, TOLERANCES["nz_g"], adv),
             _grade("nz_tracking_rms_g", 0.0, np.sqrt(np.mean((track.nz_g - cmd) ** 2)),
                    TOLERANCES["nz_g"], adv, True),
             _grade("max_cas_dev_m_s", 0.0, np.max(np.abs(ramp.cas_m_s - cas0)),

@@ -512,6 +512,7 @@ class WindupTurn(Maneuver):
         self.ramp_t0 = None
         self.t_end = None
         self.i_gamma = 0.0
+        self.v_prev, self.vdot = None, 0.0
         self.throttle = None
         self.recovered = False
 
@@ -529,13 +530,17 @@ class WindupTurn(Maneuver):
         descend), gamma_c from a PI on the CAS error; gamma is driven to gamma_c at a rate
         gamma_dot = k (gamma_c - gamma), giving cos(phi) = (cos(gamma) + V gamma_dot / g) / nz.
         """
-        g = self.ctx["gains"]
+        g, dt = self.ctx["gains"], self.ctx["dt_s"]
         err = s.cas - self.cas  # m/s, positive = too fast -> climb
-        self.i_gamma = min(max(self.i_gamma + g["windup_gamma_ki"] * err * self.ctx["dt_s"],
-                               -0.5), 0.3)
-        gamma_c = min(max(g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
+        self.i_gamma = min(max(self.i_gamma + g["windup_gamma_ki"] * err * dt, -0.5), 0.3)
+        gamma_c = min(max(self._gamma_ff(s, g["windup_gamma_ff"], dt)
+                          + g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
         gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
-        pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -0.3), 0.3)  # g, bounded
+        # The pull (g) is bounded, and near the entry's 1.1 g more tightly: there the bank
+        # from cos(phi) = vertical / nz moves 2 rad per g of vertical, so the full 0.3 g
+        # rolled a fast aircraft (the F-16 at 180 m/s) back and forth through 15 deg.
+        lim = 0.3 * min(1.0, max(nz_c - 1.0, 0.1) / 0.5)
+        pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -lim), lim)
         vertical = math.cos(s.gamma) + pull
         # A 3 deg margin under the envelope's bank for the roll loop's tracking error. At that
         # bank the load factor is capped where the airspeed can still be held: the card's nz
@@ -544,6 +549,19 @@ class WindupTurn(Maneuver):
         nz = min(nz_c, vertical / math.cos(bank_lim))
         return math.acos(min(max(vertical / nz, 0.0), 1.0)), nz
 
+    def _gamma_ff(self, s, gain: float, dt: float) -> float:
+        """Feedforward of the airspeed hold (``windup_gamma_ff`` x): the flight path at which
+        the airspeed would stop changing. Along the path dV/dt = f_path - g sin(gamma), so
+        with the same thrust and drag sin(gamma_0) = sin(gamma) + (dV/dt) / g, dV/dt from
+        the TAS low-passed over 1 s. It anticipates the drag rising with the load factor
+        (737 at 1.9 g: airspeed held to 1.0 m/s instead of 2.0); 0 on the F-16, whose
+        roll/load-factor coupling it sets oscillating."""
+        if self.v_prev is not None:
+            self.vdot += ((s.tas - self.v_prev) / dt - self.vdot) * min(dt / 1.0, 1.0)
+        self.v_prev = s.tas
+        sin0 = min(max(math.sin(s.gamma) + self.vdot / 9.80665, -0.5), 0.5)
+        return gain * math.asin(sin0)
+
     def command(self, s):
         entry_bank = math.acos(min(1.0 / self.p["nz_start"], 1.0))
         if self.ramp_t0 is None:  # roll into the entry bank with the attitude loops
@@ -551,12 +569,18 @@ class WindupTurn(Maneuver):
                 self.ramp_t0 = s.t_s
                 self.throttle = self.ctx["throttle"]()
                 self.entry_cas = s.cas
+                self.bank_c = entry_bank
             return Setpoint(bank=self.sign * entry_bank, alt=self.alt, cas=self.cas)
         if self.t_end is None and s.t_s - self.ramp_t0 >= self.p["duration"]:
             self.t_end = s.t_s
         if self.t_end is not None:
             return self._recover(s)
         bank, nz = self._bank(s, self.nz_cmd(s))
+        # The bank moves at most 10 deg/s here: the ramp needs a few deg/s, and a faster
+        # bank (the F-16's 30 deg/s command rate) let the flight-path loop roll it back and
+        # forth through the entry.
+        step = 10 * DEG * self.ctx["dt_s"]
+        self.bank_c = bank = min(max(bank, self.bank_c - step), self.bank_c + step)
         return Setpoint(bank=self.sign * bank, nz_g=nz, throttle=self.throttle)
 
     def _recover(self, s):

@@ -2,18 +2,20 @@
 envelope, flown on every aircraft, meet their targets and never leave the envelope.
 
 The cards are drawn by hypothesis (derandomized, fixed seed: the same cards every run).
-Parameters are drawn inside limits derived from the aircraft's TOML:
+Parameters are drawn inside limits derived from the aircraft's TOML, and from the airspeed
+the card flies at that point (the start CAS, then each `accelerate`'s):
+- the load factor available before the alpha protection (3 deg under alpha_max) acts: lift
+  is proportional to (alpha - alpha_0) qbar, so at CAS V, with stall_cas the 1 g stall at
+  alpha_max and alpha_0 taken as 0 (conservative: cambered wings have alpha_0 < 0),
+  nz_avail = (alpha_max - 3 deg) / alpha_max (V / stall_cas)^2; every maneuver's load
+  factor (turns 1/cos(bank), wind-ups, pull-ups) stays 0.2 g (twice the tolerance) under it;
 - bank at most max_bank - 15 deg (the roll loop's overshoot margin plus gusts of the
   manoeuvre), and at most 60 deg;
 - a wind-up turn's final load factor at most the level-turn load factor 1/cos(bank) at
-  max_bank - 8 deg (above it the airspeed cannot be held inside the bank limit), and at most
+  max_bank - 8 deg (above it the airspeed cannot be held inside the bank limit), at most
   nz_max - 0.5 g;
-- roller-coaster load factors between max(nz_min, 0.4) and min(nz_max, 1.6) g, so the
-  pull-up stays clear of alpha_max at the start airspeed (1.6 g < (V/Vstall)^2 for every
-  aircraft's start speed);
-- airspeed changes inside [1.5 x stall, the lower of 1.25 x cruise and 0.9 x Vne] (1.5 x
-  stall: the 737 and Global 5000 models reach their alpha_max in a climb at 1.35 x the
-  TOML's stall speed, so lower speeds are not inside the envelope for a whole card).
+- roller-coaster load factors between max(nz_min, 0.4) and min(nz_max, 1.6) g;
+- airspeed changes inside [1.5 x stall, the lower of 1.25 x cruise and 0.9 x Vne].
 The grader (harness.flight.grading) measures every achieved value from the truth.
 """
 from __future__ import annotations
@@ -35,49 +37,81 @@ DEG = math.pi / 180
 KT = 0.514444
 
 
+ALPHA_MARGIN = 3 * DEG  # harness.flight.autopilot: the alpha protection's onset
+NZ_MARGIN = 0.2  # g under the available load factor: twice the 0.1 g tolerance
+
+
 def _limits(name: str) -> dict:
-    env = load_aircraft(name).envelope
+    ac = load_aircraft(name)
+    env = ac.envelope
     bank_max = min(env["max_bank"] - 15 * DEG, 60 * DEG)
     nz_windup = min(1.0 / math.cos(env["max_bank"] - 8 * DEG), env["nz_max"] - 0.5)
-    return {"bank_deg": bank_max / DEG, "nz_windup": nz_windup, "env": env}
+    return {"bank_deg": bank_max / DEG, "nz_windup": nz_windup, "env": env,
+            "cas0": ac.start["cas"]}
 
 
-def _maneuver(lim: dict):
-    """One [[maneuver]] table (TOML text) drawn inside ``lim``."""
-    bank = st.floats(10.0, lim["bank_deg"]).map(lambda x: round(x, 1))
-    sign = st.sampled_from([-1, 1])
+def nz_available(env: dict, cas_m_s: float) -> float:
+    """Load factor at the alpha protection's onset at ``cas_m_s`` (module docstring)."""
+    return (env["alpha_max"] - ALPHA_MARGIN) / env["alpha_max"] * (cas_m_s / env["stall_cas"]) ** 2
+
+
+def _maneuver(lim: dict, cas: float):
+    """One [[maneuver]] table (TOML text) drawn inside ``lim`` at CAS ``cas``, with the CAS
+    it leaves the aircraft at: a strategy of (text, cas)."""
     env = lim["env"]
+    nz_hi = nz_available(env, cas) - NZ_MARGIN
+    bank_hi = min(lim["bank_deg"], math.degrees(math.acos(min(1.0, 1.0 / max(nz_hi, 1.0)))))
+    bank = st.floats(10.0, max(bank_hi, 10.0)).map(lambda x: round(x, 1))
+    sign = st.sampled_from([-1, 1])
     cas_lo = 1.5 * env["stall_cas"] / KT
     cas_hi = min(1.25 * env["cruise_cas"], 0.9 * env["vne_cas"]) / KT
-    return st.one_of(
-        st.builds(lambda d: f'type = "level"\nduration_s = {d}', st.integers(5, 15)),
-        st.builds(lambda b, h, s: f'type = "turn"\nbank_deg = {b}\nheading_change_deg = {s * h}',
-                  bank, st.integers(30, 200), sign),
-        st.builds(lambda a, s: f'type = "climb"\nalt_change_m = {s * a}',
+    same = lambda text: (text, cas)  # noqa: E731
+    options = [
+        st.builds(lambda d: same(f'type = "level"\nduration_s = {d}'), st.integers(5, 15)),
+        st.builds(lambda a, s: same(f'type = "climb"\nalt_change_m = {s * a}'),
                   st.integers(40, 200), sign),
-        st.builds(lambda b: f'type = "bank_to_bank"\nbank_deg = {b}\ncycles = 1\nhold_s = 2',
-                  bank),
-        st.builds(lambda n, d, s: f'type = "windup_turn"\nnz_start_g = 1.1\nnz_end_g = {n}\n'
-                  f'duration_s = {d}\ndirection = "{"right" if s > 0 else "left"}"',
-                  st.floats(1.2, lim["nz_windup"]).map(lambda x: round(x, 2)),
-                  st.integers(15, 25), sign),
-        st.builds(lambda lo, hi: f'type = "roller_coaster"\nnz_min_g = {lo}\nnz_max_g = {hi}\n'
-                  'cycles = 1',
-                  st.floats(max(env["nz_min"], 0.4), 0.8).map(lambda x: round(x, 2)),
-                  st.floats(1.2, min(env["nz_max"], 1.6)).map(lambda x: round(x, 2))),
-        st.builds(lambda f: f'type = "sideslip"\nbeta_fraction_norm = {f}\nduration_s = 8\n'
-                  'ramp_s = 6', st.floats(-0.5, 0.5).map(lambda x: round(x, 2))),
-        st.builds(lambda v: f'type = "accelerate"\ncas_kt = {v}',
+        st.builds(lambda f: same(f'type = "sideslip"\nbeta_fraction_norm = {f}\n'
+                                 'duration_s = 8\nramp_s = 6'),
+                  st.floats(-0.5, 0.5).map(lambda x: round(x, 2))),
+        st.builds(lambda v: (f'type = "accelerate"\ncas_kt = {v}', v * KT),
                   st.floats(cas_lo, cas_hi).map(lambda x: round(x, 1))),
-        st.builds(lambda ax, a: f'type = "doublet"\naxis = "{ax}"\namplitude_norm = {a}',
+        st.builds(lambda ax, a: same(f'type = "doublet"\naxis = "{ax}"\namplitude_norm = {a}'),
                   st.sampled_from(["elevator", "aileron", "rudder"]),
                   st.floats(0.02, 0.06).map(lambda x: round(x, 3))),
-    )
+    ]
+    if bank_hi >= 10.0:
+        options += [
+            st.builds(lambda b, h, s: same(f'type = "turn"\nbank_deg = {b}\n'
+                                           f'heading_change_deg = {s * h}'),
+                      bank, st.integers(30, 200), sign),
+            st.builds(lambda b: same(f'type = "bank_to_bank"\nbank_deg = {b}\ncycles = 1\n'
+                                     'hold_s = 2'), bank)]
+    nz_w = min(lim["nz_windup"], nz_hi)
+    if nz_w >= 1.2:
+        options.append(st.builds(
+            lambda n, d, s: same(f'type = "windup_turn"\nnz_start_g = 1.1\nnz_end_g = {n}\n'
+                                 f'duration_s = {d}\ndirection = '
+                                 f'"{"right" if s > 0 else "left"}"'),
+            st.floats(1.2, nz_w).map(lambda x: math.floor(x * 100) / 100),
+            st.integers(15, 25), sign))
+    nz_rc = min(env["nz_max"], 1.6, nz_hi)
+    if nz_rc >= 1.2:
+        options.append(st.builds(
+            lambda lo, hi: same(f'type = "roller_coaster"\nnz_min_g = {lo}\nnz_max_g = {hi}\n'
+                                'cycles = 1'),
+            st.floats(max(env["nz_min"], 0.4), 0.8).map(lambda x: round(x, 2)),
+            st.floats(1.2, nz_rc).map(lambda x: math.floor(x * 100) / 100)))
+    return st.one_of(options)
 
 
-def _card(name: str, n: int):
+@st.composite
+def _card(draw, name: str, n: int):
     lim = _limits(name)
-    return st.lists(_maneuver(lim), min_size=n, max_size=n)
+    cas, out = lim["cas0"], []
+    for _ in range(n):
+        text, cas = draw(_maneuver(lim, cas))
+        out.append(text)
+    return out
 
 
 def _fly_card(aircraft: str, maneuvers: list[str]):
