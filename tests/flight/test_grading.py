@@ -86,6 +86,27 @@ def test_grading_reads_the_truth_not_the_controller():
     assert not final_bad["met"]
 
 
+@pytest.mark.parametrize("lag_g, met", [(0.0, True), (0.09, True), (0.11, False)])
+def test_windup_final_load_factor_is_the_ramp_end(lag_g, met):
+    """A hand-built wind-up ramp 1.1 -> 3.0 g over 17 s (0.11 g/s), flown ``lag_g`` below
+    the commanded line: the final load factor is read at the ramp's end, so a perfect ramp
+    is graded exact (the mean of the last 2 s would read it 0.11 g low, a miss) and a
+    lag is caught at the 0.1 g tolerance."""
+    t = np.linspace(0.0, 25.0, 2501)
+    nz = np.clip(1.1 + (t - 2.0) / 17.0 * 1.9, 1.1, 3.0) - lag_g
+    d = pd.DataFrame({"nz_g": nz, "cas_m_s": np.full_like(t, 50.0), "roll_rad": 0.5 + 0 * t,
+                      "alpha_rad": np.full_like(t, 0.05), "on_ground": np.zeros(t.size, bool)},
+                     index=pd.Index(t, name="t_s"))
+    seg = {"type": "windup_turn", "label": "00:windup_turn", "t_start_s": 0.0,
+           "t_end_s": 25.0, "targets": {"nz_start_g": 1.1, "nz_end_g": 3.0,
+                                        "ramp_from_t_s": 2.0, "duration_s": 17.0,
+                                        "cas_m_s": 50.0}}
+    g = grade_segment(seg, d, ENV, advisory=False, ground=False)
+    final = next(x for x in g["targets"] if x["quantity"] == "final_nz_g")
+    assert final["achieved"] == pytest.approx(3.0 - lag_g, abs=1e-9)
+    assert final["met"] is met
+
+
 def _write(tmp_path, text, name="card.toml"):
     p = tmp_path / name
     p.write_text(text)
