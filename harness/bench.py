@@ -23,6 +23,9 @@ Stages (full / --quick):
     deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
                 bank, 20 ms epochs) + RTS smoother over the acceptance flight / the 60 s
                 one (the sensors, scalar receiver included, are built before the timing)
+    fly_speed   cruise_1h on c172x: x real time of JSBSim alone at the integrated internal
+                rate, of fly (integrated) and of fly --truth-increments inverted, and their
+                ratio (harness/flight/speed.py)
 
 Each line: ``stage``, ``sim_s`` (simulated seconds processed; for ``campaign`` the sum over
 its runs), ``wall_s`` (median of ``repeat`` timed repetitions after one warm-up on a short
@@ -48,6 +51,7 @@ from pathlib import Path
 
 STAGES = ("fly", "sensors", "free", "loose_rts", "tight", "end_to_end", "process", "campaign",
           "stream", "tracking", "deep")
+STAGES += ("fly_speed",)  # JSBSim alone vs fly, integrated and inverted: harness/flight/speed.py
 QUICK_PROFILE = """name = "bench_quick"
 description = "harness bench --quick: one minute of level flight"
 aircraft = "c172x"
@@ -443,6 +447,15 @@ _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage
 from harness.imu_bench import stage_imu as _stage_imu  # noqa: E402  (IMU alone, options off/on)
 STAGES += ("imu",)
 _STAGE_FUNCS["imu"] = _stage_imu
+
+
+def _stage_fly_speed(ctx: _Ctx, repeat: int) -> dict:
+    from harness.flight.speed import bench_stage
+
+    return bench_stage(ctx, repeat)
+
+
+_STAGE_FUNCS["fly_speed"] = _stage_fly_speed
 
 
 def main(argv=None) -> int:
