@@ -7,10 +7,10 @@ last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
 :func:`harness.nav.free.run_free`). Every row equals the batch run's row for the same
 profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
 
-What runs live: the free scheme, the "integrated" truth, the PVT receiver model in the
-"known" GNSS world. The filter schemes (their forward pass is one call over the whole IMU
-record), the tracking receiver and the honest GNSS world (its fields are drawn per call)
-are computed in batch before a stream starts (:func:`live_supported` says why).
+What runs live: the free scheme, the "integrated" truth, the PVT receiver model in either
+GNSS world. The filter schemes (their forward pass is one call over the whole IMU record)
+and the tracking receiver are computed in batch before a stream starts
+(:func:`live_supported` says why).
 """
 from __future__ import annotations
 
@@ -44,9 +44,6 @@ def live_supported(scheme: str, gnss_cfg) -> str | None:
                 "so it is computed before the stream starts (only 'free' runs live)")
     if gnss_cfg.model == "tracking":
         return "the tracking receiver model runs in batch only"
-    if gnss_cfg.world != "known":
-        return (f"GNSS world {gnss_cfg.world!r}: its signal-in-space, ionosphere and "
-                "troposphere fields are drawn per call (only the 'known' world runs live)")
     return None
 
 

@@ -213,14 +213,18 @@ def valid_fixes(fixes: pd.DataFrame) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------------ raw
-def _truth_delays(cfg, ant, geo, iono, tropo, rng, dt) -> np.ndarray:
+def _truth_delays(cfg, ant, geo, iono, tropo, rngs, dt, carry=None) -> np.ndarray:
     """SISE + truth ionosphere + truth troposphere (N, S) the pseudoranges carry; in the
-    known world exactly the receiver's iono + tropo. Draw order: SISE, iono, tropo."""
+    known world exactly the receiver's iono + tropo. ``rngs``: the SISE, iono and tropo
+    generators (children of the "world" stream); ``carry`` continues their processes."""
     if cfg.world == "known":
         return iono + tropo
-    sise = world.sise_m(cfg, geo.sat_pos_e, geo.sat_vel_e, geo.los_e, dt, rng)
-    g = world.iono_field(cfg, ant.lat, ant.lon, geo.elevation_rad, geo.azimuth_rad, dt, rng)
-    tropo_true = world.tropo_truth_m(cfg, ant.lat, ant.alt, geo.elevation_rad, dt, rng)
+    r_sise, r_iono, r_tropo = rngs
+    sise = world.sise_m(cfg, geo.sat_pos_e, geo.sat_vel_e, geo.los_e, dt, r_sise, carry)
+    g = world.iono_field(cfg, ant.lat, ant.lon, geo.elevation_rad, geo.azimuth_rad, dt, r_iono,
+                         carry)
+    tropo_true = world.tropo_truth_m(cfg, ant.lat, ant.alt, geo.elevation_rad, dt, r_tropo,
+                                     carry)
     return (sise + (world.iono_truth_m(cfg, iono, g) if cfg.iono else 0.0)
             + (tropo_true if cfg.tropo else 0.0))
 
@@ -243,7 +247,7 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt, carry=None) -> pd.Data
     sig_pr, sig_rr = cfg.sigma_pr_m * scale, cfg.sigma_rr_m_s * scale
     eps = np.moveaxis(streams["raw"].standard_normal(shape + (2,)), -1, 0)  # epoch by epoch
     b, d = clk[0][:, None], clk[1][:, None]
-    truth_delay = _truth_delays(cfg, ant, geo, iono, tropo, streams["world"], dt)
+    truth_delay = _truth_delays(cfg, ant, geo, iono, tropo, streams["world_parts"], dt, carry)
     pr = (geo.range_m + b - constellation.C_M_S * dts + truth_delay + mp
           + eps[0] * sig_pr)
     rr = geo.range_rate_m_s + d - constellation.C_M_S * ddts + eps[1] * sig_rr
@@ -295,9 +299,9 @@ class GnssStream:
     """The receiver fed with consecutive truth chunks (uniform ``truth_dt_s``): GNSS epochs
     are every n-th truth row counted from the first row of the first chunk. The clock,
     multipath and fix-error processes carry their state and every stream draws epoch by
-    epoch, so any chunking gives :func:`emulate_gnss`'s rows. The honest world's
-    signal-in-space, ionosphere and troposphere fields (harness/sensors/world.py) are drawn
-    per call, so :attr:`chunkable` is False there (one chunk only)."""
+    epoch, so any chunking gives :func:`emulate_gnss`'s rows; so do the honest world's
+    signal-in-space, ionosphere and troposphere processes (harness/sensors/world.py: each
+    from its own child generator, drawn epoch by epoch, carried in ``carry``)."""
 
     def __init__(self, cfg: GnssConfig, lever_arm_b_m, rng: np.random.Generator,
                  truth_dt_s: float, n: int | None = None):
@@ -312,20 +316,17 @@ class GnssStream:
         self.cfg, self.lever, self.n = cfg, lever_arm_b_m, n
         self.dt = 1.0 / cfg.rate_hz
         self.streams = dict(zip(GNSS_STREAMS, rng.spawn(len(GNSS_STREAMS))))
+        # the honest world's SISE, ionosphere and troposphere: one child each, so that
+        # every one draws epoch by epoch whatever the chunking
+        self.streams["world_parts"] = tuple(self.streams["world"].spawn(3))
         self.alm = constellation.load_almanac(cfg.almanac_path or None)
         self.clock = clock.ClockProcess(clock.oscillator(cfg.oscillator), self.dt,
                                         self.streams["clock"])
         self.carry: dict = {}
         self.k_truth = 0  # truth rows seen
-        self.chunkable = cfg.world == "known"
-        self._calls = 0
 
     def push(self, truth: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
         """(fixes, raw) of the GNSS epochs inside this truth chunk (maybe none)."""
-        if self._calls and not self.chunkable:
-            raise ValueError("GnssStream: the honest GNSS world is emulated in one call "
-                             "(its fields are not continued across chunks)")
-        self._calls += 1
         first = (-self.k_truth) % self.n
         rows = np.arange(first, len(truth), self.n)
         self.k_truth += len(truth)

@@ -37,7 +37,9 @@ white, unphysical derivative (its 1 s differences are sigma sqrt(2 dt / tau), 2.
 the clock), so it is not differentiated into the range rate. The fixes of
 ``fix_source = "model"`` (truth plus configured noise) do not see the world either.
 
-Every draw comes from the generator passed in, in a fixed order.
+Every draw comes from the generator passed in, in a fixed order; the SISE, ionosphere and
+troposphere each draw from their own child of the receiver's "world" stream (harness.sensors.
+gnss.GnssStream), epoch by epoch, so a run fed in chunks gets the same errors as one call.
 """
 from __future__ import annotations
 
@@ -93,22 +95,32 @@ def marini_mapping(el_rad, coeffs) -> np.ndarray:
     return (1.0 + a / (1.0 + b / (1.0 + c))) / (s + a / (s + b / (s + c)))
 
 
-def sise_m(cfg, sat_pos_e, sat_vel_e, los_e, dt: float, rng) -> np.ndarray:
+def _gm(xi, sigma, tau, dt, carry, key):
+    """gauss_markov continued from ``carry[key]`` (a live run's chunks equal one call)."""
+    x = gauss_markov(xi, sigma, tau, dt, None if carry is None else carry.get(key))
+    if carry is not None and len(x):
+        carry[key] = x[-1].copy()
+    return x
+
+
+def sise_m(cfg, sat_pos_e, sat_vel_e, los_e, dt: float, rng, carry: dict | None = None
+           ) -> np.ndarray:
     """Signal-in-space range error (N, S): u . dr - dc (module docstring).
 
-    Draw order: radial, along, cross, clock, each (N, S) unit normals.
+    Draws epoch by epoch: per epoch the radial, along, cross and clock unit normals (4, S),
+    so a run fed in chunks (``carry`` keeps the processes' last values) gets the same errors.
     """
     shape = sat_pos_e.shape[:2]
-    xi = rng.standard_normal((4,) + shape)
+    xi = np.moveaxis(rng.standard_normal(shape[:1] + (4,) + shape[1:]), 1, 0)
     orbit_tau, clk_tau = cfg.sise_orbit_corr_time_s, cfg.sise_clock_corr_time_s
     r_hat = sat_pos_e / np.linalg.norm(sat_pos_e, axis=-1, keepdims=True)
     c_hat = np.cross(r_hat, sat_vel_e)
     c_hat /= np.linalg.norm(c_hat, axis=-1, keepdims=True)
     a_hat = np.cross(c_hat, r_hat)
-    dr = (gauss_markov(xi[0], cfg.sise_radial_sigma_m, orbit_tau, dt)[..., None] * r_hat
-          + gauss_markov(xi[1], cfg.sise_along_sigma_m, orbit_tau, dt)[..., None] * a_hat
-          + gauss_markov(xi[2], cfg.sise_cross_sigma_m, orbit_tau, dt)[..., None] * c_hat)
-    dc = gauss_markov(xi[3], cfg.sise_clock_sigma_m, clk_tau, dt)
+    dr = (_gm(xi[0], cfg.sise_radial_sigma_m, orbit_tau, dt, carry, "sise_r")[..., None] * r_hat
+          + _gm(xi[1], cfg.sise_along_sigma_m, orbit_tau, dt, carry, "sise_a")[..., None] * a_hat
+          + _gm(xi[2], cfg.sise_cross_sigma_m, orbit_tau, dt, carry, "sise_c")[..., None] * c_hat)
+    dc = _gm(xi[3], cfg.sise_clock_sigma_m, clk_tau, dt, carry, "sise_clk")
     return np.einsum("nsk,nsk->ns", los_e, dr) - dc
 
 
@@ -118,15 +130,23 @@ def ure_rms_m(cfg) -> float:
                          + (cfg.sise_along_sigma_m**2 + cfg.sise_cross_sigma_m**2) / 49.0))
 
 
-def iono_field(cfg, lat_rad, lon_rad, el_rad, az_rad, dt: float, rng) -> np.ndarray:
+def iono_field(cfg, lat_rad, lon_rad, el_rad, az_rad, dt: float, rng,
+               carry: dict | None = None) -> np.ndarray:
     """Unit-variance random field g (N, S) at the pierce points (module docstring).
 
-    Draw order: wave vectors (K, 2), phases (K,), amplitudes (N, K) unit normals.
+    Draw order: wave vectors (K, 2) and phases (K,) once (kept in ``carry`` for the next
+    chunk of a live run), then the amplitudes (N, K) unit normals epoch by epoch.
     """
     k = N_IONO_WAVES
-    kappa = rng.standard_normal((k, 2)) / cfg.iono_corr_length_m
-    phase = rng.uniform(0.0, 2.0 * np.pi, k)
-    amp = gauss_markov(rng.standard_normal((len(lat_rad), k)), 1.0, cfg.iono_corr_time_s, dt)
+    if carry is not None and "iono_waves" in carry:
+        kappa, phase = carry["iono_waves"]
+    else:
+        kappa = rng.standard_normal((k, 2)) / cfg.iono_corr_length_m
+        phase = rng.uniform(0.0, 2.0 * np.pi, k)
+        if carry is not None:
+            carry["iono_waves"] = (kappa, phase)
+    amp = _gm(rng.standard_normal((len(lat_rad), k)), 1.0, cfg.iono_corr_time_s, dt, carry,
+              "iono_amp")
     el = np.maximum(el_rad, 0.0)  # below the horizon: any finite value (never tracked)
     phi_i, lam_i = pierce_point_sc(lat_rad[:, None], lon_rad[:, None], el, az_rad)
     y = IONO_SHELL_M * phi_i * np.pi  # north, m on the shell
@@ -141,14 +161,21 @@ def iono_truth_m(cfg, klobuchar_m, g) -> np.ndarray:
     return klobuchar_m * np.exp(s * g - 0.5 * s * s)
 
 
-def tropo_truth_m(cfg, lat_rad, alt_m, el_rad, dt: float, rng) -> np.ndarray:
+def tropo_truth_m(cfg, lat_rad, alt_m, el_rad, dt: float, rng,
+                  carry: dict | None = None) -> np.ndarray:
     """Truth slant delay (N, S): other met data and the Niell mapping (module docstring).
 
-    Draw order: pressure offset (1,), wet-factor series (N,) unit normals.
+    Draw order: pressure offset (1,) once (kept in ``carry`` for a live run's next chunk),
+    then the wet-factor series (N,) unit normals.
     """
     n = len(alt_m)
-    d_p = cfg.tropo_pressure_sigma_hpa * rng.standard_normal()
-    g = gauss_markov(rng.standard_normal((n, 1)), 1.0, cfg.tropo_corr_time_s, dt)[:, 0]
+    if carry is not None and "tropo_dp" in carry:
+        d_p = carry["tropo_dp"]
+    else:
+        d_p = cfg.tropo_pressure_sigma_hpa * rng.standard_normal()
+        if carry is not None:
+            carry["tropo_dp"] = d_p
+    g = _gm(rng.standard_normal((n, 1)), 1.0, cfg.tropo_corr_time_s, dt, carry, "tropo_g")[:, 0]
     s = np.sqrt(np.log1p(cfg.tropo_zwd_fraction**2))
     wet_factor = np.exp(s * g - 0.5 * s * s)[:, None]
     alt = np.asarray(alt_m, dtype=float)[:, None]

@@ -149,7 +149,13 @@ def test_receiver_sees_the_same_models_in_both_worlds_and_fixes_get_worse():
     def resid(raw):
         return (raw["pseudorange_m"] - raw["range_m"] - raw["clock_bias_m"]
                 + raw["sat_clock_m"] - raw["iono_m"] - raw["tropo_m"]).to_numpy()
-    assert np.std(resid(raw_h)) > 1.5 * np.std(resid(raw_k))
+    # the honest world adds at least the SISE variance (URE^2, 0.40 m^2 by default) to the
+    # known world's noise + multipath. Over 20 min each satellite's SISE is nearly constant
+    # (orbit tau 1 h), so the excess is a sample variance of about 10 satellites' values:
+    # its 1st percentile is chi2(10) / 10 = 0.26 of the expectation (iono / tropo residuals
+    # only add to it)
+    excess = np.var(resid(raw_h)) - np.var(resid(raw_k))
+    assert excess > 0.26 * world.ure_rms_m(cfg) ** 2, (excess, world.ure_rms_m(cfg))
     assert _horizontal_rms(out["honest"][0]) > _horizontal_rms(out["known"][0])
 
 

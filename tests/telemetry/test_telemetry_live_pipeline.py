@@ -95,15 +95,19 @@ def test_imu_stream_with_anti_alias_filter_is_chunk_invariant(kind, order, cutof
     _assert_same(live, batch, f"imu anti-alias {kind}")
 
 
-def test_gnss_stream_is_chunk_invariant(run_frames):
+@pytest.mark.parametrize("world", ["known", "honest"])
+def test_gnss_stream_is_chunk_invariant(run_frames, world):
     """The fixes and raw observables of the 60 s flight fed in random chunks (1..700 truth
     rows, so 1 Hz epochs fall anywhere in them) equal emulate_gnss's: clock, multipath and
-    fix-error processes carried, noise drawn epoch by epoch."""
+    fix-error processes carried, noise drawn epoch by epoch; in the honest world also the
+    signal-in-space, ionosphere and troposphere processes."""
+    from dataclasses import replace
+
     truth = run_frames["truth"]
     profile = load_profile(PROFILE)
     aircraft = load_aircraft(profile.aircraft)
-    cfg = gnss_config_from_table(profile.gnss, "level_short [gnss]")
-    assert cfg.world == "known" and cfg.multipath  # the carried processes are exercised
+    cfg = replace(gnss_config_from_table(profile.gnss, "level_short [gnss]"), world=world)
+    assert cfg.multipath and cfg.iono and cfg.tropo  # the carried processes are exercised
     fixes, raw = emulate_gnss(truth, cfg, aircraft.gnss_antenna_b_m, sensor_rngs(5)["gnss"])
     stream = GnssStream(cfg, aircraft.gnss_antenna_b_m, sensor_rngs(5)["gnss"], 1 / 200.0)
     parts = [stream.push(ch) for ch in _random_chunks(truth, 2, 700)]
