@@ -247,6 +247,9 @@ def _raw(cfg, alm, ant, geo, used, cn0, clk, streams, dt, carry=None) -> pd.Data
     sig_pr, sig_rr = cfg.sigma_pr_m * scale, cfg.sigma_rr_m_s * scale
     eps = np.moveaxis(streams["raw"].standard_normal(shape + (2,)), -1, 0)  # epoch by epoch
     b, d = clk[0][:, None], clk[1][:, None]
+    if "world_parts" not in streams:  # the honest world's SISE, iono and tropo: one child
+        # generator each, so every one draws epoch by epoch whatever the chunking
+        streams["world_parts"] = tuple(streams["world"].spawn(3))
     truth_delay = _truth_delays(cfg, ant, geo, iono, tropo, streams["world_parts"], dt, carry)
     pr = (geo.range_m + b - constellation.C_M_S * dts + truth_delay + mp
           + eps[0] * sig_pr)
@@ -316,9 +319,6 @@ class GnssStream:
         self.cfg, self.lever, self.n = cfg, lever_arm_b_m, n
         self.dt = 1.0 / cfg.rate_hz
         self.streams = dict(zip(GNSS_STREAMS, rng.spawn(len(GNSS_STREAMS))))
-        # the honest world's SISE, ionosphere and troposphere: one child each, so that
-        # every one draws epoch by epoch whatever the chunking
-        self.streams["world_parts"] = tuple(self.streams["world"].spawn(3))
         self.alm = constellation.load_almanac(cfg.almanac_path or None)
         self.clock = clock.ClockProcess(clock.oscillator(cfg.oscillator), self.dt,
                                         self.streams["clock"])
