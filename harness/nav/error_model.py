@@ -185,10 +185,10 @@ FILTER_DYNAMICS = _filter_dynamics()
 
 
 # ------------------------------------------- errors proportional to the motion (per epoch)
-#: the attitude part of the tracker (one float array, numba-friendly): the 27 attitude
-#: sensitivities A_ij (ECEF 3-vectors, i, j body axes), then the last attitude-error
-#: covariance (3 x 3, ECEF)
-U_A, U_VATT, N_UNMODELLED = 0, 27, 36
+#: the bounds check the windows (u, k] of up to this many epochs (10 min at 1 Hz): the
+#: cost is O(window) per epoch; over longer windows the bias states' own in-run walk and
+#: the filter's re-estimation dominate
+UNMODELLED_WINDOW = 600
 
 
 def unmodelled_sigmas(spec, scale_factors_estimated: bool) -> np.ndarray:
@@ -230,27 +230,30 @@ def _row_var(x, s, m, out):
 
 
 @numba.njit(cache=True)
-def _attitude_q(Q, C, dth, st, s_g, m_g):
-    """The coherent attitude term (see unmodelled_motion_q): Q_att += the positive part of
-    the change of V = sum_ij sigma_ij^2 A_ij A_ij^T, A_ij += C[:, i] dth_j."""
-    V = np.zeros((3, 3))
+def _attitude_q(Q, C_nb, C_en, dth, a_hist, s_hist, k, s_g, m_g):
+    """The attitude terms (see UnmodelledTracker): a_hist[k] = a_hist[k-1] + the interval's
+    A_ij increments (NED), then per NED axis r the smallest q_r with sum over (u, k] >=
+    V_rr(A_k - A_u) for every window; added to Q as C_en diag(q) C_ne; sets s_hist[k]."""
     for i in range(3):
         for j in range(3):
-            sig2 = s_g * s_g if i == j else m_g * m_g
-            a = st[U_A + 9 * i + 3 * j:U_A + 9 * i + 3 * j + 3]
             for r in range(3):
-                a[r] += C[r, i] * dth[j]
-            for r in range(3):
-                for c in range(3):
-                    V[r, c] += sig2 * a[r] * a[c]
-    D = V - st[U_VATT:U_VATT + 9].reshape(3, 3)
-    w, E = np.linalg.eigh(0.5 * (D + D.T))
-    for k in range(3):
-        if w[k] > 0.0:
-            for r in range(3):
-                for c in range(3):
-                    Q[I_ATT + r, I_ATT + c] += w[k] * E[r, k] * E[c, k]
-    st[U_VATT:U_VATT + 9] = V.ravel()
+                a_hist[k, 9 * i + 3 * j + r] = a_hist[k - 1, 9 * i + 3 * j + r] + C_nb[r, i] * dth[j]
+    q = np.zeros(3)
+    for u in range(max(0, k - UNMODELLED_WINDOW), k):
+        need = np.zeros(3)
+        for i in range(3):
+            for j in range(3):
+                sig2 = s_g * s_g if i == j else m_g * m_g
+                for r in range(3):
+                    d = a_hist[k, 9 * i + 3 * j + r] - a_hist[u, 9 * i + 3 * j + r]
+                    need[r] += sig2 * d * d
+        for r in range(3):
+            q[r] = max(q[r], need[r] - (s_hist[k - 1, r] - s_hist[u, r]))
+    for r in range(3):
+        s_hist[k, r] = s_hist[k - 1, r] + q[r]
+        for a in range(3):
+            for b in range(3):
+                Q[I_ATT + a, I_ATT + b] += C_en[a, r] * q[r] * C_en[b, r]
 
 
 @numba.njit(cache=True)
@@ -260,7 +263,7 @@ def _bias_q(Q, f_hist, v_hist, p_hist, k, sig):
     d = np.empty(3)
     v = np.empty(3)
     q = np.zeros(6)
-    for u in range(k):
+    for u in range(max(0, k - UNMODELLED_WINDOW), k):
         for j in range(3):
             d[j] = f_hist[k, j] - f_hist[u, j]
         _row_var(d, sig[3], sig[4], v)
@@ -287,9 +290,10 @@ class UnmodelledTracker:
     A_ij = sum_k C_k[:, i] dth_k,j (C = C_eb), so over the class its covariance is
     V = sum_ij sigma_ij^2 A_ij A_ij^T (sigma_ii the scale factor, sigma_ij the misalignment):
     coherent along the flight (a 90 deg turn leaves sigma pi/2, not sigma pi/2 / sqrt(N)
-    as N independent steps would; a full turn brings the misalignment part back). Adding
-    the positive part of V_k - V_k-1 (its positive eigen-directions) at every epoch makes
-    the accumulated attitude noise at least V at every epoch.
+    as N independent steps would; a full turn brings the misalignment part back). Between
+    epochs u < k the error changes by sum_ij (M_g - I)_ij (A_ij(k) - A_ij(u)); per NED axis
+    (A resolved in NED: tilts and heading) the random walk gets, as for the biases below,
+    the smallest q with a sum over every window (u, k] of at least that change's variance.
     Biases: (M_a - I) f, G_g f and the rectification k_vre v (f the interval's mean specific
     force, v its variance) are biases while f and v hold; between epochs u < k they change
     by a variance W_uk (per axis s^2 d_i^2 + m^2 (|d|^2 - d_i^2) + sigma_k^2 (v_k - v_u)_i^2
@@ -299,27 +303,31 @@ class UnmodelledTracker:
         q_k = max(0, max_u (W_uk - sum_{u<j<k} q_j)),
     with u = 0 the reference before the start (f = v = 0: the bias gravity makes).
     No correlation time and no gain (the earlier version multiplied independent
-    per-interval terms by a gain of 7 fitted on the emulator's Monte Carlo). Cost: O(k) per
-    epoch (all past epochs), about 0.1 s for an hour of 1 Hz epochs.
+    per-interval terms by a gain of 7 fitted on the emulator's Monte Carlo). Windows of up
+    to UNMODELLED_WINDOW epochs are checked: O(600) per epoch, about 0.1 s for an hour of
+    1 Hz epochs.
     """
 
     def __init__(self, sig: np.ndarray):
         self.sig = np.asarray(sig, dtype=float)
-        self.att = np.zeros(N_UNMODELLED)
         self.k = 0
-        self._f = np.zeros((64, 3))
-        self._v = np.zeros((64, 3))
-        self._p = np.zeros((64, 6))
+        self._h = [np.zeros((64, n)) for n in (3, 3, 6, 27, 3)]  # f, v, p, A, s
 
-    def add_q(self, Q, C, dth, f_mean, f_var) -> None:
-        """Add the interval's margins to Q (ECEF attitude block, body bias blocks)."""
-        _attitude_q(Q, C, dth, self.att, self.sig[0], self.sig[1])
+    def add_q(self, Q, C, dth, f_mean, f_var, r_e) -> None:
+        """Add the interval's margins to Q (ECEF attitude block, body bias blocks); C is
+        C_eb at the end of the interval, r_e the position (for the NED axes)."""
+        from harness import frames
+
         self.k += 1
-        if self.k >= len(self._f):
-            self._f, self._v, self._p = (np.vstack([a, np.zeros_like(a)])
-                                         for a in (self._f, self._v, self._p))
-        self._f[self.k], self._v[self.k] = f_mean, f_var
-        _bias_q(Q, self._f, self._v, self._p, self.k, self.sig)
+        if self.k >= len(self._h[0]):
+            self._h = [np.vstack([a, np.zeros_like(a)]) for a in self._h]
+        f, v, p, A, S = self._h
+        lat, lon, _ = frames.ecef_to_lla(np.asarray(r_e, dtype=float))
+        C_ne = np.ascontiguousarray(frames.C_ne(lat, lon))
+        _attitude_q(Q, C_ne @ C, np.ascontiguousarray(C_ne.T), np.asarray(dth, float), A, S,
+                    self.k, self.sig[0], self.sig[1])
+        f[self.k], v[self.k] = f_mean, f_var
+        _bias_q(Q, f, v, p, self.k, self.sig)
 
 
 def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:

@@ -358,8 +358,10 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, tracker):
     1-sigma figures. ``tracker`` carries its state between epochs (None at first)."""
     if tracker is None:
         tracker = UnmodelledTracker(unmodelled_sigmas(spec, opts.scale_factors))
+    if kd <= k_prev:  # no IMU sample in the interval: nothing moved
+        return tracker
     dth, f_mean, f_var = interval_motion(ins.t, ins.dth_c, ins.dv_c, k_prev, kd)
-    tracker.add_q(Q, ins.C_out[kd], dth, f_mean, f_var)
+    tracker.add_q(Q, ins.C_out[kd], dth, f_mean, f_var, ins.r_out[kd])
     return tracker
 
 

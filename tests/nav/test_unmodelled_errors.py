@@ -110,38 +110,46 @@ def _rot_z(a):
 
 def test_motion_margin_bounds_the_coherent_attitude_error():
     """2000 sensors drawn from the tactical spec (M_g - I: N(0, 300 ppm) diagonal,
-    N(0, 0.5 mrad) off-diagonal) fly the same motion: a 360 deg turn about z in 1 s
-    epochs then a 90 deg roll. The attitude error of each is psi = sum_k C_k (M_g - I)
-    dth_k (first order). The accumulated margin must cover the sample covariance at every
-    epoch (in every direction: the smallest eigenvalue of Q_acc - S stays above the
-    sampling error), and match it where the error is at its largest (the heading after the
-    full turn, s^2 (2 pi)^2, within the 2000-draw sampling: sd sqrt(2 / 2000) = 3 %)."""
+    N(0, 0.5 mrad) off-diagonal) fly the same motion at 47 N: a 360 deg turn in 10 deg
+    epochs, a 90 deg roll, the roll back. Each one's attitude error is psi_n = sum_k
+    C_nb,k (M_g - I) dth_k (first order). For every window (u, k] and NED axis the margins
+    added over it cover the sample variance of the error's change (within the 2000-draw
+    sampling: 10 % is 3 sd), and the heading variance after the full turn is the scale
+    factor's coherent s^2 (2 pi)^2 exactly (N independent steps would give 1/36 of it)."""
+    from harness import frames
+
     spec = load_imu_spec("tactical")
     sig = error_model.unmodelled_sigmas(spec, False)
     rng = np.random.default_rng(5)
     D = 2000
     M = rng.standard_normal((D, 3, 3)) * sig[1]
     M[:, np.arange(3), np.arange(3)] = rng.standard_normal((D, 3)) * sig[0]
-    steps = [(_rot_z(2 * np.pi * k / 36), np.array([0.0, 0.0, 2 * np.pi / 36])) for k in range(36)]
-    Cz = _rot_z(0.0)
-    steps += [(Cz @ np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)],
-                              [0.0, np.sin(a), np.cos(a)]]), np.array([np.pi / 18, 0.0, 0.0]))
-              for a in np.arange(9) * np.pi / 18]
+    lat, lon = np.radians(47.0), np.radians(8.0)
+    C_en, r_e = frames.C_en(lat, lon), frames.lla_to_ecef(lat, lon, 0.0)
+
+    def rx(a):
+        return np.array([[1.0, 0.0, 0.0], [0.0, np.cos(a), -np.sin(a)],
+                         [0.0, np.sin(a), np.cos(a)]])
+    steps = [(_rot_z(2 * np.pi * (k + 1) / 36), np.array([0.0, 0.0, 2 * np.pi / 36]))
+             for k in range(36)]
+    steps += [(rx(np.pi / 18 * (k + 1)), np.array([np.pi / 18, 0.0, 0.0])) for k in range(9)]
+    steps += [(rx(np.pi / 2 - np.pi / 18 * (k + 1)), np.array([-np.pi / 18, 0.0, 0.0]))
+              for k in range(9)]
     tracker = error_model.UnmodelledTracker(sig)
-    Q_acc = np.zeros((15, 15))
-    psi = np.zeros((D, 3))
     zero = np.zeros(3)
-    for k, (C, dth) in enumerate(steps):
+    q_n, psi = [np.zeros(3)], [np.zeros((D, 3))]
+    for C_nb, dth in steps:
         Q = np.zeros((15, 15))
-        tracker.add_q(Q, C, dth, zero, zero)
-        Q_acc += Q
-        psi += np.einsum("ij,djk,k->di", C, M, dth)
-        S = psi.T @ psi / D
-        lam = np.linalg.eigvalsh(Q_acc[6:9, 6:9] - S)
-        assert lam.min() > -0.1 * np.trace(S) / 3, (k, lam, np.diag(S))
-        if k == 35:  # heading after the full turn: the scale factor's s^2 (2 pi)^2
-            assert Q_acc[8, 8] == pytest.approx((sig[0] * 2 * np.pi) ** 2, rel=1e-9)
-            assert S[2, 2] == pytest.approx(Q_acc[8, 8], rel=0.1)  # 3.3 sd of the draw
+        tracker.add_q(Q, C_en @ C_nb, dth, zero, zero, r_e)
+        q_n.append(np.diag(C_en.T @ Q[6:9, 6:9] @ C_en).copy())
+        psi.append(psi[-1] + np.einsum("ij,djk,k->di", C_nb, M, dth))
+    P = np.cumsum(q_n, axis=0)
+    for k in range(1, len(steps) + 1):
+        for u in range(k):
+            var = np.mean((psi[k] - psi[u]) ** 2, axis=0)
+            assert np.all(var <= 1.1 * (P[k] - P[u]) + 1e-30), (u, k, var, P[k] - P[u])
+    assert P[36, 2] == pytest.approx((sig[0] * 2 * np.pi) ** 2, rel=1e-9)
+    assert np.mean(psi[36][:, 2] ** 2) == pytest.approx(P[36, 2], rel=0.1)
 
 
 def test_bias_margin_covers_the_change_over_every_window():
@@ -164,7 +172,7 @@ def test_bias_margin_covers_the_change_over_every_window():
     qa, qg = [np.zeros(3)], [np.zeros(3)]
     for fk in f:
         Q = np.zeros((15, 15))
-        tracker.add_q(Q, np.eye(3), np.zeros(3), fk, np.zeros(3))
+        tracker.add_q(Q, np.eye(3), np.zeros(3), fk, np.zeros(3), np.array([6.4e6, 0.0, 0.0]))
         qa.append(np.diag(Q)[9:12].copy())
         qg.append(np.diag(Q)[12:15].copy())
     Pa, Pg = np.cumsum(qa, axis=0), np.cumsum(qg, axis=0)
