@@ -35,7 +35,7 @@ from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
 from harness.nav import integrity
 from harness.nav.coupling.base import Coupling, EpochState
-from harness.nav.error_model import ErrorModel, NoiseModel, StateLayout, imu_noise
+from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
 from harness.nav.error_model import UnmodelledTracker, interval_motion, unmodelled_sigmas
 from harness.nav.integrity import InnovationLog
 from harness.nav.kernels import inv as _inv
@@ -79,6 +79,8 @@ class FilterOptions:
     heading_reset_speed_m_s: float = 5.0
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
+    unmodelled: str = "gain7"        # process noise for the unmodelled IMU errors: "spec"
+    #                                  (bounds from the spec, docs/sensors.md) or "gain7"
     antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
     #                                  the aircraft file's antenna), CG-referenced body axes
 
@@ -351,7 +353,22 @@ def _sums(a, b, i0, i1):
     return sa, sb
 
 
-def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, tracker):
+#: the legacy process-noise gain on independent per-interval misalignment / scale-factor
+#: terms (fitted on the emulator's Monte Carlo); FilterOptions.unmodelled = "gain7"
+LEGACY_DYNAMIC_GAIN = 7.0
+
+
+def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, state):
+    """Process noise for the unmodelled IMU errors: ``opts.unmodelled`` "spec" (the bounds
+    derived from the spec, error_model.UnmodelledTracker) or "gain7" (the legacy gain)."""
+    if opts.unmodelled == "spec":
+        return _dynamic_q_spec(Q, ins, k_prev, kd, spec, opts, state)
+    if opts.unmodelled == "gain7":
+        return _dynamic_q_gain(Q, ins, k_prev, kd, spec, opts, state)
+    raise ValueError(f"FilterOptions.unmodelled = {opts.unmodelled!r}; allowed: 'spec', 'gain7'")
+
+
+def _dynamic_q_spec(Q, ins, k_prev, kd, spec, opts: FilterOptions, tracker):
     """Process noise for the IMU errors the filter does not estimate and that follow the
     motion (scale factor in the 15-state filter, misalignment, g-sensitivity, vibration
     rectification): the bounds of ``error_model.UnmodelledTracker``, from the spec's
@@ -363,6 +380,50 @@ def _dynamic_q(Q, ins, k_prev, kd, spec, opts: FilterOptions, tracker):
     dth, f_mean, f_var = interval_motion(ins.t, ins.dth_c, ins.dv_c, k_prev, kd)
     tracker.add_q(Q, ins.C_out[kd], dth, f_mean, f_var, ins.r_out[kd])
     return tracker
+
+
+def _dynamic_q_gain(Q, ins, k_prev, kd, spec, opts: FilterOptions, f_prev):
+    """Process noise for the IMU errors the filter does not estimate: misalignment (and
+    scale factor in the 15-state filter). Their effect grows with the rotation and with the
+    change of specific force, not with time:
+        attitude:  psi error M_g dtheta over the interval, dtheta the body rotation;
+        accel:     residual bias change M_a df, df the change of the mean specific force;
+    added as per-interval process noise with variance sigma^2 |.|^2 per axis (scale factor
+    sigma_s on its own axis, misalignment sigma_m from the two others), times a gain that
+    stands for the correlation of consecutive intervals (a turn entry is one rotation, not
+    independent steps)."""
+    g = LEGACY_DYNAMIC_GAIN
+    s_g = 0.0 if opts.scale_factors else spec.gyro_scale_factor
+    s_a = 0.0 if opts.scale_factors else spec.accel_scale_factor
+    f = np.empty(3)
+    _dynamic_q_kernel(Q, ins.t, ins.dth_c, ins.dv_c, ins.C_out[kd], k_prev, kd, g, s_g,
+                      spec.gyro_misalignment_rad, s_a, spec.accel_misalignment_rad,
+                      f_prev if f_prev is not None else f, f_prev is not None, f)
+    return f
+
+
+@numba.njit(cache=True)
+def _dynamic_q_kernel(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a, f_prev,
+                      have_prev, f_out):
+    dth, dvs = _sums(dth_c, dv_c, k_prev + 1, kd + 1)
+    T = t[kd] - t[k_prev]
+    for j in range(3):
+        f_out[j] = dvs[j] / T
+    if g <= 0.0:
+        return
+    a2 = dth * dth
+    q = s_g**2 * a2 + m_g**2 * (a2.sum() - a2)
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += C[i, k] * q[k] * C[j, k]
+            Q[I_ATT + i, I_ATT + j] += g * acc
+    if have_prev:
+        df2 = (f_out - f_prev) ** 2
+        tot = df2.sum()
+        for i in range(3):
+            Q[I_BA + i, I_BA + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
 
 
 def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:

@@ -30,6 +30,7 @@ from harness.config import load_aircraft
 from harness.flight.analytic import circular_turn_truth
 from harness.nav import error_model
 from harness.nav import filter as nav_filter
+from harness.nav.filter import FilterOptions
 from harness.nav.navigate import navigate
 from harness.pipeline import emulate_sensors
 from harness.sensors.gnss_config import GnssConfig
@@ -58,7 +59,7 @@ def _nees_pv(truth, spec, emu, seed):
     ac = load_aircraft("c172x")
     s = dataclasses.replace(emulate_sensors(truth, ac, emu, GnssConfig(), seed, 100.0),
                             imu_spec=spec)
-    res = navigate("loose", truth, s, ac)
+    res = navigate("loose", truth, s, ac, options=FilterOptions(unmodelled="spec"))
     err = nav_errors(res.nav, truth)
     t = np.asarray(res.covariance["t_s"])
     e = epoch_errors(err, t)[:, :6]
