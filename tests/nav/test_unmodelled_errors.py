@@ -91,6 +91,7 @@ def test_unmodelled_errors_are_covered(setup):
     assert nees.mean() <= hi, (float(nees.mean()), hi)
 
 
+@pytest.mark.slow  # a second Monte Carlo of 8 runs (about 20 s of CPU)
 def test_without_the_margins_the_same_check_fails(setup, monkeypatch):
     """The margins switched off (zero sigmas for the motion terms, no temperature walk):
     the filter believes only the spec's noise and biases, and the check above fails."""
