@@ -163,7 +163,7 @@ def imu_noise(spec, vrw_extra: float = 0.0, arw_extra: float = 0.0) -> tuple[flo
     its temperature drift (``presets.unmodelled_noise`` with :data:`FILTER_DYNAMICS`: the
     warm-up and an air-temperature excursion; 0 for a spec without temperature
     coefficients). The errors proportional to the motion are added per interval by
-    :func:`unmodelled_motion_q`."""
+    :class:`UnmodelledTracker` (with ``FilterOptions(unmodelled="spec")``)."""
     from harness.sensors.presets import bias_model, unmodelled_noise
     un = unmodelled_noise(spec, FILTER_DYNAMICS)
     return (math.hypot(spec.vrw_m_s2_rt_hz, vrw_extra), math.hypot(spec.arw_rad_s_rt_hz, arw_extra),

@@ -1,5 +1,5 @@
 """The filter's margins for the IMU errors it does not estimate (error_model.imu_noise and
-unmodelled_motion_q) keep it consistent on a sensor that has them, and worse than its spec.
+UnmodelledTracker, FilterOptions(unmodelled="spec")) keep it consistent on a sensor that has them, and worse than its spec.
 
 Profile: a coordinated 30 deg turn at 60 m/s for 240 s (closed form, harness.flight.
 analytic): 3.6 turns, so the gyro scale factor and misalignment act coherently all along
