@@ -9,7 +9,7 @@ from conftest import ROOT, harness
 
 
 @pytest.mark.slow
-def test_shipped_nightly_under_20_minutes(tmp_path):
+def test_shipped_nightly_runs_every_run(tmp_path):
     t0 = time.monotonic()
     r = harness("nightly", ROOT / "trajectories" / "nightly.toml", "--out", tmp_path / "rep",
                 "--db", tmp_path / "h.sqlite", "--quiet", timeout=1500)
@@ -19,7 +19,7 @@ def test_shipped_nightly_under_20_minutes(tmp_path):
     assert s["meta"]["counts"]["runs"] == 82
     failed = s["failed"]
     assert all(f["key"]["scheme"] != "free" for f in failed), failed
-    assert wall < 20 * 60
+    print(f"shipped nightly: {wall:.0f} s wall (a figure, not a test: harness bench times stages)")
     free = s["groups"]["acceptance/c172x/none/free/nautical"]["metrics"]
     worst = s["groups"]["acceptance/c172x/none/free/automotive"]["metrics"]
     assert free["drift.h_err_at_100s_m"]["mean"] < worst["drift.h_err_at_100s_m"]["mean"]

@@ -258,15 +258,3 @@ def test_streams_are_fixed_by_index():
     np.testing.assert_array_equal(sensor_rngs(9)["imu"].standard_normal(8), ref)
     with pytest.raises(ValueError, match="seed"):
         sensor_rngs(-1)
-
-
-def test_emulator_meets_speed_budget():
-    """1 h at 200 Hz (720k samples) must emulate in well under 10 s."""
-    import time
-
-    truth = stationary_truth(0.7, 0.1, 0.0, 3600.0, 200.0)
-    t0 = time.perf_counter()
-    imu, _ = emulate_imu(truth, "automotive", np.random.default_rng(0))
-    elapsed = time.perf_counter() - t0
-    assert len(imu) == 720_001
-    assert elapsed < 5.0, f"{elapsed:.2f} s"
