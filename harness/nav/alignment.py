@@ -139,12 +139,14 @@ def rocking_rate(imu: pd.DataFrame, block_s: float = 1.0) -> tuple[np.ndarray, n
     drift. A body turning at w relative to the level frame sees du/dt = -w x u, so the
     part of w across the vertical is w = -u0 x du. Its sigma comes from the fit's residual
     scatter s_u: sigma(du) = s_u / sqrt(sum (t_k - t_bar)^2) (least squares), whatever
-    the residual is made of (sensor noise, vibration, rocking)."""
+    the residual is made of (sensor noise, vibration, rocking). Blocks are shortened to
+    give at least 10 on a short record."""
     t = imu.index.to_numpy(dtype=float)
     dv, dts = c.vec(imu, c.DV_COLS)[1:], np.diff(t)
+    block_s = min(block_s, (t[-1] - t[0]) / 10.0)  # a short record: at least 10 blocks
     n = max(1, int(round(block_s / float(np.median(dts)))))
     k = len(dv) // n
-    if k < 3:
+    if k < 3:  # a few samples: no drift can be told from the noise
         return np.zeros(3), np.full(3, np.inf)
     fb = dv[:k * n].reshape(k, n, 3).sum(axis=1) / dts[:k * n].reshape(k, n).sum(axis=1)[:, None]
     tb = t[1:k * n + 1].reshape(k, n).mean(axis=1)
