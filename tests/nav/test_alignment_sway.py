@@ -24,7 +24,8 @@ ZUPT noise from the record's own sway (~0.1 mm/s here).
 The seeds' RMS of N errors that scatter with the theoretical sigma is chi-distributed:
 P(RMS > 1.5 sigma) = P(chi2_N > 2.25 N), 0.1% for N = 20 (the slow test), 4% for N = 6
 (the CI test; the seeds are fixed, so the outcome is too). Measured (moderate
-turbulence): 300 s, 20 seeds: hg9900 1.04x the theory; 120 s, 6 seeds: nautical 0.92x.
+turbulence): 300 s, 20 seeds: nautical 0.96x, hg9900 1.04x, aircraft 1.10x,
+intermediate 1.29x the theory; 120 s, 6 seeds: nautical 0.92x.
 """
 from __future__ import annotations
 
