@@ -190,3 +190,13 @@ def test_detector_on_the_walk_0827_recording():
     walking = (t_w > 10.0) & (t_w < 110.0)
     assert walking.sum() > 80 and not rest[walking].any()
     assert rest[(t_w > 117.0) & (t_w < 127.0)].all()
+
+
+def test_cli_flag_turns_the_stationary_updates_on():
+    from harness import cli
+
+    parser = cli.build_parser()
+    on = parser.parse_args(["fly", "level_short", "--scheme", "loose", "--stationary-updates"])
+    off = parser.parse_args(["fly", "level_short", "--scheme", "loose"])
+    assert cli._filter_options(on).constraints.stationary
+    assert not cli._filter_options(off).constraints.stationary
