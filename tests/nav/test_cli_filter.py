@@ -46,10 +46,16 @@ def test_fly_filter_scheme_writes_the_run_folder(tmp_path, scheme):
     # it adds is more than 3x the pre-outage variance (sigma x2), counted above the fix's
     # correlated floor (loose: the fix-error state's sigma), which the outage does not
     # change and the filter cannot resolve before it (honest GNSS world; without a floor
-    # this is sigma_end > 2 sigma_start)
+    # this is sigma_end > 2 sigma_start). Tight carries the same slow budget as range
+    # states (signal in space, ionosphere, troposphere: harness.sensors.budget); its floor
+    # is that budget through the geometry, the receiver's own slow share of its fix
+    # (gnss.parquet sigma_corr_n_m: the same budget, least-squares weights)
     assert not ((inn.t_s > 20.0) & (inn.t_s < 35.0)).any()
     s0, s1 = sig.sigma_n_m.loc[19.0:20.0].iloc[0], sig.sigma_n_m.loc[34.0:35.0].iloc[0]
-    floor = sig.sigma_gnss_err_n_m.loc[19.0:20.0].iloc[0] if scheme == "loose" else 0.0
+    if scheme == "loose":
+        floor = sig.sigma_gnss_err_n_m.loc[19.0:20.0].iloc[0]
+    else:
+        floor = pd.read_parquet(out / "gnss.parquet").sigma_corr_n_m.loc[19.0:20.0].iloc[0]
     assert s1 > s0 and s1**2 - s0**2 > 3 * max(s0**2 - floor**2, 0.0), (s0, s1, floor)
 
 

@@ -293,9 +293,15 @@ def test_loose_beats_gnss_and_smoother_beats_filter():
 
 
 def test_tight_matches_loose_with_all_satellites():
+    """With all satellites tight is at least as good as loose (within 20 %). Re-derived for
+    the honest GNSS world: the two-sided |tight - loose| < 0.2 loose held while both saw
+    the same white-ish errors; now tight models each satellite's slow error and the
+    ionosphere's structure (budget states) where loose sees only the fix's per-axis
+    sum, so tight may be better by more than 20 % (seeds 1-3: 0.53 vs 0.69 m) and only the
+    bound on the side of 'not worse' stays."""
     loose = np.mean([_rms(run("loose", "tactical", k)[2].h_m) for k in (1, 2, 3)])
     tight = np.mean([_rms(run("tight", "tactical", k)[2].h_m) for k in (1, 2, 3)])
-    assert abs(tight - loose) < 0.2 * loose, (tight, loose)
+    assert tight < 1.2 * loose, (tight, loose)
 
 
 def test_tight_keeps_correcting_with_three_satellites():

@@ -107,14 +107,23 @@ def test_a_single_outlier_is_down_weighted_not_dropped():
     """A north position error of 5.5 innovation sigmas at one epoch: beyond the 0.999
     chi-square gate (d^2 > 16.3 at 3 dof) but inside the gross gate (1 - 1e-7: d^2 < 35.9):
     the update runs with weight sqrt(g_soft / d^2) < 1, the velocity rows stay at 1, and
-    the old hard gate (robust "none") drops the fix."""
+    the old hard gate (robust "none") drops the fix.
+
+    Re-derived for the honest GNSS world: the epoch's own innovations are no longer ~1
+    sigma (the fix's slow error puts the down one at 2.2 sigma here), so a fixed 5.5 sigma
+    offset crossed the gross gate. The offset k sigma_n now puts d^2 mid-way between the
+    gates given them: (r_n + k)^2 + r_e^2 + r_d^2 = (16.3 + 35.9) / 2 = 26.1 (innovation =
+    z - z_hat; the NED innovations taken as uncorrelated, a +-10 margin on either gate)."""
     tr, s = _level()
     ref = navigate("loose", tr, s, AC)
-    sig = ref.innovations.query("t_s == 30.0 and kind == 'pos' and channel == 'n'").sigma
-    off = 5.5 * float(sig.iloc[0])
+    r = ref.innovations.query("t_s == 30.0 and kind == 'pos'").set_index("channel")
+    mid = 0.5 * (chi2.ppf(GATE, 3) + chi2.ppf(FilterOptions().reject_prob, 3))
+    k = np.sqrt(mid - r.ratio["e"] ** 2 - r.ratio["d"] ** 2) - r.ratio["n"]
+    off = k * float(r.sigma["n"])
     res = navigate("loose", tr, _with_offset(s, 30.0, 30.5, off), AC)
     rows = res.innovations[res.innovations.t_s == 30.0]
     pos, vel = rows[rows.kind == "pos"], rows[rows.kind == "vel"]
+    assert float(pos.set_index("channel").ratio["n"]) == pytest.approx(r.ratio["n"] + k, abs=0.2)
     assert pos.accepted.all() and (pos.weight < 1).all() and (pos.weight > 0.5).all()
     d2 = chi2.ppf(GATE, 3) / pos.weight.iloc[0] ** 2
     assert chi2.ppf(GATE, 3) < d2 < chi2.ppf(FilterOptions().reject_prob, 3)
