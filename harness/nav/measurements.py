@@ -21,7 +21,9 @@ with the broadcast satellite clock, the Klobuchar ionosphere and the Saastamoine
 troposphere the receiver models (the emulator's ``sat_clock_m``, ``iono_m``, ``tropo_m``:
 the same broadcast models, so their residual is not emulated). The receiver clock bias b
 and drift d are filter states (not fed back). Noise: the receiver's reported code / rate
-sigma (multipath is a state; without those states its DO-229 sigma is added to R). The
+sigma (multipath is a state; without those states, or with the receiver's standard
+budget whose per-PRN states are the slow signal-in-space error, its DO-229 sigma is added
+to R; the budget's common ionosphere / troposphere states enter with H = -coefficient). The
 antenna kinematics are computed in the numba kernels (harness.nav.kernels).
 """
 from __future__ import annotations

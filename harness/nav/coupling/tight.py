@@ -1,15 +1,18 @@
 """tight: the error-state EKF on pseudoranges and range rates (Doppler) per satellite.
 
 Extra states: the receiver clock bias and drift (m, m/s; the oscillator's PSDs), and, with
-the receiver's multipath modelled, one Gauss-Markov pseudorange error state per PRN. When
-the raw observables carry the receiver's correlated range-error budget
-(``sigma_corr_pr_m``, harness.sensors.budget: signal in space, ionosphere and troposphere
-residuals and multipath) the state carries that whole correlated error: e_s = sigma_s(E) g_s,
-g_s a unit Gauss-Markov process of the budget's documented time constant, sigma_s the
-receiver's figure at the satellite's elevation, the state rescaled by sigma_new / sigma_old
-at every epoch (exact for that model: the ionosphere and multipath residuals scale with
-their elevation-dependent sigma). Without the column (older recordings) the state is the
-multipath alone (DO-229 airborne sigma, the receiver's multipath time constant). The clock
+the receiver's multipath modelled, one Gauss-Markov pseudorange error state per PRN. With
+the receiver's standard range-error budget (``GnssConfig.budget = "standard"`` and the
+``sigma_corr_pr_m`` column, harness.sensors.budget) the per-PRN state is the slow
+signal-in-space error, e_s = sigma_s g_s, sigma_s the reported ``sigma_corr_pr_m`` less the
+airborne multipath (``budget.slow_sigma_m``), g_s a unit Gauss-Markov process of the
+budget's documented time constant (1800 s), the state rescaled by sigma_new / sigma_old at
+every epoch (exact for e = sigma(E) g); four common states follow it, the ionospheric
+residual's value and north / east gradients and the tropospheric zenith error
+(``budget.COMMON_TERMS``: unit variables, coefficients ``budget.common_sigmas_m``); the
+multipath, which decorrelates in seconds, is white in R as in the fixes. Otherwise (budget
+"multipath", or older recordings without the column) the state is the multipath alone
+(DO-229 airborne sigma, the receiver's multipath time constant). The clock
 states start from the first epoch's residuals. Measurement rows:
 harness.nav.measurements.tight (numba kernel kernels.tight_rows).
 """
