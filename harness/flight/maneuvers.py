@@ -542,10 +542,11 @@ class WindupTurn(Maneuver):
         lim = 0.3 * min(1.0, max(nz_c - 1.0, 0.1) / 0.5)
         pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -lim), lim)
         vertical = math.cos(s.gamma) + pull
-        # A 3 deg margin under the envelope's bank for the roll loop's tracking error. At that
-        # bank the load factor is capped where the airspeed can still be held: the card's nz
-        # is then not reached, and the grading records the miss.
-        bank_lim = self.env["max_bank"] - 3 * DEG
+        # A 5 deg margin under the envelope's bank for the roll loop's tracking error (the
+        # c172x overbanks 3 deg past a steady 57 deg command while its load factor rises). At
+        # that bank the load factor is capped where the airspeed can still be held: the
+        # card's nz is then not reached, and the grading records the miss.
+        bank_lim = self.env["max_bank"] - 5 * DEG
         nz = min(nz_c, vertical / math.cos(bank_lim))
         return math.acos(min(max(vertical / nz, 0.0), 1.0)), nz
 
