@@ -225,11 +225,12 @@ class Autopilot:
                 nz_c = min(nz_c, s.nz_g - 2.0 * (s.alpha - alpha_lim))
             err = _clamp(nz_c - s.nz_g, -1.0, 1.0)
             if self.nz_c_prev is None:
-                # Bumpless hand-over into the load-factor loop: the integrator starts where
-                # the elevator is (a jump of the surface at the switch gave the F-16 a
-                # -0.3 g / +2.2 g transient at the start of a wind-up ramp).
-                self.i_nz = _clamp(self.last[0] + k * (g["nz_kp"] * err - g["nz_kd"] * s.q),
-                                   -1.0, 1.0)
+                # Hand-over into the load-factor loop: the integrator starts at the elevator
+                # in use, not at the pitch loop's integrator (the difference, that loop's
+                # proportional and damping terms, jumped the surface and gave the F-16 a
+                # -0.3 g / +2.2 g transient at the start of a wind-up ramp). Its own
+                # proportional term still acts at once (a roller coaster's pull).
+                self.i_nz = self.last[0]
             self.i_nz = _clamp(self.i_nz - k * g["nz_ki"] * err * self.dt
                                - k * g.get("nz_ff", 0.0) * self._nz_cmd_step(sp.nz_g), -1.0, 1.0)
             out = self.i_nz - k * (g["nz_kp"] * err - g["nz_kd"] * s.q)
