@@ -12,7 +12,10 @@ interleaved (so a shared machine slows all three alike):
 
 It returns the x real time (simulated seconds / wall seconds, median of ``repeat``) of each
 and ``ratio_fly_over_jsbsim`` = x(jsbsim) / x(integrated) (issue 14: at most 1.3; the
-inverted mode at least 200x). Registered as the ``fly_speed`` stage of `harness bench`.
+inverted mode at least 200x). The same figures from the process's CPU time
+(``*_cpu``) are given too: on a shared machine the wall clock counts the other processes'
+turns, the CPU time only this one's. Registered as the ``fly_speed`` stage of
+`harness bench`.
 """
 from __future__ import annotations
 
@@ -24,9 +27,9 @@ from harness.flight.fly import fly, sim_substeps
 from harness.flight.jsbsim_model import INTEGRATORS_HIGH_ORDER, JsbsimAircraft, StartCondition
 
 
-def jsbsim_alone_wall_s(profile: Profile, aircraft: AircraftConfig, sim_s: float,
-                        truth_rate_hz: float) -> tuple[float, float]:
-    """(wall seconds, internal rate Hz) for JSBSim to fly ``sim_s`` trimmed at the
+def jsbsim_alone_s(profile: Profile, aircraft: AircraftConfig, sim_s: float,
+                   truth_rate_hz: float) -> tuple[float, float, float]:
+    """(wall s, CPU s, internal rate Hz) for JSBSim to fly ``sim_s`` trimmed at the
     integrated mode's internal rate, with nothing read or set between the steps."""
     sub = sim_substeps(truth_rate_hz, profile.settings["sim_substeps"], "integrated")
     dt = 1.0 / (truth_rate_hz * sub)
@@ -36,37 +39,41 @@ def jsbsim_alone_wall_s(profile: Profile, aircraft: AircraftConfig, sim_s: float
                                   st["heading"], st["cas"] or aircraft.start["cas"], False))
     run = jsb.fdm.run
     n = int(round(sim_s / dt))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(n):
         run()
-    return time.perf_counter() - t0, 1.0 / dt
+    return time.perf_counter() - t0, time.process_time() - c0, 1.0 / dt
 
 
-def _fly_wall(profile, aircraft, rate, mode) -> tuple[float, float]:
-    t0 = time.perf_counter()
+def _fly_s(profile, aircraft, rate, mode) -> tuple[float, float, float]:
+    """(wall s, CPU s, simulated s) of one flight."""
+    t0, c0 = time.perf_counter(), time.process_time()
     res = fly(profile, aircraft, truth_rate_hz=rate, truth_increments=mode)
-    return time.perf_counter() - t0, float(res.truth.index[-1])
+    return time.perf_counter() - t0, time.process_time() - c0, float(res.truth.index[-1])
 
 
 def fly_speed(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float = 200.0,
               repeat: int = 1) -> dict:
     """The three x-real-time figures and their ratio (see the module docstring)."""
-    walls: dict[str, list[float]] = {"integrated": [], "inverted": [], "jsbsim": []}
+    walls: dict[str, list[tuple[float, float]]] = {"integrated": [], "inverted": [],
+                                                   "jsbsim": []}
     sim_s, sim_rate = 0.0, 0.0
     for _ in range(repeat):
-        w, sim_s = _fly_wall(profile, aircraft, truth_rate_hz, "integrated")
-        walls["integrated"].append(w)
-        w, sim_rate = jsbsim_alone_wall_s(profile, aircraft, sim_s, truth_rate_hz)
-        walls["jsbsim"].append(w)
-        walls["inverted"].append(_fly_wall(profile, aircraft, truth_rate_hz, "inverted")[0])
-    x = {k: sim_s / statistics.median(v) for k, v in walls.items()}
-    return {"sim_s": sim_s, "wall_s": statistics.median(walls["integrated"]),
-            "profile": profile.name, "aircraft": aircraft.name,
-            "truth_rate_hz": truth_rate_hz, "sim_rate_hz": sim_rate,
-            "x_real_time_jsbsim": round(x["jsbsim"], 1),
-            "x_real_time_fly_integrated": round(x["integrated"], 1),
-            "x_real_time_fly_inverted": round(x["inverted"], 1),
-            "ratio_fly_over_jsbsim": round(x["jsbsim"] / x["integrated"], 3)}
+        w, c, sim_s = _fly_s(profile, aircraft, truth_rate_hz, "integrated")
+        walls["integrated"].append((w, c))
+        w, c, sim_rate = jsbsim_alone_s(profile, aircraft, sim_s, truth_rate_hz)
+        walls["jsbsim"].append((w, c))
+        walls["inverted"].append(_fly_s(profile, aircraft, truth_rate_hz, "inverted")[:2])
+    out = {"sim_s": sim_s, "wall_s": statistics.median(w for w, _ in walls["integrated"]),
+           "profile": profile.name, "aircraft": aircraft.name,
+           "truth_rate_hz": truth_rate_hz, "sim_rate_hz": sim_rate}
+    for i, tag in ((0, ""), (1, "_cpu")):
+        x = {k: sim_s / statistics.median(v[i] for v in vals) for k, vals in walls.items()}
+        out.update({f"x_real_time_jsbsim{tag}": round(x["jsbsim"], 1),
+                    f"x_real_time_fly_integrated{tag}": round(x["integrated"], 1),
+                    f"x_real_time_fly_inverted{tag}": round(x["inverted"], 1),
+                    f"ratio_fly_over_jsbsim{tag}": round(x["jsbsim"] / x["integrated"], 3)})
+    return out
 
 
 def bench_stage(ctx, repeat: int) -> dict:
