@@ -44,6 +44,7 @@ class LiveRunWriter:
     the harness's record of a run that did not finish, unless it was stopped on purpose)."""
 
     TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav")
+    ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group
 
     def __init__(self, target, config: dict, force: bool = False):
         from harness.io import RunFolder, write_toml
@@ -51,31 +52,49 @@ class LiveRunWriter:
         self.folder = RunFolder(target, force=force, flag="--out")
         self.path = self.folder.path
         self._writers: dict = {}
+        self._buffer: dict = {}  # table -> frames not yet written
+        self._buffered: dict = {}
         self.rows = {k: 0 for k in self.TABLES}
         self.t_last_s = 0.0
         write_toml(config, self.path / "config.toml")
 
     def write(self, chunk) -> None:
+        """Buffer the chunk's rows; a table's buffer becomes a row group at ROW_GROUP_ROWS
+        rows (row groups per chunk would keep ~10 kB of footer metadata each in memory
+        until the file is closed: tens of MB over an hour)."""
+        for name in self.TABLES:
+            df = getattr(chunk, name)
+            if len(df):
+                self._buffer.setdefault(name, []).append(df)
+                self._buffered[name] = self._buffered.get(name, 0) + len(df)
+                self.rows[name] += len(df)
+                if self._buffered[name] >= self.ROW_GROUP_ROWS:
+                    self._flush(name)
+        if len(chunk.nav):
+            self.t_last_s = float(chunk.nav.index[-1])
+
+    def _flush(self, name: str) -> None:
+        import pandas as pd
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        for name in self.TABLES:
-            df = getattr(chunk, name)
-            if not len(df):
-                continue
-            table = pa.Table.from_pandas(df, preserve_index=name != "gnss_raw")
-            w = self._writers.get(name)
-            if w is None:
-                w = self._writers[name] = pq.ParquetWriter(self.path / f"{name}.parquet",
-                                                           table.schema)
-            w.write_table(table.cast(w.schema))
-            self.rows[name] += len(df)
-        if len(chunk.nav):
-            self.t_last_s = float(chunk.nav.index[-1])
+        parts = self._buffer.pop(name, [])
+        self._buffered[name] = 0
+        if not parts:
+            return
+        df = pd.concat(parts, ignore_index=name == "gnss_raw")
+        table = pa.Table.from_pandas(df, preserve_index=name != "gnss_raw")
+        w = self._writers.get(name)
+        if w is None:
+            w = self._writers[name] = pq.ParquetWriter(self.path / f"{name}.parquet",
+                                                       table.schema)
+        w.write_table(table.cast(w.schema))
 
     def close_files(self) -> dict:
         """Finish every Parquet file (each then a valid table of the rows written);
         returns what was written (rows per table, last navigation time)."""
+        for name in list(self._buffer):
+            self._flush(name)
         for w in self._writers.values():
             w.close()
         self._writers = {}
@@ -99,6 +118,7 @@ class LiveRunWriter:
         return self.folder.commit()
 
     def discard(self) -> None:
+        self._buffer = {}
         for w in self._writers.values():
             w.close()
         self.folder.discard()
