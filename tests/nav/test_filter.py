@@ -285,11 +285,21 @@ def test_loose_beats_gnss_and_smoother_beats_filter():
         excess_f, excess_s = max(filt2 - floor2, 0.0), max(smooth2 - floor2, 0.0)
         assert excess_s <= 0.81 * excess_f, (seed, smooth2, filt2, floor2)
         assert (res.nav_smoothed.index == res.nav.index).all()
-        errs.append((e, es))
+        errs.append((res, e, es))
+    # Velocity and attitude: the smoother's error over the filter's is what their own
+    # covariances predict, rms(sigma_s) / rms(sigma_f), within the consistency band the
+    # other tests accept for each of the two (error / sigma in [0.7, 1.4], so a factor
+    # 1.4 / 0.7 = 2 on the ratio) and the sampling error of an RMS from n_eff independent
+    # samples (relative sd 1 / sqrt(2 n_eff), 2 sd); never above 1 (P_s <= P_f).
     for cols in (("vn_m_s", "ve_m_s", "vd_m_s"), ("psi_n_rad", "psi_e_rad"), ("psi_d_rad",)):
-        f = _rms(np.concatenate([e[list(cols)].to_numpy() for e, _ in errs]))
-        sm = _rms(np.concatenate([es[list(cols)].to_numpy() for _, es in errs]))
-        assert sm < 0.8 * f, (cols, sm, f)
+        sig = ["sigma_" + c for c in cols]
+        f = _rms(np.concatenate([e[list(cols)].to_numpy() for _, e, _ in errs]))
+        sm = _rms(np.concatenate([es[list(cols)].to_numpy() for _, _, es in errs]))
+        pf = _rms(np.concatenate([r.sigma[sig].to_numpy() for r, _, _ in errs]))
+        ps = _rms(np.concatenate([r.sigma_smoothed[sig].to_numpy() for r, _, _ in errs]))
+        n = sum(_n_eff(e[c].to_numpy()) for _, e, _ in errs for c in cols)
+        bound = min(1.0, 2.0 * ps / pf * (1.0 + 2.0 / np.sqrt(2.0 * n)))
+        assert sm < bound * f, (cols, sm, f, ps / pf, n)
 
 
 def test_tight_matches_loose_with_all_satellites():
