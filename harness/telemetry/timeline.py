@@ -9,6 +9,8 @@ folder (:func:`load_run_folder`) without recomputing anything.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import tomllib
@@ -232,7 +234,9 @@ def timeline_from_run(truth: pd.DataFrame, run, info: RunInfo) -> Timeline:
                     sigma=res.sigma, innovations=res.innovations)
 
 
-RUN_FILES = ("truth.parquet", "imu.parquet", "gnss.parquet", "nav.parquet", "config.toml")
+RUN_FILES = ("imu.parquet", "gnss.parquet", "nav.parquet", "config.toml")
+#: a simulated run also has truth.parquet; a recorded one (`harness process`) has none and
+#: streams a stand-in made from its own estimate (:func:`truth_standin`)
 
 
 def check_run_folder(path: str | Path) -> Path:
@@ -246,6 +250,32 @@ def check_run_folder(path: str | Path) -> Path:
         raise ValueError(f"--from {folder}: missing {', '.join(missing)} (a run folder from "
                          f"`harness fly PROFILE --scheme ... --out DIR` has them all)")
     return folder
+
+
+def truth_standin(nav: pd.DataFrame, imu: pd.DataFrame) -> pd.DataFrame:
+    """The TRUTH_NEEDS columns of a recorded run, which has no truth: the navigation
+    estimate itself for the state, the IMU's specific force interpolated at the nav epochs,
+    air data from the estimate (calibrated airspeed = ground speed, no wind known; static
+    pressure = ISA at the estimated height, pressure altitude = that height), throttle 0
+    and not on the ground. SIM_STATE then repeats the estimate: it is not truth."""
+    from harness.sensors.propagation import isa_pressure_hpa
+
+    t = np.asarray(nav.index, dtype=float)
+    out = {c: nav[c].to_numpy(dtype=float) for c in TRUTH_NEEDS[:16]}
+    t_imu = np.asarray(imu.index, dtype=float)
+    for c in ("f_ib_b_x_m_s2", "f_ib_b_y_m_s2", "f_ib_b_z_m_s2"):
+        out[c] = np.interp(t, t_imu, imu[c].to_numpy(dtype=float))
+    out["cas_m_s"] = np.hypot(out["vn_m_s"], out["ve_m_s"])
+    out["p_static_pa"] = 100.0 * isa_pressure_hpa(out["alt_m"])
+    out["alt_pressure_m"] = out["alt_m"].copy()
+    out["throttle_cmd_norm"] = np.zeros(t.size)
+    out["on_ground"] = np.zeros(t.size, dtype=bool)
+    return pd.DataFrame(out, index=nav.index)[list(TRUTH_NEEDS)]
+
+
+def _rate_hz(table: pd.DataFrame) -> float:
+    t = np.asarray(table.index, dtype=float)
+    return float(1.0 / np.median(np.diff(t))) if t.size > 1 else 0.0
 
 
 def read_run_info(path: str | Path) -> RunInfo:
@@ -262,7 +292,7 @@ def read_run_info(path: str | Path) -> RunInfo:
     if (folder / "metrics.json").is_file():
         metrics = json.loads((folder / "metrics.json").read_text())
     sensors = cfg.get("sensors", {})
-    return RunInfo(
+    info = RunInfo(
         profile=str(cfg.get("profile", {}).get("name", metrics.get("profile", "?"))),
         aircraft=str(cfg.get("aircraft", {}).get("name", metrics.get("aircraft", "?"))),
         imu=str(metrics.get("imu", sensors.get("imu_spec", {}).get("name", "?"))),
@@ -271,6 +301,11 @@ def read_run_info(path: str | Path) -> RunInfo:
         imu_rate_hz=float(sensors.get("imu_rate_hz", 0.0)),
         gnss_rate_hz=float(sensors.get("gnss", {}).get("rate_hz", 0.0)),
         truth_rate_hz=float(cfg.get("truth_rate_hz", 0.0)))
+    if not info.imu_rate_hz:  # a recorded run's config.toml has no [sensors]: its tables'
+        info = dataclasses.replace(  # median rates (their time index only is read)
+            info, imu_rate_hz=_rate_hz(pd.read_parquet(folder / "imu.parquet", columns=[])),
+            gnss_rate_hz=_rate_hz(pd.read_parquet(folder / "gnss.parquet", columns=[])))
+    return info
 
 
 def load_run_folder(path: str | Path) -> Timeline:
@@ -283,8 +318,10 @@ def load_run_folder(path: str | Path) -> Timeline:
     def opt(name):
         p = folder / name
         return pd.read_parquet(p) if p.is_file() else None
-    return Timeline(pd.read_parquet(folder / "nav.parquet"),
-                    pd.read_parquet(folder / "truth.parquet"),
-                    pd.read_parquet(folder / "imu.parquet"),
-                    pd.read_parquet(folder / "gnss.parquet"), info,
+    nav, imu = pd.read_parquet(folder / "nav.parquet"), pd.read_parquet(folder / "imu.parquet")
+    gnss = pd.read_parquet(folder / "gnss.parquet")
+    truth = opt("truth.parquet")
+    if truth is None:  # a recorded run (harness process): no truth, the estimate stands in
+        truth = truth_standin(nav, imu)
+    return Timeline(nav, truth, imu, gnss, info,
                     sigma=opt("sigma.parquet"), innovations=opt("innovations.parquet"))

@@ -7,6 +7,8 @@ import json
 import math
 import sqlite3
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from harness.cli import main
@@ -75,9 +77,6 @@ def test_the_same_folder_again_is_the_same_campaign(processed, tmp_path):
         assert len(h.run_records(h.campaigns()[-1]["id"])) == 1
 
 
-@pytest.mark.xfail(strict=True, reason="harness/telemetry/timeline.py check_run_folder "
-                   "requires truth.parquet (TRUTH_NEEDS: air data, throttle, on_ground): "
-                   "a recorded run has no truth; the change needed there is in the report")
 def test_stream_from_replays_the_processed_folder(processed, tmp_path):
     out, _, _ = processed
     tlog = tmp_path / "replay.tlog"
@@ -92,6 +91,10 @@ def test_stream_from_replays_the_processed_folder(processed, tmp_path):
     while (msg := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
         pos.append(msg)
     assert len(pos) >= 3  # a few seconds of the estimate went out
+    nav = pd.read_parquet(out / "nav.parquet")
+    lat = np.degrees(nav["lat_rad"].to_numpy())
+    assert min(m.lat for m in pos) * 1e-7 >= lat.min() - 1e-6  # the estimate, not made up
+    assert max(m.lat for m in pos) * 1e-7 <= lat.max() + 1e-6
 
 
 def test_an_unusable_history_is_refused_before_processing(tmp_path, capsys):
