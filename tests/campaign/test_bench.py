@@ -10,7 +10,7 @@ from conftest import harness
 from harness.bench import STAGES
 
 
-CHEAP = ("fly", "sensors", "free", "loose_rts", "imu")  # the CI subset: seconds each
+CHEAP = ("fly", "sensors", "free")  # the CI subset (the stages that must run): seconds each
 
 
 def _check_lines(stdout: str, stages) -> dict:

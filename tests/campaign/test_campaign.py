@@ -111,8 +111,8 @@ def test_interrupt_keeps_finished_runs_and_resume_skips_them(pool_campaign, tmp_
     assert [a["status"] for a in attempts] == ["interrupted", "complete"]
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_signal_to_cli_keeps_runs_and_resumes(tmp_path, sig):
+@pytest.mark.parametrize("sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
+def test_signal_to_cli_keeps_runs_and_resumes(tmp_path, sig):  # one signal in CI (same path)
     """`harness campaign` stopped by Ctrl-C (SIGINT) or kill (SIGTERM) mid-way exits 130
     with its finished runs kept; run again it skips them."""
     path = write_matrix(tmp_path, schemes=("free", "loose"))

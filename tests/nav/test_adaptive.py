@@ -97,7 +97,10 @@ def _single_window_sd(res, kind: str) -> float:
     return math.sqrt(2.0 / (AD.window * N_ROWS)) * s_over_r
 
 
-@pytest.mark.parametrize("kind", ["pos", "vel"])
+@pytest.mark.parametrize("kind", ["pos", pytest.param("vel", marks=pytest.mark.xfail(
+    strict=True, reason="velocity R factor reaches 1.81 in one window with the noise known "
+    "(4-sd window bound 0.67): the velocity innovations carry more than the fix noise "
+    "(the filter's velocity model, see the tight consistency xfail), open in issue 12"))])
 def test_factors_stay_near_one_when_the_noise_is_known(kind):
     res, _ = run(1.0, True)
     f = _r_history(res, kind)

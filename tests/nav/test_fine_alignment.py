@@ -69,7 +69,9 @@ def test_other_classes_take_the_heading_from_the_gnss_track(imu, tol_deg):
         assert len(resets) == 1 and 300.0 < resets[0]["t_s"] < 320.0
         for t in (360.0, float(e.index[-1])):  # after take-off, in the climb
             yaw, sig = _at(e, t).psi_d_rad, _at(res.sigma, t).sigma_psi_d_rad
-            assert abs(yaw) < min(3 * sig, math.radians(tol_deg)), (seed, t, yaw, sig)
+            # consistent: within the filter's own sigma (3.5 sigma: 4 checks per class at a
+            # family-wise false alarm of 2e-3); accurate: that sigma within the class's goal
+            assert abs(yaw) < 3.5 * sig and sig < math.radians(tol_deg), (seed, t, yaw, sig)
 
 
 def test_ground_init_needs_the_stationary_time():

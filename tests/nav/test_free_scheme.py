@@ -15,18 +15,28 @@ HARNESS = [sys.executable, "-m", "harness.cli"]
 PROFILE = Path(__file__).parents[1] / "flight" / "profiles" / "level_short.toml"
 
 
-def _fly(out, imu, *extra):
-    r = subprocess.run(HARNESS + ["fly", "acceptance", "--scheme", "free", "--imu", imu,
-                                  "--quiet", "--out", str(out), *extra],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+def _start(out, imu, *extra) -> subprocess.Popen:
+    return subprocess.Popen(HARNESS + ["fly", "acceptance", "--scheme", "free", "--imu", imu,
+                                       "--quiet", "--out", str(out), *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _metrics(proc: subprocess.Popen, out) -> dict:
+    err = proc.communicate()[1]
+    assert proc.returncode == 0, err
     return json.loads((out / "metrics.json").read_text())
+
+
+def _fly(out, imu, *extra):
+    return _metrics(_start(out, imu, *extra), out)
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    """The three classes flown side by side (independent processes, same commands)."""
     base = tmp_path_factory.mktemp("free")
-    return {imu: (_fly(base / imu, imu), base / imu) for imu in ("ideal", "aircraft", "tactical")}
+    procs = {imu: _start(base / imu, imu) for imu in ("ideal", "aircraft", "tactical")}
+    return {imu: (_metrics(p, base / imu), base / imu) for imu, p in procs.items()}
 
 
 def test_free_outputs_and_metric_keys(runs):
@@ -61,12 +71,12 @@ def test_drift_ordering_by_class(runs):
     assert tactical["drift"]["time_to_100m_s"] < 300.0
 
 
-def test_initial_heading_error_follows_error_equation(tmp_path):
+def test_initial_heading_error_follows_error_equation(tmp_path, runs):
     """With the initial velocity right, a heading error psi only rotates the specific force
     (Groves 14.2): the velocity error is psi x (v(t) - v(0)), so it appears in the turn."""
     import numpy as np
 
-    m0 = _fly(tmp_path / "a", "ideal")
+    m0 = runs["ideal"][0]  # the same command without the heading error
     m1 = _fly(tmp_path / "b", "ideal", "--init-att-error-deg", "0,0,0.1")
     err = pd.read_parquet(tmp_path / "b" / "errors.parquet").loc[:100.0]
     tr = pd.read_parquet(tmp_path / "b" / "truth.parquet").loc[err.index]

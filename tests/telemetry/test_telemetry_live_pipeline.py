@@ -193,7 +193,9 @@ def test_ctrl_c_keeps_a_valid_folder_of_what_was_streamed(run_dir, tmp_path):
     for name in ("truth", "imu", "nav"):
         part = pd.read_parquet(out / f"{name}.parquet")
         full = pd.read_parquet(run_dir / f"{name}.parquet")
-        assert 0 < len(part) < len(full), name  # stopped part-way: 2 s of 60 at --speed 1
+        # what the pipeline had produced when the signal came: the producer runs ahead of
+        # the real-time sender (bounded queue), so on a fast machine it may be the whole run
+        assert 0 < len(part) <= len(full), name
         assert len(part) == info["rows"][name]
         _assert_same(part, full.iloc[:len(part)], name)
 
