@@ -158,24 +158,10 @@ class FreeNavStream:
 def _nav_frame(t, C, v, r, w, wdot, f, lever, gps_week0: int = 2300,
                gps_tow0_s: float = 345600.0) -> pd.DataFrame:
     """The NavSolution rows of :func:`harness.nav.free.nav_frame` for given rates and
-    angular accelerations (the same kernel and column layout)."""
-    from harness.nav.free import NAV_COLS
-    from harness.nav.kernels import nav_rows
+    angular accelerations (the same function builds both)."""
+    from harness.nav.free import solution_frame
 
-    n = len(t)
-    arr = np.empty((n, len(NAV_COLS)), order="F")
-    C_nb = np.empty((n, 3, 3))
-    nav_rows(np.ascontiguousarray(C), np.ascontiguousarray(r), np.ascontiguousarray(v),
-             np.ascontiguousarray(w), np.ascontiguousarray(wdot), np.ascontiguousarray(f),
-             -lever, c.G0_M_S2, arr, C_nb)
-    arr[:, 13:16] = w
-    arr[:, 16:19] = wdot
-    arr[:, 19:22] = f
-    tow = gps_tow0_s + t
-    arr[:, 25] = gps_week0 + np.floor(tow / 604800.0)
-    arr[:, 26] = np.mod(tow, 604800.0)
-    return pd.DataFrame(arr, columns=list(NAV_COLS), index=pd.Index(t, name=c.INDEX),
-                        copy=False)
+    return solution_frame(t, C, r, v, w, wdot, f, lever, gps_week0, gps_tow0_s)
 
 
 def _empty_nav() -> pd.DataFrame:

@@ -67,13 +67,23 @@ def nav_frame(ins: InsTrajectory, imu: pd.DataFrame | None, lever_b_m, gps_week0
     w = _at_epoch(c.vec(imu, c.RATE_COLS) if w_ib_b is None else np.asarray(w_ib_b))
     f = _at_epoch(c.vec(imu, c.SPECIFIC_FORCE_COLS) if f_ib_b is None else np.asarray(f_ib_b))
     wdot = np.gradient(w, t, axis=0) if len(t) > 2 else np.zeros_like(w)
+    return solution_frame(t, ins.C_eb, ins.r_e, ins.v_e, w, wdot, f, lev, gps_week0,
+                          gps_tow0_s)
+
+
+def solution_frame(t, C_eb, r_e, v_e, w, wdot, f, lever_b_m, gps_week0: int = 2300,
+                   gps_tow0_s: float = 345600.0) -> pd.DataFrame:
+    """The NavSolution rows (NAV_COLS) at the CG from the IMU-point attitude, position and
+    velocity and the body rate, angular acceleration and specific force at each epoch
+    (shared by the batch :func:`nav_frame` and the live stream, so their rows are equal)."""
     n = len(t)
     cols = list(NAV_COLS)
     arr = np.empty((n, len(cols)), order="F")  # column blocks: no copy into pandas
     C_nb = np.empty((n, 3, 3))
-    nav_rows(np.ascontiguousarray(ins.C_eb), np.ascontiguousarray(ins.r_e),
-             np.ascontiguousarray(ins.v_e), np.ascontiguousarray(w), np.ascontiguousarray(wdot),
-             np.ascontiguousarray(f), -lev, c.G0_M_S2, arr, C_nb)
+    nav_rows(np.ascontiguousarray(C_eb), np.ascontiguousarray(r_e),
+             np.ascontiguousarray(v_e), np.ascontiguousarray(w), np.ascontiguousarray(wdot),
+             np.ascontiguousarray(f), -np.asarray(lever_b_m, dtype=float), c.G0_M_S2, arr,
+             C_nb)
     # arr columns 0..12: position, velocity, Euler angles, quaternion (NAV_COLS order)
     arr[:, 13:16] = w
     arr[:, 16:19] = wdot
