@@ -30,7 +30,7 @@ from harness.sensors.pvt import least_squares_fixes
 IONO_VERTICAL_M = 5.0
 _ARRAYS = ("sat_x_m", "sat_y_m", "sat_z_m", "sat_vx_m_s", "sat_vy_m_s", "sat_vz_m_s",
            "pseudorange_m", "range_rate_m_s", "sat_clock_m", "sat_clock_drift_m_s",
-           "iono_m", "tropo_m", "sigma_pr_m", "sigma_rr_m_s", "elevation_rad")
+           "iono_m", "tropo_m", "sigma_pr_m", "sigma_rr_m_s", "elevation_rad", "azimuth_rad")
 
 
 def obliquity(el_rad: np.ndarray) -> np.ndarray:
