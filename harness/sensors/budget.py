@@ -152,12 +152,8 @@ def full(cfg) -> bool:
 def has_budget(raw) -> bool:
     """The raw observables carry the receiver's correlated budget (``sigma_corr_pr_m``, the
     independent part; the common ionospheric part follows from ``iono_m``). Recordings
-    made before it, and recorded logs (the column is there but empty: NaN), have only the
-    code sigma."""
-    if raw is None or "sigma_corr_pr_m" not in getattr(raw, "columns", ()):
-        return False
-    sig = np.asarray(raw["sigma_corr_pr_m"], dtype=float)
-    return bool(sig.size) and bool(np.isfinite(sig).all())
+    made before it have only the code sigma."""
+    return raw is not None and "sigma_corr_pr_m" in getattr(raw, "columns", ())
 
 
 def correlated_time_s(cfg, raw) -> float:

@@ -34,6 +34,13 @@ from harness.sensors.propagation import airborne_multipath_sigma_m
 CLOCK_INIT_SIGMA_M, CLOCK_DRIFT_INIT_SIGMA_M_S = 30.0, 2.0
 
 
+
+def _has_budget(raw) -> bool:
+    """The raw table carries the receiver's budget with values (a recorded log's raw table
+    has the column empty, NaN: then no per-satellite budget states)."""
+    return budget.has_budget(raw) and bool(
+        np.isfinite(raw["sigma_corr_pr_m"].to_numpy(float)).all())
+
 def raw_epochs(raw: pd.DataFrame | None) -> dict:
     """gnss_raw grouped by epoch: {t_v: dict of arrays}."""
     if raw is None or raw.empty:
@@ -48,7 +55,7 @@ def raw_epochs(raw: pd.DataFrame | None) -> dict:
             "sigma_pr": raw["sigma_pr_m"].to_numpy(), "sigma_rr": raw["sigma_rr_m_s"].to_numpy(),
             "elevation": raw["elevation_rad"].to_numpy(), "prn": raw["prn"].to_numpy(),
             "azimuth": raw["azimuth_rad"].to_numpy()}
-    if budget.has_budget(raw):
+    if _has_budget(raw):
         cols["sigma_corr"] = raw["sigma_corr_pr_m"].to_numpy()
     edges = np.flatnonzero(np.diff(t)) + 1
     starts = np.concatenate([[0], edges])
@@ -80,7 +87,7 @@ class TightCoupling(CouplingBase):
 
     def layout(self, scale_factors: bool, sensors) -> StateLayout:
         cfg = sensors.gnss_config
-        honest = budget.full(cfg) and budget.has_budget(sensors.gnss_raw)
+        honest = budget.full(cfg) and _has_budget(sensors.gnss_raw)
         return self.state_layout(scale_factors, cfg.multipath or honest, honest)
 
     def noise(self, sensors, base: NoiseModel) -> NoiseModel:
@@ -92,7 +99,7 @@ class TightCoupling(CouplingBase):
     def setup(self, filt, P0) -> None:
         lay, em, cfg = filt.lay, filt.em, filt.sensors.gnss_config
         self.raw = raw_epochs(filt.sensors.gnss_raw)
-        self.full_budget = budget.full(cfg) and budget.has_budget(filt.sensors.gnss_raw)
+        self.full_budget = budget.full(cfg) and _has_budget(filt.sensors.gnss_raw)
         if lay.mp >= 0 and self.full_budget:
             # unit placeholder: the first epoch a PRN is seen rescales it to its budget
             em.mp_tau_s = budget.correlated_time_s(cfg, filt.sensors.gnss_raw)
