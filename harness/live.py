@@ -7,9 +7,10 @@ last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
 :func:`harness.nav.free.run_free`). Every row equals the batch run's row for the same
 profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
 
-What runs live: the free scheme, the "integrated" truth, the PVT receiver model in either
-GNSS world. The filter schemes (their forward pass is one call over the whole IMU record)
-and the tracking receiver are computed in batch before a stream starts
+What runs live: the free and loose schemes (the loose filter's forward pass through
+:class:`FilterNavStream`, harness/nav/forward_stream.py; the smoother is a post-run step
+and is not run live), the "integrated" truth, the PVT receiver model in either GNSS world.
+Tight and deep and the tracking receiver are computed in batch before a stream starts
 (:func:`live_supported` says why).
 """
 from __future__ import annotations
@@ -35,13 +36,21 @@ class LiveChunk:
     gnss: pd.DataFrame
     gnss_raw: pd.DataFrame
     nav: pd.DataFrame
+    #: filter schemes: the epochs closed in this chunk (sigma.parquet, states.parquet
+    #: rows) and their measurement records (innovations.parquet rows); None: free
+    sigma: pd.DataFrame | None = None
+    innovations: pd.DataFrame | None = None
+    states: pd.DataFrame | None = None
+
+
+LIVE_SCHEMES = ("free", "loose")
 
 
 def live_supported(scheme: str, gnss_cfg) -> str | None:
     """None when the run can go live, else why it cannot (one line)."""
-    if scheme != "free":
-        return (f"scheme {scheme!r}: the filter's forward pass runs over the whole record, "
-                "so it is computed before the stream starts (only 'free' runs live)")
+    if scheme not in LIVE_SCHEMES:
+        return (f"scheme {scheme!r}: its forward pass runs over the whole record, so it is "
+                f"computed before the stream starts (live: {', '.join(LIVE_SCHEMES)})")
     if gnss_cfg.model == "tracking":
         return "the tracking receiver model runs in batch only"
     return None
@@ -63,33 +72,86 @@ def _gradient_nonuniform(f: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
+class SolutionRows:
+    """NavSolution rows handed out as their trajectory rows arrive, equal to the batch
+    :func:`harness.nav.free.nav_frame` over the whole record: the interval-mean rate and
+    specific force are extrapolated half an interval to the sample (``_at_epoch``) and
+    the angular acceleration is numpy.gradient's, so a row goes out once the next row is
+    there (:meth:`add` returns all but the newest, :meth:`finish` the last one). Rows are
+    counted from the first one added (the batch frame's first row)."""
+
+    TAIL = 3  # rows kept for the next call: two back for the rate at epoch, one for wdot
+
+    def __init__(self, lever_b_m, gps_week0: int = 2300, gps_tow0_s: float = 345600.0):
+        self.lever = np.asarray(lever_b_m, dtype=float)
+        self.week0, self.tow0 = gps_week0, gps_tow0_s
+        self._tail = None  # last TAIL rows: t, rate mean, force mean, C, v, r
+        self.n_rows = 0  # rows added
+        self.emitted = 0  # index of the next row to hand out
+
+    def add(self, t, w_mean, f_mean, C, v, r) -> pd.DataFrame:
+        """The rows these trajectory rows complete (all but the newest)."""
+        if len(t) == 0:
+            return _empty_nav()
+        new = (t, w_mean, f_mean, C, v, r)
+        rows = new if self._tail is None else tuple(
+            np.concatenate([a, b]) for a, b in zip(self._tail, new))
+        self.n_rows += len(t)
+        self._tail = tuple(x[-self.TAIL:] for x in rows)
+        return self._frame(rows, final=False)
+
+    def finish(self) -> pd.DataFrame:
+        """The last row (the record has ended)."""
+        if self._tail is None:
+            return _empty_nav()
+        return self._frame(self._tail, final=True)
+
+    def _frame(self, rows, final: bool) -> pd.DataFrame:
+        """Rows [emitted, last) (or through the last, ``final``) of the window ``rows``
+        whose first row has index n_rows - len(window)."""
+        t, w_mean, f_mean, C, v, r = rows
+        g0 = self.n_rows - len(t)  # index of rows[0]
+        w, f = w_mean.copy(), f_mean.copy()
+        late = np.arange(len(t)) + g0 >= 2  # x(t_k) ~ xbar_k + (xbar_k - xbar_{k-1}) / 2
+        late[0] = False  # (its previous row is not in the window; never handed out here)
+        w[late] += 0.5 * (w_mean[late] - w_mean[np.flatnonzero(late) - 1])
+        f[late] += 0.5 * (f_mean[late] - f_mean[np.flatnonzero(late) - 1])
+        if len(t) > 2:
+            wdot = _gradient_nonuniform(w, t)
+        else:
+            wdot = np.zeros_like(w)
+        i0 = self.emitted - g0
+        i1 = len(t) if final else len(t) - 1
+        if i1 <= i0:
+            return _empty_nav()
+        if i0 == 0 and g0 > 0:
+            raise RuntimeError("SolutionRows: a row to hand out lost its neighbours")
+        sl = slice(i0, i1)
+        self.emitted = g0 + i1
+        return _nav_frame(t[sl], C[sl], v[sl], r[sl], w[sl], wdot[sl], f[sl], self.lever,
+                          self.week0, self.tow0)
+
+
 class FreeNavStream:
     """Free-inertial navigation continued chunk by chunk (the "free" scheme of
     :func:`harness.nav.free.run_free` from a truth start, no initial errors).
 
     The strapdown state (C_eb, v_e, r_e and the previous increments for the coning and
-    sculling terms) is carried between chunks. A solution row needs the next sample (the
-    body angular acceleration is a central difference), so :meth:`push` returns the rows
-    up to the one before the newest and :meth:`finish` the last one."""
-
-    TAIL = 3  # rows kept for the next chunk: two back for the rate at epoch, one for wdot
+    sculling terms) is carried between chunks; the rows go out through
+    :class:`SolutionRows` (a row needs the next sample)."""
 
     def __init__(self, C_eb0, v_e0, r_e0, lever_b_m, gravity: str = "jsbsim"):
         from harness.nav.strapdown import gravity_constants
 
         self.C, self.v, self.r = (np.array(x, dtype=float) for x in (C_eb0, v_e0, r_e0))
-        self.lever = np.asarray(lever_b_m, dtype=float)
         self.g = gravity_constants(gravity)
         self._prev = None  # (t, dth_raw, dv_raw) of the last integrated IMU row
-        self._tail = None  # last TAIL rows: t, rate mean, force mean, C, v, r
-        self.n_rows = 0  # IMU rows integrated
-        self.emitted = 0  # global index of the next nav row to hand out
+        self.rows = SolutionRows(lever_b_m)
 
     def _integrate(self, t, dth, dv):
         """Trajectory at the chunk's rows (the batch kernel, continued)."""
         from harness.nav.strapdown import _run_corrected
 
-        n = len(t)
         first = self._prev is None
         head = 0 if first else 1
         tt = t if first else np.r_[self._prev[0], t]
@@ -117,42 +179,12 @@ class FreeNavStream:
             return _empty_nav()
         t = imu.index.to_numpy(dtype=float)
         C, v, r = self._integrate(t, c.vec(imu, c.DTHETA_COLS), c.vec(imu, c.DV_COLS))
-        new = (t, c.vec(imu, c.RATE_COLS), c.vec(imu, c.SPECIFIC_FORCE_COLS), C, v, r)
-        rows = new if self._tail is None else tuple(
-            np.concatenate([a, b]) for a, b in zip(self._tail, new))
-        self.n_rows += len(t)
-        self._tail = tuple(x[-self.TAIL:] for x in rows)
-        return self._frame(rows, final=False)
+        return self.rows.add(t, c.vec(imu, c.RATE_COLS), c.vec(imu, c.SPECIFIC_FORCE_COLS),
+                             C, v, r)
 
     def finish(self) -> pd.DataFrame:
         """The last navigation row (the run has ended)."""
-        if self._tail is None:
-            return _empty_nav()
-        return self._frame(self._tail, final=True)
-
-    def _frame(self, rows, final: bool) -> pd.DataFrame:
-        """Rows [emitted, last) (or through the last, ``final``) of the window ``rows``
-        whose first row has global index n_rows - len(window)."""
-        t, w_mean, f_mean, C, v, r = rows
-        g0 = self.n_rows - len(t)  # global index of rows[0]
-        w, f = w_mean.copy(), f_mean.copy()
-        late = np.arange(len(t)) + g0 >= 2  # x(t_k) ~ xbar_k + (xbar_k - xbar_{k-1}) / 2
-        late[0] = False  # (its previous row is not in the window; never handed out here)
-        w[late] += 0.5 * (w_mean[late] - w_mean[np.flatnonzero(late) - 1])
-        f[late] += 0.5 * (f_mean[late] - f_mean[np.flatnonzero(late) - 1])
-        if len(t) > 2:
-            wdot = _gradient_nonuniform(w, t)
-        else:
-            wdot = np.zeros_like(w)
-        i0 = self.emitted - g0
-        i1 = len(t) if final else len(t) - 1
-        if i1 <= i0:
-            return _empty_nav()
-        if i0 == 0 and g0 > 0:
-            raise RuntimeError("FreeNavStream: a row to hand out lost its neighbours")
-        sl = slice(i0, i1)
-        self.emitted = g0 + i1
-        return _nav_frame(t[sl], C[sl], v[sl], r[sl], w[sl], wdot[sl], f[sl], self.lever)
+        return self.rows.finish()
 
 
 def _nav_frame(t, C, v, r, w, wdot, f, lever, gps_week0: int = 2300,
@@ -172,44 +204,104 @@ def _empty_nav() -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------ the pipeline
+class FilterNavStream:
+    """A filter scheme's forward pass in the live pipeline (``init = "truth"``, the
+    default options of ``harness fly --scheme``): the rows are kept until the first valid
+    fix has arrived (the scheme's state layout reads the receiver's reported sigmas),
+    then :class:`harness.nav.forward_stream.ForwardStream` steps the filter as the IMU
+    rows and fixes arrive. :meth:`push` / :meth:`finish` return (nav, sigma,
+    innovations, states)."""
+
+    def __init__(self, scheme: str, imu, gnss_cfg, seed: int, aircraft, options=None):
+        from harness.nav.filter import FilterOptions
+        from harness.sensors.presets import load_imu_spec
+
+        self.scheme, self.gnss_cfg, self.seed, self.aircraft = scheme, gnss_cfg, seed, aircraft
+        self.spec = load_imu_spec(imu)
+        self.instance = imu_instance_of(self.spec, seed)
+        self.opts = options or FilterOptions()
+        self._held: list = []  # (truth, imu, fixes, raw) before the filter starts
+        self.fs = None
+
+    def push(self, truth, imu, fixes, raw):
+        if self.fs is not None:
+            return self.fs.push(imu, fixes)
+        self._held.append((truth, imu, fixes, raw))
+        parts = list(zip(*self._held))
+        imu_all, fixes_all = pd.concat(parts[1]), pd.concat(parts[2])
+        if len(imu_all) < 3 or not (fixes_all["fix_type"].to_numpy() >= 3).any():
+            return _empty_nav(), None, None, None
+        from harness.nav.forward_stream import ForwardStream
+        from harness.nav.navigate import _start
+        from harness.pipeline import SensorOutputs
+
+        sensors = SensorOutputs(imu_all, fixes_all, pd.concat(parts[3], ignore_index=True),
+                                self.spec, self.instance, self.gnss_cfg, self.seed)
+        start, _ = _start("truth", pd.concat(parts[0]), sensors, self.aircraft, None,
+                          self.opts)
+        self._held = []
+        self.fs = ForwardStream(self.scheme, sensors, self.aircraft, start, self.opts)
+        return self.fs.push(imu_all.iloc[:0], fixes_all.iloc[:0])
+
+    def finish(self):
+        return self.fs.finish() if self.fs is not None else (_empty_nav(), None, None, None)
+
+
+class _FreeNav:
+    """FreeNavStream started from the truth at the first IMU row, with the filter's
+    push / finish signature."""
+
+    def __init__(self, lever):
+        self.lever, self.nav = lever, None
+
+    def push(self, truth, imu, fixes, raw):
+        from harness.nav.free import truth_initial_state
+
+        if self.nav is None and len(imu):
+            C0, v0, r0 = truth_initial_state(truth, float(imu.index[0]), self.lever)
+            self.nav = FreeNavStream(C0, v0, r0, self.lever)
+        return (self.nav.push(imu) if self.nav is not None else _empty_nav()), None, None, None
+
+    def finish(self):
+        return (self.nav.finish() if self.nav is not None else _empty_nav()), None, None, None
+
+
 def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
                 truth_rate_hz: float, chunk_s: float = CHUNK_S,
-                first_chunk_s: float = FIRST_CHUNK_S, stop=None) -> Iterator[LiveChunk]:
-    """The free-scheme run of ``profile`` on ``aircraft`` chunk by chunk (see the module
-    docstring). ``imu``: an IMU class name, preset, TOML path or ImuSpec. ``stop()``: asked
-    between chunks; True ends the flight there. Raises what :func:`fly` raises (TrimError,
-    FlightFailure with ``partial`` None after the rows flown were yielded, ValueError)."""
+                first_chunk_s: float = FIRST_CHUNK_S, stop=None,
+                scheme: str = "free") -> Iterator[LiveChunk]:
+    """The run of ``profile`` on ``aircraft`` with ``scheme`` (LIVE_SCHEMES) chunk by chunk
+    (see the module docstring). ``imu``: an IMU class name, preset, TOML path or ImuSpec.
+    ``stop()``: asked between chunks; True ends the flight there. Raises what :func:`fly`
+    raises (TrimError, FlightFailure with ``partial`` None after the rows flown were
+    yielded, ValueError)."""
     from harness.flight.fly import fly_chunks
-    from harness.nav.free import truth_initial_state
     from harness.sensors.gnss import GnssStream
     from harness.sensors.imu import ImuStream
     from harness.sensors.streams import sensor_rngs
 
-    why = live_supported("free", gnss_cfg)
+    why = live_supported(scheme, gnss_cfg)
     if why:
         raise ValueError(f"live pipeline: {why}")
     dt_truth = 1.0 / float(truth_rate_hz)
     rngs = sensor_rngs(seed)
     imu_stream = ImuStream(imu, rngs["imu"], imu_rate_hz, dt_truth)
     gnss_stream = GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"], dt_truth)
-    lever = aircraft.imu_lever_arm_b_m
-    nav = None
+    nav = (_FreeNav(aircraft.imu_lever_arm_b_m) if scheme == "free" else
+           FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft))
     flight = fly_chunks(profile, aircraft, chunk_s, truth_rate_hz=truth_rate_hz, seed=seed,
                         first_chunk_s=first_chunk_s)
+    truth = None
     for truth in flight:
         imu_rows = imu_stream.push(truth)
         fixes, raw = gnss_stream.push(truth)
-        if nav is None and len(imu_rows):
-            C0, v0, r0 = truth_initial_state(truth, float(imu_rows.index[0]), lever)
-            nav = FreeNavStream(C0, v0, r0, lever)
-        nav_rows_ = nav.push(imu_rows) if nav is not None else _empty_nav()
-        yield LiveChunk(truth, imu_rows, fixes, raw, nav_rows_)
+        yield LiveChunk(truth, imu_rows, fixes, raw, *nav.push(truth, imu_rows, fixes, raw))
         if stop is not None and stop():
             flight.close()
             break
-    if nav is not None:
-        empty = truth.iloc[:0]
-        yield LiveChunk(empty, imu_rows.iloc[:0], fixes.iloc[:0], raw.iloc[:0], nav.finish())
+    if truth is not None:
+        yield LiveChunk(truth.iloc[:0], imu_rows.iloc[:0], fixes.iloc[:0], raw.iloc[:0],
+                        *nav.finish())
 
 
 def imu_instance_of(imu, seed: int):
