@@ -399,7 +399,7 @@ def _live_timeline(inputs, writer, imu: str):
 
 def _chunks(live_chunks, profile, aircraft, imu, gnss, info, stop):
     return live_chunks(profile, aircraft, imu, gnss, info.seed, info.imu_rate_hz,
-                       info.truth_rate_hz, stop=stop)
+                       info.truth_rate_hz, stop=stop, scheme=info.scheme)
 
 
 def _play(timeline, vehicle, streams, plan, bar):

@@ -28,11 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from harness.telemetry.messages import FilterSnapshot
-from harness.telemetry.timeline import (EPS_S, IMU_NEEDS, NAV_NEEDS, TRUTH_NEEDS, Epoch,
-                                        Row, Table)
+from harness.telemetry.timeline import (AIDING_TIMEOUT_S, EPS_S, IMU_NEEDS, NAV_NEEDS,
+                                        SIGMA_NEEDS, TRUTH_NEEDS, Epoch, Row, Table)
 
 QUEUE_CHUNKS = 8  # chunks the producer may be ahead of the stream (8 x 2 s by default)
 KEEP_S = 2.0  # played chunks kept this long behind the stream's time (requests)
+INNOV_KEEP_S = AIDING_TIMEOUT_S + 25.0  # innovations kept behind the newest update
 
 
 class LiveRunWriter:
@@ -43,7 +44,10 @@ class LiveRunWriter:
     holds valid tables of what was produced, and says why in stream.json (and failure.json,
     the harness's record of a run that did not finish, unless it was stopped on purpose)."""
 
-    TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav")
+    #: filter schemes add sigma, innovations and states (the forward pass; the smoothed
+    #: tables need the whole run and are not written live)
+    TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav", "sigma", "innovations", "states")
+    NO_INDEX = ("gnss_raw", "innovations")  # tables without a time index
     ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group
 
     def __init__(self, target, config: dict, force: bool = False):
@@ -54,7 +58,7 @@ class LiveRunWriter:
         self._writers: dict = {}
         self._buffer: dict = {}  # table -> frames not yet written
         self._buffered: dict = {}
-        self.rows = {k: 0 for k in self.TABLES}
+        self.rows = {k: 0 for k in self.TABLES[:5]}
         self.t_last_s = 0.0
         write_toml(config, self.path / "config.toml")
 
@@ -63,8 +67,9 @@ class LiveRunWriter:
         rows (row groups per chunk would keep ~10 kB of footer metadata each in memory
         until the file is closed: tens of MB over an hour)."""
         for name in self.TABLES:
-            df = getattr(chunk, name)
-            if len(df):
+            df = getattr(chunk, name, None)
+            if df is not None and len(df):
+                self.rows.setdefault(name, 0)
                 self._buffer.setdefault(name, []).append(df)
                 self._buffered[name] = self._buffered.get(name, 0) + len(df)
                 self.rows[name] += len(df)
@@ -82,8 +87,8 @@ class LiveRunWriter:
         self._buffered[name] = 0
         if not parts:
             return
-        df = pd.concat(parts, ignore_index=name == "gnss_raw")
-        table = pa.Table.from_pandas(df, preserve_index=name != "gnss_raw")
+        df = pd.concat(parts, ignore_index=name in self.NO_INDEX)
+        table = pa.Table.from_pandas(df, preserve_index=name not in self.NO_INDEX)
         w = self._writers.get(name)
         if w is None:
             w = self._writers[name] = pq.ParquetWriter(self.path / f"{name}.parquet",
@@ -249,6 +254,9 @@ class LiveTimeline:
                                  args=(make_chunks, writer, self._q, self._stop, os.getpid()))
         self.nav, self.truth = _Parts("nav", NAV_NEEDS), _Parts("truth", TRUTH_NEEDS)
         self.imu = _Parts("imu", IMU_NEEDS)
+        self.sigma = _Parts("sigma", SIGMA_NEEDS)
+        self._innov_parts: deque = deque()  # recent innovation frames (FilterSnapshot)
+        self._innov = None
         self._fix_parts: list = []
         self.fixes: dict = {}
         self.t_deliver = np.empty(0)
@@ -319,6 +327,7 @@ class LiveTimeline:
         self.nav.add(chunk.nav)
         self.truth.add(chunk.truth)
         self.imu.add(chunk.imu)
+        self._add_filter(chunk)
         if self.home is None:
             self.home = self.nav.first()
         if len(chunk.gnss):
@@ -329,6 +338,33 @@ class LiveTimeline:
             self.fixes = {c: np.concatenate([p[c] for p in self._fix_parts])
                           for c in cols}
             self.t_deliver = self.fixes["t_deliver_s"].astype(float)
+
+    def _add_filter(self, chunk) -> None:
+        """A filter scheme's sigma rows and innovations (the recent ones: a snapshot needs
+        the latest update and the latest accepted position-type update, AIDING_TIMEOUT_S)."""
+        if getattr(chunk, "sigma", None) is not None:
+            self.sigma.add(chunk.sigma)
+        innov = getattr(chunk, "innovations", None)
+        if innov is None or not len(innov):
+            return
+        from harness.telemetry.timeline import _Innovations
+
+        self._innov_parts.append(innov)
+        t_new = float(innov["t_update_s"].max())
+        while (len(self._innov_parts) > 1 and float(self._innov_parts[0]["t_update_s"].max())
+               < t_new - INNOV_KEEP_S):
+            self._innov_parts.popleft()
+        import pandas as pd
+
+        self._innov = _Innovations(pd.concat(self._innov_parts, ignore_index=True))
+
+    def _filter_at(self, t_s: float) -> FilterSnapshot:
+        if not self.sigma.parts:
+            return FilterSnapshot(sigma=None, aided=False)
+        sig = self.sigma.at(t_s)
+        if self._innov is None:  # no update yet (a batch run without any update at all
+            return FilterSnapshot(sigma=sig, aided=False)  # says aided: it cannot know)
+        return self._innov.snapshot(t_s, sig)
 
     def absorb(self) -> bool:
         """Take one produced chunk if one is waiting (never blocks); True if it did."""
@@ -386,10 +422,10 @@ class LiveTimeline:
 
     def epoch(self, t_s: float) -> Epoch:
         self._ensure(t_s)
-        for p in (self.nav, self.truth, self.imu):
+        for p in (self.nav, self.truth, self.imu, self.sigma):
             p.drop_before(t_s - KEEP_S)
         nav = self.nav.at(t_s) or self.nav.first()
         truth = self.truth.at(t_s) or self.truth.first()
         return Epoch(t_s, nav, truth, self.imu.at(t_s), self.latest_fix(t_s),
-                     FilterSnapshot(sigma=None, aided=False), self.home)
+                     self._filter_at(t_s), self.home)
 
