@@ -32,7 +32,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.signal import butter, lfilter, lfilter_zi, sosfilt, sosfilt_zi, sosfreqz
+# scipy.signal is imported where a filter is designed or run (about 0.5 s of CPU at
+# import: most IMU classes have no anti-alias filter, and the live stream's start waits)
 
 KINDS = ("butterworth", "cic")
 _TABLE_KEYS = ("kind", "order", "cutoff_hz")
@@ -101,6 +102,8 @@ def _butter_sos(spec, f_i: float) -> np.ndarray:
         raise ValueError(f"{spec.source or spec.name}: [anti_alias] cutoff_hz = "
                          f"{spec.anti_alias_cutoff_hz!r} must be below half the internal "
                          f"rate ({0.5 * f_i:.6g} Hz)")
+    from scipy.signal import butter
+
     return butter(spec.anti_alias_order, spec.anti_alias_cutoff_hz, btype="low", fs=f_i,
                   output="sos")
 
@@ -113,6 +116,8 @@ def response(spec, f_hz, internal_rate_hz: float) -> np.ndarray:
         return np.ones_like(f, dtype=complex)
     x = np.pi * f / internal_rate_hz
     if spec.anti_alias_kind == "butterworth":
+        from scipy.signal import sosfreqz
+
         _, h = sosfreqz(_butter_sos(spec, internal_rate_hz), worN=2.0 * x)
         return h
     L = _cic_length(spec, internal_rate_hz)
@@ -130,6 +135,8 @@ class FilterState:
     def __init__(self, spec, x0: np.ndarray, internal_rate_hz: float):
         x0 = np.asarray(x0, float)
         self.kind = spec.anti_alias_kind
+        from scipy.signal import lfilter_zi, sosfilt_zi
+
         if self.kind == "butterworth":
             self.sos = _butter_sos(spec, internal_rate_hz)
             self.zi = [sosfilt_zi(self.sos)[:, :, None] * x0[None, None, :]]
@@ -141,6 +148,8 @@ class FilterState:
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Filter the internal-rate samples ``x`` (M, 3) that follow the previous call's."""
+        from scipy.signal import lfilter, sosfilt
+
         if self.kind == "butterworth":
             y, self.zi[0] = sosfilt(self.sos, x, axis=0, zi=self.zi[0])
             return y

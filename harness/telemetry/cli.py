@@ -185,7 +185,8 @@ def _compute(args, inputs, writer=None):
     if writer is not None:  # the whole run as one chunk
         from harness.live import LiveChunk
 
-        writer.write(LiveChunk(truth, sensors.imu, sensors.gnss, sensors.gnss_raw, res.nav))
+        writer.write(LiveChunk(truth, sensors.imu, sensors.gnss, sensors.gnss_raw, res.nav,
+                               res.sigma, res.innovations, res.states))
     return Timeline(res.nav, truth, sensors.imu, sensors.gnss, info, sigma=res.sigma,
                     innovations=res.innovations)
 
