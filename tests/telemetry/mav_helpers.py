@@ -191,12 +191,24 @@ class LiveRun:
              str(self.tmp / "summary.json")],
             stdin=subprocess.DEVNULL, stdout=self.stream_log, stderr=subprocess.STDOUT,
             cwd=self.tmp, preexec_fn=_die_with_parent)
+        # the exit time is taken when the process ends, not when finish() is called: the
+        # stream plays while the other telemetry tests run, and in a loaded full-suite run
+        # finish() comes well after the stream has ended (that wait, up to ~12 s, was once
+        # read as the process lingering after its last message)
+        self.t_exit = None
+        self._exit_watch = threading.Thread(target=self._watch_exit, daemon=True)
+        self._exit_watch.start()
         return self
+
+    def _watch_exit(self) -> None:
+        self.stream.wait()
+        self.t_exit = time.time()
 
     def finish(self) -> dict:
         if self.result is None:
             rc = self.stream.wait(300)
-            t_exit = time.time()
+            self._exit_watch.join(5.0)
+            t_exit = self.t_exit if self.t_exit is not None else time.time()
             time.sleep(0.5)  # let MAVProxy print what it received last
             self.stop()
             self.result = {
