@@ -17,7 +17,8 @@ Stages (full / --quick):
                 first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
                 process's peak resident set; ``wall_s`` = launch to exit (2 s streamed);
                 ``stream_whole_*``: the whole profile streamed unthrottled (peak RSS of a
-                whole live run, its wall time)
+                whole live run, its wall time); ``stream_loose_*``: the same 2 s stream
+                with the loose filter (live)
     tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
                 20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
     deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
@@ -358,11 +359,17 @@ def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
     if not ctx.quick:  # warm-up (file cache, numba cache); --quick streams the short one
         _stream_once(str(ctx.short.path))
     runs = [_stream_once(path) for _ in range(repeat)]
+    cpu = _stream_once.last[3]  # the last run's CPU seconds until its first position
+    loose = _stream_once(path, ("--duration-s", str(STREAM_SECONDS), "--scheme", "loose"))
     return {"sim_s": STREAM_SECONDS, "wall_s": statistics.median(r[1] for r in runs),
             "profile": ctx.profile.name,
             "stream_first_position_s": round(statistics.median(r[0] for r in runs), 3),
+            "stream_first_position_cpu": cpu,
             "stream_peak_rss_mb": round(max(r[2] for r in runs), 1),
+            "stream_loose_first_position_s": round(loose[0], 3),
+            "stream_loose_peak_rss_mb": round(loose[2], 1),
             **_stream_whole(path)}
+
 
 
 def _stream_whole(path: str) -> dict:

@@ -43,7 +43,7 @@ class LiveChunk:
     states: pd.DataFrame | None = None
 
 
-LIVE_SCHEMES = ("free", "loose")
+LIVE_SCHEMES = ("free", "loose", "tight")
 
 
 def live_supported(scheme: str, gnss_cfg) -> str | None:
@@ -225,7 +225,7 @@ class FilterNavStream:
 
     def push(self, truth, imu, fixes, raw):
         if self.fs is not None:
-            return self.fs.push(imu, fixes)
+            return self.fs.push(imu, fixes, raw)
         self._held.append((truth, imu, fixes, raw))
         parts = list(zip(*self._held))
         imu_all, fixes_all = pd.concat(parts[1]), pd.concat(parts[2])

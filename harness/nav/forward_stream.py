@@ -29,7 +29,9 @@ sigma is the configured constant; least-squares fixes report a sigma that varies
 the geometry, so there the live filter's differs slightly) and the median IMU interval
 (the covariance sub-step count, an integer).
 
-Supported: init "truth" (the heading is known, so no heading reset rewrites past
+The tight scheme's raw observables are kept by epoch until stepped (its setup reads
+the first ones: the layout and the budget's time constant depend on whether the raw
+table carries the budget column, the same from the first epoch). Supported: init "truth" (the heading is known, so no heading reset rewrites past
 samples), no adaptive noise (it reads the whole innovation history).
 """
 from __future__ import annotations
@@ -97,6 +99,21 @@ class ForwardStream:
         self._add_fixes(None)
 
     # ------------------------------------------------------------------ inputs
+    def _add_raw(self, raw: pd.DataFrame | None) -> None:
+        """The tight scheme's raw observables by epoch: the new epochs added, the ones
+        before the last stepped epoch dropped (its setup is not run again: it resets the
+        per-PRN noise the run has adapted)."""
+        from harness.nav.coupling.tight import raw_epochs
+
+        cp = self.p.coupling
+        if not hasattr(cp, "raw") or not isinstance(cp.raw, dict):
+            return
+        if raw is not None and len(raw):
+            cp.raw.update(raw_epochs(raw))
+        t_done = self.p.tv_all[self.next_row - 1] if self.next_row else -np.inf
+        for t in [t for t in cp.raw if t < t_done]:
+            del cp.raw[t]
+
     def _add_fixes(self, fixes: pd.DataFrame | None) -> None:
         """The fix table grows; the per-fix inputs of the pass are rebuilt from it."""
         p = self.p
@@ -111,7 +128,8 @@ class ForwardStream:
         cols = ["sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s"]
         p.cons.vel_var = (table[cols].to_numpy(dtype=float) ** 2
                           if all(k in table for k in cols) else None)
-        p.coupling.setup(p, self.P0.copy())  # the scheme's per-fix inputs (loose: R)
+        if p.coupling.name == "loose":  # the scheme's per-fix inputs (R, velocity window)
+            p.coupling.setup(p, self.P0.copy())
 
     def _add_imu(self, imu: pd.DataFrame) -> None:
         """Drop the samples no epoch or output row needs any more, append the new ones."""
@@ -169,14 +187,17 @@ class ForwardStream:
         self._epochs.append((fp.t_epoch[1], fp.P_post[1].copy(), fp.x_post[1].copy(),
                              fp.bias[1].copy(), ins.C_out[kd].copy(), ins.r_out[kd].copy()))
 
-    def push(self, imu: pd.DataFrame, fixes: pd.DataFrame):
-        """Feed the new IMU rows and fixes; returns (nav, sigma, innovations, states)."""
+    def push(self, imu: pd.DataFrame, fixes: pd.DataFrame, raw: pd.DataFrame | None = None):
+        """Feed the new IMU rows, fixes and raw observables; returns (nav, sigma,
+        innovations, states)."""
         if len(fixes):
             self._add_fixes(fixes)
+        self._add_raw(raw)
         if len(imu):
             self._add_imu(imu)
         for ep in list(self._ready_epochs()):
             self._step(*ep)
+        self._add_raw(None)  # (drop the stepped epochs' observables)
         self.p.ins.run_to(len(self.p.t) - 1)  # no feedback before the next epoch's k_d
         nav = self._nav(self.off + self.p.ins.k)  # the newest sample may still be corrected
         return (nav,) + self._tables()

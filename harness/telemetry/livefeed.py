@@ -49,6 +49,12 @@ class LiveRunWriter:
     TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav", "sigma", "innovations", "states")
     NO_INDEX = ("gnss_raw", "innovations")  # tables without a time index
     ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group
+    #: a table's buffered chunk frames are joined into one frame at this count: the small
+    #: tables (fixes, raw observables, sigma, states, innovations: a few rows per chunk)
+    #: reach ROW_GROUP_ROWS only after an hour or more, and thousands of small DataFrames
+    #: cost far more than their rows (measured on cruise_1h, loose: +76 MB over 200
+    #: chunks before, flat after)
+    COMPACT_PARTS = 50
 
     def __init__(self, target, config: dict, force: bool = False):
         from harness.io import RunFolder, write_toml
@@ -75,11 +81,24 @@ class LiveRunWriter:
                 self.rows[name] += len(df)
                 if self._buffered[name] >= self.ROW_GROUP_ROWS:
                     self._flush(name)
+                elif len(self._buffer[name]) >= self.COMPACT_PARTS:
+                    self._buffer[name] = [self._joined(name, self._buffer[name])]
         if len(chunk.nav):
             self.t_last_s = float(chunk.nav.index[-1])
 
-    def _flush(self, name: str) -> None:
+    def _joined(self, name: str, parts: list):
+        """The frames as one (categorical columns stay categorical: their categories
+        differ from chunk to chunk, which pandas' concat turns into plain objects)."""
         import pandas as pd
+
+        df = pd.concat(parts, ignore_index=name in self.NO_INDEX)
+        for col, dtype in parts[0].dtypes.items():
+            if isinstance(dtype, pd.CategoricalDtype) and not isinstance(df[col].dtype,
+                                                                          pd.CategoricalDtype):
+                df[col] = df[col].astype("category")
+        return df
+
+    def _flush(self, name: str) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -87,7 +106,7 @@ class LiveRunWriter:
         self._buffered[name] = 0
         if not parts:
             return
-        df = pd.concat(parts, ignore_index=name in self.NO_INDEX)
+        df = self._joined(name, parts)
         table = pa.Table.from_pandas(df, preserve_index=name not in self.NO_INDEX)
         w = self._writers.get(name)
         if w is None:

@@ -27,6 +27,7 @@ def test_bench_stream_stage_reports_first_position_and_peak_memory(tmp_path):
     print(line)
     assert 0 < line["stream_first_position_s"] < line["wall_s"]
     assert line["stream_peak_rss_mb"] > 50  # an interpreter with numpy, pandas and JSBSim
+    assert line["stream_loose_first_position_s"] > 0  # the loose filter streams live too
 
 
 def _stop(proc) -> None:

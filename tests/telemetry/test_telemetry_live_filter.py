@@ -38,15 +38,25 @@ def model_profile(tmp_path_factory):
     return path
 
 
-@pytest.fixture(scope="module")
-def loose_dir(model_profile, tmp_path_factory):
-    """`harness fly level_model --scheme loose --imu tactical` (the batch run)."""
-    out = tmp_path_factory.mktemp("loose_batch") / "run"
-    r = subprocess.run([sys.executable, "-m", "harness.cli", "fly", str(model_profile),
-                        "--scheme", "loose", "--imu", "tactical", "--imu-rate-hz", IMU_RATE,
+def _fly(profile, scheme: str, out):
+    r = subprocess.run([sys.executable, "-m", "harness.cli", "fly", str(profile),
+                        "--scheme", scheme, "--imu", "tactical", "--imu-rate-hz", IMU_RATE,
                         "--quiet", "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     return out
+
+
+@pytest.fixture(scope="module")
+def loose_dir(model_profile, tmp_path_factory):
+    """`harness fly level_model --scheme loose --imu tactical` (the batch run)."""
+    return _fly(model_profile, "loose", tmp_path_factory.mktemp("loose_batch") / "run")
+
+
+@pytest.fixture(scope="module")
+def tight_dir(tmp_path_factory):
+    """`harness fly level_short --scheme tight --imu tactical` (pseudoranges: no fix
+    sigma median, so the default least-squares world is exact too)."""
+    return _fly(PROFILE, "tight", tmp_path_factory.mktemp("tight_batch") / "run")
 
 
 def _read(folder, name) -> pd.DataFrame:
@@ -54,11 +64,13 @@ def _read(folder, name) -> pd.DataFrame:
     return df.reset_index(drop=True) if name == "innovations" else df
 
 
-def test_forward_stream_in_random_chunks_equals_the_batch_pass(loose_dir):
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
+def test_forward_stream_in_random_chunks_equals_the_batch_pass(scheme, request):
     """The batch run's IMU rows fed in random chunks (1..300 rows: epochs, deliveries and
-    the window's rebasing fall anywhere), each fix once the IMU has reached its time of
-    validity (as the live pipeline delivers them): the navigation, sigma, states and
-    innovation rows equal the batch filter's bit for bit."""
+    the window's rebasing fall anywhere), each fix and its raw observables once the IMU
+    has reached its time of validity (as the live pipeline delivers them): the
+    navigation, sigma, states and innovation rows equal the batch filter's bit for bit."""
+    loose_dir = request.getfixturevalue(f"{scheme}_dir")
     from harness.config import load_aircraft
     from harness.live import FilterNavStream
     from harness.sensors.gnss_config import gnss_config_from_table
@@ -70,13 +82,13 @@ def test_forward_stream_in_random_chunks_equals_the_batch_pass(loose_dir):
     aircraft = load_aircraft(read_run_info(loose_dir).aircraft)
     truth, imu = _read(loose_dir, "truth"), _read(loose_dir, "imu")
     fixes, raw = _read(loose_dir, "gnss"), _read(loose_dir, "gnss_raw")
-    stream = FilterNavStream("loose", "tactical", cfg, int(config["sensors"]["seed"]), aircraft)
+    stream = FilterNavStream(scheme, "tactical", cfg, int(config["sensors"]["seed"]), aircraft)
     out, sent = [], 0
     for part in _random_chunks(imu, 7, 300):
         t_end = float(part.index[-1])
         n_fix = int(np.searchsorted(fixes.index.to_numpy(), t_end, side="right"))
         new = fixes.iloc[sent:n_fix]
-        raw_new = raw[raw["t_s"].isin(new.index)] if "t_s" in raw else raw.iloc[:0]
+        raw_new = raw[raw["t_s"].isin(new.index)]
         tr = truth[truth.index <= t_end]
         out.append(stream.push(tr, part, new, raw_new))
         sent = n_fix
