@@ -7,10 +7,10 @@ last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
 :func:`harness.nav.free.run_free`). Every row equals the batch run's row for the same
 profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
 
-What runs live: the free and loose schemes (the loose filter's forward pass through
+What runs live: the free, loose and tight schemes (the filter's forward pass through
 :class:`FilterNavStream`, harness/nav/forward_stream.py; the smoother is a post-run step
 and is not run live), the "integrated" truth, the PVT receiver model in either GNSS world.
-Tight and deep and the tracking receiver are computed in batch before a stream starts
+Deep and the tracking receiver are computed in batch before a stream starts
 (:func:`live_supported` says why).
 """
 from __future__ import annotations

@@ -5,10 +5,11 @@
                    [--duration-s N] [--signing-key-file FILE] [--rate NAME=HZ ...]
     harness stream --from RUN_DIR [same stream options]
 
-With a PROFILE and the free scheme the run is live: flight, sensors and navigation advance
-chunk by chunk in a producer thread, in lock step with the stream (harness/live.py,
-harness/telemetry/livefeed.py), so the first position goes out about a second after
-launch whatever the profile's length. Other schemes (and ``--batch``) compute the run
+With a PROFILE and the free, loose or tight scheme the run is live: flight, sensors and
+navigation (the filter's forward pass) advance chunk by chunk in a producer process, in
+lock step with the stream (harness/live.py, harness/nav/forward_stream.py,
+harness/telemetry/livefeed.py), so the time to the first position does not grow with the
+profile's length. Deep (and ``--batch``) compute the run
 first while the vehicle already sends HEARTBEAT and answers the ground station, then play
 its timeline epoch by epoch. See docs/telemetry.md.
 """
