@@ -210,7 +210,11 @@ class FilterNavStream:
     fix has arrived (the scheme's state layout reads the receiver's reported sigmas),
     then :class:`harness.nav.forward_stream.ForwardStream` steps the filter as the IMU
     rows and fixes arrive. :meth:`push` / :meth:`finish` return (nav, sigma,
-    innovations, states)."""
+    innovations, states). Without a valid fix in the first START_WAIT_S the filter starts
+    anyway (the layout from the fixes so far: then it may differ from the batch run's, if
+    a valid fix comes later)."""
+
+    START_WAIT_S = 10.0
 
     def __init__(self, scheme: str, imu, gnss_cfg, seed: int, aircraft, options=None):
         from harness.nav.filter import FilterOptions
@@ -229,7 +233,9 @@ class FilterNavStream:
         self._held.append((truth, imu, fixes, raw))
         parts = list(zip(*self._held))
         imu_all, fixes_all = pd.concat(parts[1]), pd.concat(parts[2])
-        if len(imu_all) < 3 or not (fixes_all["fix_type"].to_numpy() >= 3).any():
+        waited = imu_all.index[-1] - imu_all.index[0] if len(imu_all) else 0.0
+        if len(imu_all) < 3 or (not (fixes_all["fix_type"].to_numpy() >= 3).any()
+                                and waited < self.START_WAIT_S):
             return _empty_nav(), None, None, None
         from harness.nav.forward_stream import ForwardStream
         from harness.nav.navigate import _start
