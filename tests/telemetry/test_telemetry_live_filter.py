@@ -142,3 +142,34 @@ def test_live_loose_stream_equals_the_batch_run(model_profile, loose_dir, tmp_pa
     # the real filter's accuracy is there (not the free-inertial zeros)
     acc = [dict(r[1])["pos_horiz_accuracy"] for r in got if r[0] == "ESTIMATOR_STATUS"]
     assert min(acc) > 0.0
+
+
+def test_run_writer_joins_small_chunk_frames(tmp_path):
+    """The run-folder writer keeps at most COMPACT_PARTS frames per table however many
+    small chunks come (a few rows each: an hour is 1800 chunks), and what it writes is the
+    rows in order with the categorical columns still categorical, as the batch tables."""
+    from types import SimpleNamespace
+
+    from harness.telemetry.livefeed import LiveRunWriter
+
+    w = LiveRunWriter(tmp_path / "run", {"scheme": "loose"})
+    parts = []
+    for k in range(3 * w.COMPACT_PARTS + 7):
+        innov = pd.DataFrame({"t_s": [float(k)] * 2, "kind": pd.Categorical(["pos", f"k{k % 3}"]),
+                              "ratio": [0.5 * k, -1.0]})
+        sigma = pd.DataFrame({"sigma_n_m": [1.0 / (k + 1)]},
+                             index=pd.Index([float(k)], name="t_s"))
+        parts.append((innov, sigma))
+        empty = sigma.iloc[:0]
+        w.write(SimpleNamespace(truth=empty, imu=empty, gnss=empty, gnss_raw=empty.reset_index(),
+                                nav=empty, sigma=sigma, innovations=innov, states=None))
+        assert all(len(b) <= w.COMPACT_PARTS for b in w._buffer.values())
+    w.close("complete")
+    innov = pd.read_parquet(tmp_path / "run" / "innovations.parquet")
+    want = pd.concat([p[0] for p in parts], ignore_index=True)
+    assert isinstance(innov["kind"].dtype, pd.CategoricalDtype)
+    assert (innov["kind"].astype(str) == want["kind"].astype(str)).all()
+    assert np.array_equal(innov["ratio"].to_numpy(), want["ratio"].to_numpy())
+    sigma = pd.read_parquet(tmp_path / "run" / "sigma.parquet")
+    _assert_same(sigma, pd.concat([p[1] for p in parts]), "sigma")
+    assert json.loads((tmp_path / "run" / "stream.json").read_text())["rows"]["sigma"] == len(parts)
