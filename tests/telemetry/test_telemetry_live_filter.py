@@ -64,7 +64,7 @@ def _read(folder, name) -> pd.DataFrame:
     return df.reset_index(drop=True) if name == "innovations" else df
 
 
-@pytest.mark.parametrize("scheme", ["loose", "tight"])
+@pytest.mark.parametrize("scheme", ["loose", pytest.param("tight", marks=pytest.mark.slow)])
 def test_forward_stream_in_random_chunks_equals_the_batch_pass(scheme, request):
     """The batch run's IMU rows fed in random chunks (1..300 rows: epochs, deliveries and
     the window's rebasing fall anywhere), each fix and its raw observables once the IMU
