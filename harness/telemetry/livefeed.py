@@ -276,7 +276,6 @@ class LiveTimeline:
         self.sigma = _Parts("sigma", SIGMA_NEEDS)
         self._innov_parts: deque = deque()  # recent innovation frames (FilterSnapshot)
         self._innov = None
-        self._fix_parts: list = []
         self.fixes: dict = {}
         self.t_deliver = np.empty(0)
         self.home: Row | None = None
@@ -353,9 +352,10 @@ class LiveTimeline:
             fx = chunk.gnss.sort_values("t_deliver_s", kind="stable")
             cols = {c: fx[c].to_numpy() for c in fx.columns}
             cols["t_s"] = np.asarray(fx.index, dtype=float)
-            self._fix_parts.append(cols)
-            self.fixes = {c: np.concatenate([p[c] for p in self._fix_parts])
-                          for c in cols}
+            # one array per column, extended (a list of per-chunk parts costs a few kB of
+            # array headers per chunk: ~15 MB over an hour of 2 s chunks)
+            self.fixes = ({c: np.concatenate([self.fixes[c], cols[c]]) for c in cols}
+                          if self.fixes else cols)
             self.t_deliver = self.fixes["t_deliver_s"].astype(float)
 
     def _add_filter(self, chunk) -> None:
