@@ -1,4 +1,4 @@
-"""The forward filter pass advanced chunk by chunk, for a live stream (loose scheme).
+"""The forward filter pass advanced chunk by chunk, for a live stream (loose, tight).
 
 :func:`harness.nav.filter.forward` runs the closed-loop EKF over a whole IMU record: its
 ``_Pass`` holds the strapdown (``SegmentIntegrator``) over every sample, the epoch
@@ -31,7 +31,9 @@ the geometry, so there the live filter's differs slightly) and the median IMU in
 
 The tight scheme's raw observables are kept by epoch until stepped (its setup reads
 the first ones: the layout and the budget's time constant depend on whether the raw
-table carries the budget column, the same from the first epoch). Supported: init "truth" (the heading is known, so no heading reset rewrites past
+table carries the budget column, the same from the first epoch).
+
+Supported: init "truth" (the heading is known, so no heading reset rewrites past
 samples), no adaptive noise (it reads the whole innovation history).
 """
 from __future__ import annotations
