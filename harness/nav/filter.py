@@ -34,7 +34,7 @@ from harness import conventions as c
 from harness import frames
 from harness.nav import measurements as meas
 from harness.nav import coupling as couplings
-from harness.nav import adaptive, integrity
+from harness.nav import adaptive, integrity, kernels
 from harness.nav import constraints as cons
 from harness.nav.coupling.base import Coupling, EpochState
 from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLayout, imu_noise
@@ -263,7 +263,7 @@ class _Pass:
         Phi = em.start_scaling(Phi_b @ Phi_a)
         Q = em.process_noise(Phi, self.t[kd] - self.t[self.k_prev])
         self.f_prev = _dynamic_q(Q, ins, self.k_prev, kd, self.spec, self.opts, self.f_prev)
-        self.kf.predict(F=Phi, Q=Q)
+        kernels.kf_predict(self.kf, Phi, Q)  # filterpy's predict, bit-identical, lean
         self.fp.x_prior[j], self.fp.P_prior[j], self.fp.Phi[j] = self.kf.x[:, 0], self.kf.P, Phi
         return Phi_b
 

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 import pandas as pd
 from scipy.stats import chi2
 
+from harness.nav import kernels
 from harness.nav import measurements as meas
 from harness.nav.error_model import StateLayout
 
@@ -113,51 +113,14 @@ class InnovationLog:
         return df
 
 
-@numba.njit(cache=True)
-def _gate(y, S, block3, gate1, gate3, keep):
-    """Chi-square gate: 3-vectors (NIS = y^T S^-1 y over each 3x3 block) or scalars."""
-    n = y.shape[0]
-    if block3:
-        for a in range(0, n, 3):
-            nis = y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
-            for i in range(3):
-                keep[a + i] = nis <= gate3
-    else:
-        for i in range(n):
-            keep[i] = y[i] * y[i] <= gate1 * S[i, i]
-
-
-@numba.njit(cache=True)
-def _distance2(y, S, block3, d2):
-    """d^2 per row: the block's NIS (3-vectors) or y_i^2 / S_ii (scalars)."""
-    n = y.shape[0]
-    if block3:
-        for a in range(0, n, 3):
-            nis = y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
-            for i in range(3):
-                d2[a + i] = nis
-    else:
-        for i in range(n):
-            d2[i] = y[i] * y[i] / S[i, i]
-
-
 def _weights(y, S, mz, g: Gates):
-    """(keep, weight) per row (see the module docstring)."""
-    block3 = mz.gate_dof == 3
+    """(keep, weight, accepted rows, rows at full weight) per row (see the module
+    docstring; one numba pass, harness.nav.kernels.gate_weights)."""
     keep = np.empty(len(y), dtype=np.bool_)
-    if not g.robust:
-        _gate(y, S, block3, g.soft1, g.soft3, keep)
-        return keep, keep.astype(float)
-    _gate(y, S, block3, g.hard1, g.hard3, keep)
-    soft = np.empty(len(y), dtype=np.bool_)
-    _gate(y, S, block3, g.soft1, g.soft3, soft)
-    w = np.where(keep, 1.0, 0.0)
-    down = keep & ~soft
-    if down.any():
-        d2 = np.empty(len(y))
-        _distance2(y, S, block3, d2)
-        w[down] = np.sqrt((g.soft3 if block3 else g.soft1) / d2[down])
-    return keep, w
+    w = np.empty(len(y))
+    nacc, nunit = kernels.gate_weights(y, S, mz.gate_dof == 3, g.soft1, g.soft3, g.hard1,
+                                       g.hard3, g.robust, keep, w)
+    return keep, w, nacc, nunit
 
 
 def _robust_R(mz, S, keep, w, block3) -> np.ndarray:
@@ -175,27 +138,30 @@ def apply(kf, mz: meas.Measurement, Phi_b_inv, g: Gates, tv, td, log: Innovation
           counts):
     """Gate, weight and apply one measurement set; returns [(kind, any accepted, largest
     |innov|)] per measurement kind in the set."""
-    H = mz.H @ Phi_b_inv
-    y = mz.dz - H @ kf.x[:, 0]            # predicted minus measured, after the prior
-    S = H @ kf.P @ H.T
-    S.flat[::len(y) + 1] += mz.R          # S + diag(R) (a strided view: no index arrays)
-    sd = np.sqrt(S.diagonal())
-    keep, w = _weights(y, S, mz, g)
+    # H = H_v Phi_b^-1, y = dz - H x (predicted minus measured, after the prior),
+    # S = H P H^T + diag(R), sd = sqrt(diag S): one numba call (harness.nav.kernels)
+    H, y, S, sd = kernels.innovation(_c(mz.H), Phi_b_inv, _c(mz.dz), _c(kf.x[:, 0]), _c(kf.P),
+                                     _c(mz.R))
+    keep, w, nacc, nunit = _weights(y, S, mz, g)
     log.add(tv, td, mz, y, sd, keep, w)
-    nacc = int(keep.sum())
-    plain = nacc == len(y) and bool((w == 1.0).all())  # the usual epoch: all in, unit weight
+    plain = nacc == len(y) and nunit == len(y)  # the usual epoch: all in, unit weight
     _count(counts, mz, keep, w, plain)
     if nacc:
         kf.dim_z = nacc
-        if plain or np.all(w[keep] == 1.0):
+        if nunit == nacc:  # every accepted row at full weight (rejected rows have w = 0)
             R = np.diag(mz.R) if nacc == len(y) else np.diag(mz.R[keep])
         else:
             R = _robust_R(mz, S, keep, w, mz.gate_dof == 3)[np.ix_(keep, keep)]
+        # filterpy's Joseph-form update, bit-identical without its bookkeeping (kernels)
         if nacc == len(y):
-            kf.update(mz.dz[:, None], R=R, H=H)
+            kernels.kf_update(kf, mz.dz[:, None], R, H)
         else:
-            kf.update(mz.dz[keep][:, None], R=R, H=H[keep])
+            kernels.kf_update(kf, mz.dz[keep][:, None], R, H[keep])
     return _by_kind(mz, y, keep)
+
+
+def _c(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _count(counts, mz, keep, w, plain: bool = False) -> None:
@@ -214,15 +180,17 @@ def _count(counts, mz, keep, w, plain: bool = False) -> None:
 
 
 def _by_kind(mz, y, keep) -> list:
-    """[(kind, any accepted, largest |innovation|)]; kinds come in contiguous runs."""
-    out, i, kinds, ay = [], 0, mz.kind, np.abs(y)
-    n = len(y)
+    """[(kind, any accepted, largest |innovation|)]; kinds come in contiguous runs (plain
+    Python on the few rows of a set: cheaper than numpy's per-call cost)."""
+    out, i, kinds = [], 0, mz.kind
+    ay, kp = np.abs(y).tolist(), keep.tolist()
+    n = len(ay)
     while i < n:
         k = kinds[i]
         j = i + 1
         while j < n and kinds[j] == k:
             j += 1
-        out.append((k, bool(keep[i:j].any()), float(ay[i:j].max())))
+        out.append((k, any(kp[i:j]), max(ay[i:j])))
         i = j
     return out
 

@@ -6,6 +6,8 @@ is tested against its harness.frames counterpart (tests/nav/test_kernels.py).
 """
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -284,3 +286,113 @@ def interpolate_corrections(t, k_epoch, post, pre_next, out):
                 out[i, c] = (1.0 - al) * post[j, c] + al * pre_next[j, c]
     for i in range(k_epoch[J - 1], t.shape[0]):
         out[i] = post[J - 1]
+
+
+# ------------------------------------------------------------------ Kalman filter steps
+# filterpy's KalmanFilter.predict / update (Joseph form) without its per-call bookkeeping
+# (argument checks, deepcopy of z, the x_prior / P_post copies the filters never read):
+# the same products in the same order (numba's np.dot calls the same BLAS dgemm / dgemv as
+# numpy, and the inverse of S stays numpy's), so the numbers are bit-identical with
+# filterpy's (tests/nav/test_kernels.py, tests/nav/test_reference_outputs.py).
+#     predict:  x = Phi x,  P = Phi P Phi^T + Q
+#     update:   y = z - H x,  S = H (P H^T) + R,  K = P H^T S^-1,  x = x + K y,
+#               P = (I - K H) P (I - K H)^T + K R K^T      (Joseph form; Bucy & Joseph 1968)
+@numba.njit(cache=True)
+def _kf_predict(x, P, F, Q):
+    return np.dot(F, x), np.dot(np.dot(F, P), F.T) + Q
+
+
+@numba.njit(cache=True)
+def _kf_innovation_cov(P, H, R):
+    PHT = np.dot(P, H.T)
+    return PHT, np.dot(H, PHT) + R
+
+
+@numba.njit(cache=True)
+def _kf_correct(x, P, z, H, R, PHT, SI):
+    y = z - np.dot(H, x)
+    K = np.dot(PHT, SI)
+    x_new = x + np.dot(K, y)
+    I_KH = np.eye(P.shape[0]) - np.dot(K, H)
+    return x_new, np.dot(np.dot(I_KH, P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+
+
+def _c(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def kf_predict(kf, F, Q) -> None:
+    """filterpy ``kf.predict(F=F, Q=Q)`` (alpha = 1, no control input), in place on kf.x,
+    kf.P."""
+    kf.x, kf.P = _kf_predict(_c(kf.x), _c(kf.P), _c(F), _c(Q))
+
+
+def kf_update(kf, z, R, H) -> None:
+    """filterpy ``kf.update(z, R=R, H=H)`` with z (m, 1), R (m, m), H (m, n): x and P."""
+    x, P, z, R, H = _c(kf.x), _c(kf.P), _c(z), _c(R), _c(H)
+    PHT, S = _kf_innovation_cov(P, H, R)
+    kf.x, kf.P = _kf_correct(x, P, z, H, R, PHT, _inv_numpy(S))
+
+
+def _inv_numpy(S: np.ndarray) -> np.ndarray:
+    """numpy's inverse (what filterpy calls: LAPACK gesv on the identity), through its
+    gufunc without np.linalg.inv's per-call error-state context; a result that is not
+    finite (S singular) goes through np.linalg.inv so that it raises LinAlgError as before."""
+    if _UMATH_INV is not None:
+        SI = _UMATH_INV(S, signature="d->d")
+        if math.isfinite(SI.sum()):
+            return SI
+    return np.linalg.inv(S)
+
+
+try:  # numpy's private gufunc behind np.linalg.inv (the same routine); public call if absent
+    from numpy.linalg import _umath_linalg
+    _UMATH_INV = _umath_linalg.inv
+except (ImportError, AttributeError):  # pragma: no cover
+    _UMATH_INV = None
+
+
+# ------------------------------------------------------------------ measurement integrity
+@numba.njit(cache=True)
+def innovation(Hm, Phi_b_inv, dz, x, P, R):
+    """One measurement set referred to the delivery time (harness.nav.integrity.apply):
+    H = H_v Phi_b^-1, y = dz - H x (predicted minus measured, after the prior),
+    S = (H P) H^T + diag(R) and the innovation sigmas sqrt(S_ii)."""
+    H = np.dot(Hm, Phi_b_inv)
+    y = dz - np.dot(H, x)
+    S = np.dot(np.dot(H, P), H.T)
+    sd = np.empty(y.shape[0])
+    for i in range(y.shape[0]):
+        S[i, i] += R[i]
+        sd[i] = np.sqrt(S[i, i])
+    return H, y, S, sd
+
+
+@numba.njit(cache=True)
+def gate_weights(y, S, block3, soft1, soft3, hard1, hard3, robust, keep, w):
+    """harness.nav.integrity's gate and Huber weights in one pass (see its docstring): keep
+    (accepted) and w (0 rejected, 1 full weight, sqrt(g_soft / d^2) down-weighted) per row;
+    d^2 the NIS of each NED 3-block (``block3``) or y_i^2 / S_ii. Returns (accepted rows,
+    rows at full weight)."""
+    n = y.shape[0]
+    g_keep1, g_keep3 = (hard1, hard3) if robust else (soft1, soft3)
+    for a in range(0, n, 3 if block3 else 1):
+        if block3:
+            d2 = y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
+            ok, soft = d2 <= g_keep3, d2 <= soft3
+            gs, rows = soft3, 3
+        else:
+            yy = y[a] * y[a]
+            ok, soft = yy <= g_keep1 * S[a, a], yy <= soft1 * S[a, a]
+            d2, gs, rows = yy / S[a, a], soft1, 1
+        wa = 1.0 if ok else 0.0
+        if robust and ok and not soft:
+            wa = np.sqrt(gs / d2)
+        for i in range(a, a + rows):
+            keep[i] = ok
+            w[i] = wa
+    nacc, nunit = 0, 0
+    for i in range(n):
+        nacc += keep[i]
+        nunit += w[i] == 1.0
+    return nacc, nunit
