@@ -130,6 +130,17 @@ def check_stationary_gravity(f_m_s2: np.ndarray, still: np.ndarray, where: str) 
                          "or scale (declare it: g or m/s^2)")
 
 
+def _rotate(v_s, C_bs) -> np.ndarray:
+    """v_b = C_bs v_s for (N, 3) rows, as three column products summed (no BLAS call: an
+    (N, 3) x (3, 3) product sends OpenBLAS into its thread pool, whose spinning threads
+    cost more CPU than the product itself); the identity mounting is a copy."""
+    v = np.array(v_s, dtype=float)
+    C = np.asarray(C_bs, dtype=float)
+    if np.array_equal(C, np.eye(3)):
+        return v
+    return v[:, 0:1] * C[:, 0] + v[:, 1:2] * C[:, 1] + v[:, 2:3] * C[:, 2]
+
+
 def imu_frame(t_s: np.ndarray, C_bs: np.ndarray, *, w=None, f=None, dtheta=None,
               dv=None) -> pd.DataFrame:
     """ImuSamples from sensor-axis rates (rad/s, m/s^2) or increments (rad, m/s), rotated
@@ -139,11 +150,11 @@ def imu_frame(t_s: np.ndarray, C_bs: np.ndarray, *, w=None, f=None, dtheta=None,
     t = np.asarray(t_s, dtype=float)
     dt = np.diff(t, prepend=np.nan)
     if w is not None:
-        w, f = np.asarray(w, float) @ C_bs.T, np.asarray(f, float) @ C_bs.T
+        w, f = _rotate(w, C_bs), _rotate(f, C_bs)
         dth, dvv = w * dt[:, None], f * dt[:, None]
         dth[0], dvv[0] = 0.0, 0.0
     else:
-        dth, dvv = np.asarray(dtheta, float) @ C_bs.T, np.asarray(dv, float) @ C_bs.T
+        dth, dvv = _rotate(dtheta, C_bs), _rotate(dv, C_bs)
         dth[0], dvv[0] = 0.0, 0.0
         dt0 = dt.copy()
         dt0[0] = dt[1] if t.size > 1 else 1.0

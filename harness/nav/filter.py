@@ -41,7 +41,7 @@ from harness.nav.error_model import I_ATT, I_BA, ErrorModel, NoiseModel, StateLa
 from harness.nav.error_model import UnmodelledTracker, interval_motion, unmodelled_sigmas
 from harness.nav.integrity import InnovationLog
 from harness.nav.kernels import inv as _inv
-from harness.nav.strapdown import SegmentIntegrator, _rotvec_dcm
+from harness.nav.strapdown import SegmentIntegrator
 from harness.sensors.presets import bias_model
 
 
@@ -330,7 +330,7 @@ class _Pass:
         kf, fp, ins = self.kf, self.fp, self.ins
         _check_pd(kf, self.counts)
         fp.x_post[j], fp.P_post[j] = kf.x[:, 0], kf.P
-        _feedback(kf, ins, self.lay, self.lay.feedback_mask)
+        _feedback(kf, ins, self.lay)
         fp.bias[j] = np.concatenate([ins.ba, ins.bg, ins.sa, ins.sg])
         fp.t_epoch[j], fp.k_epoch[j] = self.t[kd], kd
         self.k_prev = kd
@@ -443,18 +443,12 @@ def _dynamic_q_kernel(Q, t, dth_c, dv_c, C, k_prev, kd, g, s_g, m_g, s_a, m_a, f
             Q[I_BA + i, I_BA + i] += g * (s_a**2 * df2[i] + m_a**2 * (tot - df2[i]))
 
 
-def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout, fb) -> None:
-    x = kf.x[:, 0]
-    R = np.empty((3, 3))
-    _rotvec_dcm(-x[lay.ATT], R)
-    C = R @ ins.C
-    ins.set_state(C, ins.v - x[lay.VEL], ins.r - x[lay.POS])
-    ins.ba += x[lay.BA]
-    ins.bg += x[lay.BG]
-    if lay.scale_factors:
-        ins.sa += x[lay.SA]
-        ins.sg += x[lay.SG]
-    kf.x[fb, 0] = 0.0
+def _feedback(kf, ins: SegmentIntegrator, lay: StateLayout) -> None:
+    """Position, velocity, attitude and the IMU error estimates into the strapdown, those
+    states reset to zero (lay.feedback_mask: the first lay.n_ins states); one numba call
+    (kernels.feedback: C = Rot(-psi) C, v -= dv, r -= dr, biases += x)."""
+    kernels.feedback(kf.x[:, 0], lay.n_ins, lay.scale_factors, ins.C, ins.v, ins.r, ins.ba,
+                     ins.bg, ins.sa, ins.sg, ins.C_out, ins.v_out, ins.r_out, ins.k)
 
 
 def _check_pd(kf, counts) -> None:

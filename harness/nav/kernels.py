@@ -13,7 +13,7 @@ import numpy as np
 
 from harness import earth
 from harness.frames import A_M, B_M, E2, F
-from harness.nav.error_model import I_ATT, I_BG, I_POS, I_VEL
+from harness.nav.error_model import I_ATT, I_BA, I_BG, I_POS, I_SA, I_SG, I_VEL
 from harness.nav.strapdown import _rotvec_dcm
 
 W_IE = earth.OMEGA_IE_RAD_S
@@ -396,3 +396,31 @@ def gate_weights(y, S, block3, soft1, soft3, hard1, hard3, robust, keep, w):
         nacc += keep[i]
         nunit += w[i] == 1.0
     return nacc, nunit
+
+
+# ------------------------------------------------------------------ closed-loop feedback
+@numba.njit(cache=True)
+def feedback(x, n_ins, scale, C, v, r, ba, bg, sa, sg, C_out, v_out, r_out, k):
+    """Closed-loop feedback of the error state x (harness.nav.filter._feedback), in place:
+        C = Rot(-psi) C,  v = v - dv,  r = r - dr  (also stored as sample k's output),
+        b_a += x_ba, b_g += x_bg (and the scale factors), then x[:n_ins] = 0."""
+    R = np.empty((3, 3))
+    phi = np.empty(3)
+    for j in range(3):
+        phi[j] = -x[I_ATT + j]
+    _rotvec_dcm(phi, R)
+    C[:, :] = np.dot(R, C)
+    for j in range(3):
+        v[j] = v[j] - x[I_VEL + j]
+        r[j] = r[j] - x[I_POS + j]
+        ba[j] += x[I_BA + j]
+        bg[j] += x[I_BG + j]
+        if scale:
+            sa[j] += x[I_SA + j]
+            sg[j] += x[I_SG + j]
+    C_out[k] = C
+    v_out[k] = v
+    r_out[k] = r
+    for i in range(n_ins):
+        x[i] = 0.0
+
