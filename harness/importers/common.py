@@ -130,15 +130,16 @@ def check_stationary_gravity(f_m_s2: np.ndarray, still: np.ndarray, where: str) 
                          "or scale (declare it: g or m/s^2)")
 
 
-def _rotate(v_s, C_bs) -> np.ndarray:
-    """v_b = C_bs v_s for (N, 3) rows, as three column products summed (no BLAS call: an
-    (N, 3) x (3, 3) product sends OpenBLAS into its thread pool, whose spinning threads
+def _rotate(v_s, C_bs, out: np.ndarray) -> None:
+    """out = rows of v_b = C_bs v_s (N, 3), as three column products summed (no BLAS call:
+    an (N, 3) x (3, 3) product sends OpenBLAS into its thread pool, whose spinning threads
     cost more CPU than the product itself); the identity mounting is a copy."""
-    v = np.array(v_s, dtype=float)
+    v = np.asarray(v_s, dtype=float)
     C = np.asarray(C_bs, dtype=float)
     if np.array_equal(C, np.eye(3)):
-        return v
-    return v[:, 0:1] * C[:, 0] + v[:, 1:2] * C[:, 1] + v[:, 2:3] * C[:, 2]
+        out[:] = v
+    else:
+        out[:] = v[:, 0:1] * C[:, 0] + v[:, 1:2] * C[:, 1] + v[:, 2:3] * C[:, 2]
 
 
 def imu_frame(t_s: np.ndarray, C_bs: np.ndarray, *, w=None, f=None, dtheta=None,
@@ -146,27 +147,32 @@ def imu_frame(t_s: np.ndarray, C_bs: np.ndarray, *, w=None, f=None, dtheta=None,
     """ImuSamples from sensor-axis rates (rad/s, m/s^2) or increments (rad, m/s), rotated
     into body axes (v_b = C_bs v_s). Rates are taken as the mean over the interval ending
     at their time stamp (what a filtered MEMS output approximates), so the increment over
-    (t_{k-1}, t_k] is rate_k * (t_k - t_{k-1}); increments give the rates the same way."""
+    (t_{k-1}, t_k] is rate_k * (t_k - t_{k-1}); increments give the rates the same way.
+    The four 3-column blocks are written into one array in IMU_COLS order (no copies)."""
     t = np.asarray(t_s, dtype=float)
-    dt = np.diff(t, prepend=np.nan)
+    dt = np.diff(t, prepend=np.nan)[:, None]
+    data = np.empty((t.size, 12))
+    dth, dvv, w_b, f_b = data[:, 0:3], data[:, 3:6], data[:, 6:9], data[:, 9:12]
     if w is not None:
-        w, f = _rotate(w, C_bs), _rotate(f, C_bs)
-        dth, dvv = w * dt[:, None], f * dt[:, None]
+        _rotate(w, C_bs, w_b)
+        _rotate(f, C_bs, f_b)
+        np.multiply(w_b, dt, out=dth)
+        np.multiply(f_b, dt, out=dvv)
         dth[0], dvv[0] = 0.0, 0.0
     else:
-        dth, dvv = _rotate(dtheta, C_bs), _rotate(dv, C_bs)
+        _rotate(dtheta, C_bs, dth)
+        _rotate(dv, C_bs, dvv)
         dth[0], dvv[0] = 0.0, 0.0
         dt0 = dt.copy()
         dt0[0] = dt[1] if t.size > 1 else 1.0
-        w, f = dth / dt0[:, None], dvv / dt0[:, None]
-        w[0], f[0] = w[1], f[1]
-    data = np.concatenate([dth, dvv, w, f], axis=1)
-    df = pd.DataFrame(data, columns=list(c.DTHETA_COLS + c.DV_COLS + c.RATE_COLS
-                                         + c.SPECIFIC_FORCE_COLS),
-                      index=pd.Index(t, name=c.INDEX))
+        np.divide(dth, dt0, out=w_b)
+        np.divide(dvv, dt0, out=f_b)
+        w_b[0], f_b[0] = w_b[1], f_b[1]
+    df = pd.DataFrame(data, columns=list(IMU_COLS[:12]), index=pd.Index(t, name=c.INDEX),
+                      copy=False)
     df["gyro_saturated"] = False
     df["accel_saturated"] = False
-    return df[list(IMU_COLS)]
+    return df
 
 
 def fixes_frame(t_s: np.ndarray, cols: dict) -> pd.DataFrame:
