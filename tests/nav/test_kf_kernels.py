@@ -1,0 +1,87 @@
+"""The lean Kalman steps and the fused gate (harness.nav.kernels) give filterpy's and the
+plain-numpy gate's numbers bit for bit (they replace them in the filter loop for speed;
+tests/nav/test_reference_outputs.py checks the same on whole runs)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+from scipy.stats import chi2
+
+from harness.nav import kernels
+
+RNG = np.random.default_rng(20261215)
+
+
+def _problem(n, m):
+    A = RNG.standard_normal((n, n))
+    P = A @ A.T + np.eye(n)
+    H = RNG.standard_normal((m, n))
+    R = np.diag(RNG.uniform(0.1, 2.0, m))
+    F = np.eye(n) + 0.05 * RNG.standard_normal((n, n))
+    Q = np.diag(RNG.uniform(0.0, 0.1, n))
+    return P, H, R, F, Q, RNG.standard_normal((n, 1)), RNG.standard_normal((m, 1))
+
+
+@pytest.mark.parametrize("n,m", [(18, 6), (18, 3), (21, 6), (15, 1), (40, 24)])
+def test_predict_and_update_are_filterpys_bit_for_bit(n, m):
+    for _ in range(10):
+        P, H, R, F, Q, x0, z = _problem(n, m)
+        ref, ours = KalmanFilter(dim_x=n, dim_z=m), KalmanFilter(dim_x=n, dim_z=m)
+        for kf in (ref, ours):
+            kf.x, kf.P = x0.copy(), P.copy()
+        ref.predict(F=F, Q=Q)
+        kernels.kf_predict(ours, F, Q)
+        assert np.array_equal(ref.x, ours.x) and np.array_equal(ref.P, ours.P)
+        ref.update(z, R=R, H=H)
+        kernels.kf_update(ours, z, R, H)
+        assert ours.x.shape == (n, 1)
+        assert np.array_equal(ref.x, ours.x) and np.array_equal(ref.P, ours.P)
+
+
+@pytest.mark.filterwarnings("ignore:invalid value encountered in inv:RuntimeWarning")
+def test_update_with_a_singular_innovation_covariance_raises():
+    # (numpy's gufunc warns before the fall-back through np.linalg.inv raises)
+    kf = KalmanFilter(dim_x=3, dim_z=2)
+    kf.x, kf.P = np.zeros((3, 1)), np.zeros((3, 3))
+    with pytest.raises(np.linalg.LinAlgError):
+        kernels.kf_update(kf, np.ones((2, 1)), np.zeros((2, 2)), np.ones((2, 3)))
+
+
+def _gate_numpy(y, S, block3, g1, g3, h1, h3, robust):
+    """The gate as the module docstring of harness.nav.integrity writes it, in numpy."""
+    n = len(y)
+    if block3:
+        d2 = np.repeat([y[a:a + 3] @ np.linalg.solve(S[a:a + 3, a:a + 3], y[a:a + 3])
+                        for a in range(0, n, 3)], 3)
+        keep_soft, keep_hard = d2 <= g3, d2 <= h3
+    else:
+        d2 = y * y / np.diag(S)
+        keep_soft, keep_hard = y * y <= g1 * np.diag(S), y * y <= h1 * np.diag(S)
+    if not robust:
+        return keep_soft, keep_soft.astype(float)
+    w = np.where(keep_hard, 1.0, 0.0)
+    down = keep_hard & ~keep_soft
+    w[down] = np.sqrt((g3 if block3 else g1) / d2[down])
+    return keep_hard, w
+
+
+@pytest.mark.parametrize("block3", [True, False])
+@pytest.mark.parametrize("robust", [True, False])
+def test_gate_weights_match_the_numpy_gate(block3, robust):
+    g1, g3 = chi2.ppf(0.999, 1), chi2.ppf(0.999, 3)
+    h1, h3 = chi2.ppf(1 - 1e-7, 1), chi2.ppf(1 - 1e-7, 3)
+    seen = set()
+    for _ in range(200):
+        m = 6 if block3 else 8
+        A = RNG.standard_normal((m, m))
+        S = A @ A.T + np.eye(m)
+        # innovations from inside the gate to well beyond the gross-error gate
+        y = RNG.standard_normal(m) * RNG.choice([0.5, 3.0, 6.0, 12.0])
+        keep, w = np.empty(m, bool), np.empty(m)
+        nacc, nunit = kernels.gate_weights(y, S, block3, g1, g3, h1, h3, robust, keep, w)
+        k_ref, w_ref = _gate_numpy(y, S, block3, g1, g3, h1, h3, robust)
+        assert np.array_equal(keep, k_ref) and np.array_equal(w, w_ref)
+        assert nacc == keep.sum() and nunit == (w == 1.0).sum()
+        seen |= {"in" if x == 1.0 else "out" if x == 0.0 else "down" for x in w}
+    assert seen == ({"in", "down", "out"} if robust else {"in", "out"})
