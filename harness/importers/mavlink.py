@@ -18,7 +18,9 @@ Lng deg, Alt m, Spd m/s, GCrs deg, VZ m/s, Status, NSats, HDop, GWk, GMS), GPA (
 m, SAcc m/s as sigmas), POS (onboard).
 Not validated on a recorded .BIN (no ArduPilot log is in the shared data): tested on a .BIN
 the harness writes in ArduPilot's format (harness.importers.dataflash_write, FMT / UNIT /
-MULT / FMTU self-describing) against pymavlink's mavlogdump (tests/importers/test_dataflash.py).
+MULT / FMTU self-describing) against pymavlink's mavlogdump (tests/importers/test_dataflash.py)
+and on a synthetic .BIN written by other software (tests/importers/test_dataflash_external.py;
+docs/import.md says what was searched for a recorded one).
 """
 from __future__ import annotations
 
