@@ -162,10 +162,17 @@ def horizontal(nav, ref, t_from) -> pd.Series:
     return np.hypot(e.north_m, e.east_m)
 
 
+#: the end of an outage is the last reference epoch at least this long before the first
+#: returning fix: walk_0827's reference epochs sit 1 ms before the fix epochs, so the epoch
+#: at s + d - 1 ms is interpolated between the IMU samples before and after the first
+#: update (it read 91 m for ours and 2.5-5.5 m for pyins where the drift was 200-550 m)
+END_GUARD_S = 0.05
+
+
 def outage_rows(h: pd.Series, outages) -> list[str]:
     out = []
     for s, d in outages:
-        inside = h[(h.index >= s) & (h.index < s + d)]
+        inside = h[(h.index >= s) & (h.index < s + d - END_GUARD_S)]
         after = h[(h.index >= s + d) & (h.index < s + d + 30.0)]
         out.append(f"{s:.0f}+{d:.0f} s: drift at end {inside.iloc[-1]:.2f} m (max "
                    f"{inside.max():.2f}), peak in the 30 s after {after.max():.2f} m")

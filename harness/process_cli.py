@@ -21,6 +21,14 @@ import pandas as pd
 #: (5 m/s in the filter's default is an aircraft taxiing); a walker moves at ~1.3 m/s
 HEADING_RESET_SPEED_M_S = {"aircraft": 5.0, "car": 2.0, "drone": 2.0, "handheld": 0.8,
                            "other": 2.0}
+#: vehicle kinds whose heading is not their course (a handheld logger points anywhere; on
+#: walk_0827 it starts walking ~95 deg off its first course): the heading reset matches the
+#: velocity changes instead (FilterOptions.heading_reset_mode, docs/real_data.md)
+VELOCITY_MATCH_HEADING_KINDS = ("handheld",)
+#: vehicle kinds processed with the stationary updates (ZUPT/ZARU whenever the detector
+#: finds the IMU at rest, and the ZARU during a ground alignment that cannot gyrocompass):
+#: a pedestrian stops (walk_0827: still 0-4 s and 115-135 s, gyro z -0.18 deg/s at both)
+STATIONARY_UPDATE_KINDS = ("handheld",)
 
 
 def register(sub) -> None:
@@ -277,7 +285,13 @@ def filter_options(scheme, init, imu, spec, vehicle, adaptive=None):
 
     if scheme == "free":
         return None, {}
-    kw = {"heading_reset_speed_m_s": HEADING_RESET_SPEED_M_S[vehicle.kind], "adaptive": adaptive}
+    kw = {"heading_reset_speed_m_s": HEADING_RESET_SPEED_M_S[vehicle.kind], "adaptive": adaptive,
+          "heading_reset_mode": ("velocity_match" if vehicle.kind in
+                                 VELOCITY_MATCH_HEADING_KINDS else "course")}
+    if vehicle.kind in STATIONARY_UPDATE_KINDS:
+        from harness.nav.constraints import ConstraintOptions
+
+        kw["constraints"] = ConstraintOptions(stationary=True)
     info = {}
     if init == "ground":
         st = stationary_start(imu, spec)

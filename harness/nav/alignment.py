@@ -200,3 +200,70 @@ def sway_velocity_sigma(imu: pd.DataFrame, spec, window_s: float = 10.0) -> floa
         s2 += v.var(axis=0) / k
     excess = float(np.max(s2)) - spec.vrw_m_s2_rt_hz**2 * n * dt / 12.0
     return math.sqrt(max(excess, 0.0) + REST_VELOCITY_FLOOR_M_S**2)
+
+
+@dataclass(frozen=True)
+class VelocityMatchHeading:
+    """In-motion heading from matching velocity changes (``velocity_match_heading``)."""
+
+    correction_rad: float   # rotate the INS attitude about the local down axis by this
+    sigma_rad: float        # 1-sigma of the correction
+    fixes: int              # fixes in the window
+    excitation_m_s: float   # RMS horizontal velocity change the fit saw
+    C_nb_end: np.ndarray    # the re-integrated attitude at k_end, corrected by eps
+
+
+def velocity_match_heading(C_nb0, dth_b, dv_b, k_fix, v_fix_ned, sigma_v_m_s: float,
+                           k_end: int | None = None) -> VelocityMatchHeading | None:
+    """Heading from the velocity *changes*, for a body whose heading is not its course (a
+    handheld logger: walk_0827 starts walking with the logger ~95 deg off the first course).
+
+    The attitude C_nb is carried over the window from C_nb0 with the corrected gyro
+    increments (C <- C R(dtheta); the Earth and transport rates, < 1e-4 rad/s, are
+    negligible over seconds), and the specific force is integrated in that frame:
+        A_k = sum_{samples in (k_0, k_k]} C_nb dv_b          (horizontal part)
+    The fixes' velocity changes B_k = v_k - v_0 equal R_z(eps) A_k if the INS heading is off
+    by -eps (gravity is vertical, tilt errors are second order), so (2-D Procrustes)
+        eps = atan2(sum A_k x B_k, sum A_k . B_k).
+    1-sigma: the perpendicular residual per fix s (the larger of its scatter and the fixes'
+    sigma) acts once independently and once through the common first fix v_0:
+        sigma^2 = s^2 / sum |A_k|^2 + s^2 |sum A_k|^2 / (sum |A_k|^2)^2.
+    ``k_fix``: the sample index of each fix (first = window start), ascending; the attitude
+    is carried on to ``k_end`` (default the last fix) and returned there, corrected by eps
+    (``C_nb_end``). Returns None with fewer than 4 fixes."""
+    k_fix = np.asarray(k_fix, dtype=np.int64)
+    if len(k_fix) < 4:
+        return None
+    C = np.array(C_nb0, dtype=float)
+    acc, A = np.zeros(3), np.zeros((len(k_fix), 2))
+    R = np.empty((3, 3))
+    from harness.nav.strapdown import _rotvec_dcm
+
+    j, C_end = 1, C.copy()
+    k_end = int(k_fix[-1]) if k_end is None else int(k_end)
+    for k in range(int(k_fix[0]) + 1, max(int(k_fix[-1]), k_end) + 1):
+        acc += C @ dv_b[k]
+        _rotvec_dcm(np.ascontiguousarray(dth_b[k], dtype=float), R)
+        C = C @ R
+        if k == k_end:
+            C_end = C.copy()
+        while j < len(k_fix) and k_fix[j] == k:
+            A[j] = acc[:2]
+            j += 1
+    B = np.asarray(v_fix_ned, float)[:, :2] - np.asarray(v_fix_ned, float)[0, :2]
+    cross = float(np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]))
+    dot = float(np.sum(A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1]))
+    eps = math.atan2(cross, dot)
+    ce, se = math.cos(eps), math.sin(eps)
+    RA = np.stack([ce * A[:, 0] - se * A[:, 1], se * A[:, 0] + ce * A[:, 1]], axis=1)
+    res = B[1:] - RA[1:]
+    nrm = np.linalg.norm(RA[1:], axis=1)
+    perp = np.abs(RA[1:, 0] * res[:, 1] - RA[1:, 1] * res[:, 0]) / np.maximum(nrm, 1e-9)
+    s = max(float(np.sqrt(np.mean(perp**2))), float(sigma_v_m_s))
+    a2 = float(np.sum(A**2))
+    if a2 <= 0.0:
+        return None
+    var = s**2 / a2 + s**2 * float(np.sum(A.sum(axis=0) ** 2)) / a2**2
+    Rz = np.array([[ce, -se, 0.0], [se, ce, 0.0], [0.0, 0.0, 1.0]])
+    return VelocityMatchHeading(eps, math.sqrt(var), len(k_fix),
+                                float(np.sqrt(np.mean(np.sum(B[1:] ** 2, axis=1)))), Rz @ C_end)

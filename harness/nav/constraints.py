@@ -156,7 +156,7 @@ class Constraints:
         cols = ["sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s"]
         self.vel_var = (fixes[cols].to_numpy(dtype=float) ** 2 if all(
             k in fixes for k in cols) else None)
-        self.t_last = -np.inf
+        self.t_last, self.k_zaru = -np.inf, -1
         self.counts = {"rest_windows": 0, "moving_windows": 0, "zupt_rest": 0, "zaru": 0,
                        "nhc": 0, "detector_threshold": self.threshold,
                        "detector_window_samples": self.n_win}
@@ -174,6 +174,24 @@ class Constraints:
         self.counts["rest_windows" if rest else "moving_windows"] += 1
         return rest
 
+    def _alignment_zaru(self, p, kv: int, C) -> list:
+        """During the ground alignment (at rest by its definition; its own ZUPT runs), a
+        class that cannot gyrocompass (heading unknown) gets the ZARU over the samples since
+        the last one (independent windows): the ZUPT leaves its vertical gyro bias
+        unobserved (walk_0827: -0.18 deg/s at rest, left at its 1 deg/s prior it became a
+        heading drift; docs/real_data.md). Classes that gyrocompass are left as they were."""
+        if p.heading_known or not self.opts.zaru:
+            return []
+        k_from = max(int(p.fp.k_epoch[0]), self.k_zaru) + 1
+        n = kv - k_from + 1
+        if n < 2:
+            return []
+        self.k_zaru = kv
+        sl = slice(k_from, kv + 1)
+        w_bar = p.ins.dth_c[sl].sum(axis=0) / float(np.sum(p.ins.dt[sl]))
+        self.counts["zaru"] += 3
+        return [zaru(p.lay, C, w_bar, self.s_w / math.sqrt(n))]
+
     def measurements(self, p, kv: int, row: int, C, v, r, w, in_alignment: bool) -> list:
         """The constraint rows of this epoch (``p``: the filter pass)."""
         out = []
@@ -181,7 +199,9 @@ class Constraints:
         if self.use_nhc:
             out.append(nhc(lay, C, v, w, self.contact, self.nhc_sigma))
             self.counts["nhc"] += 2
-        if not self.opts.stationary or in_alignment or tv - self.t_last < self.opts.window_s:
+        if self.opts.stationary and in_alignment:
+            return out + self._alignment_zaru(p, kv, C)
+        if not self.opts.stationary or tv - self.t_last < self.opts.window_s:
             return out
         lat, lon, _ = frames.ecef_to_lla(r)
         C_ne = frames.C_ne(lat, lon)

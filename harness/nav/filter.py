@@ -83,6 +83,14 @@ class FilterOptions:
     use_doppler: bool = True
     heading_reset_sigma_rad: float = math.radians(5.0)
     heading_reset_speed_m_s: float = 5.0
+    #: how the in-motion heading reset finds the heading: "course" (the GNSS track: the
+    #: body points along its velocity, as an aircraft on its runway) or "velocity_match"
+    #: (the velocity changes of the last heading_match_window_s matched with the INS's,
+    #: alignment.velocity_match_heading: a handheld logger points anywhere), taken once
+    #: its 1-sigma is below heading_match_max_sigma_rad
+    heading_reset_mode: str = "course"
+    heading_match_window_s: float = 4.0
+    heading_match_max_sigma_rad: float = math.radians(5.0)
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
     unmodelled: str = "gain7"        # process noise for the unmodelled IMU errors: "spec"
@@ -297,13 +305,40 @@ class _Pass:
         if tv < self.align_end:
             mzs.append(meas.zupt(lay, C, v, r, opts.zupt_sigma_m_s))
         if (not self.heading_known) and self.fix_ok[row]:
+            matched = (self._matched_heading(kv, row) if opts.heading_reset_mode ==
+                       "velocity_match" else None)
             self.heading_known = _heading_reset(kf, ins, kv, kd, self.fx[row], self.lever, opts,
-                                                tv >= self.align_end, self.counts, tv, dtv)
+                                                tv >= self.align_end, self.counts, tv, dtv,
+                                                matched)
             C, v, r = self.state_at_validity(kv, dtv)
         mzs += self.cons.measurements(self, kv, row, C, v, r, w, tv < self.align_end)
         mzs += self.coupling.measurements(self, EpochState(tv, int(row), C, v, r, w,
                                                            self.lever))
         return mzs
+
+    def _matched_heading(self, kv: int, row: int):
+        """The velocity-matching heading (yaw, sigma) over the fixes of the last
+        heading_match_window_s (after the alignment), or None while it is not yet sharp."""
+        opts, tv = self.opts, self.tv_all[row]
+        t0 = max(tv - opts.heading_match_window_s, self.align_end)
+        rows = np.flatnonzero(self.fix_ok[:row + 1] & (self.tv_all[:row + 1] >= t0))
+        half = getattr(self.coupling, "vel_half_window", np.zeros(0))
+        tf = self.tv_all[rows] - (half[rows] if len(half) else 0.0)  # the velocity's time
+        k = np.searchsorted(self.t, tf, side="right") - 1
+        rows, k = rows[k >= self.fp.k_epoch[0]], k[k >= self.fp.k_epoch[0]]
+        if len(rows) < 4:
+            return None
+        from harness.nav.alignment import velocity_match_heading
+
+        lat, lon, _ = frames.ecef_to_lla(self.ins.r_out[kv])
+        C_en = frames.C_en(lat, lon)
+        var = self.cons.vel_var
+        s_v = 0.1 if var is None else float(np.sqrt(np.median(var[rows, :2])))
+        m = velocity_match_heading(C_en.T @ self.ins.C_out[k[0]], self.ins.dth_c,
+                                   self.ins.dv_c, k, self.fx[rows, 3:6], s_v, k_end=kv)
+        if m is None or m.sigma_rad > opts.heading_match_max_sigma_rad:
+            return None
+        return frames.dcm_to_euler(m.C_nb_end)[2], m.sigma_rad
 
     def update(self, mzs, Phi_b, tv, td) -> None:
         """Gate and apply each set; a run of fully rejected epochs of a kind opens its block."""
@@ -469,18 +504,24 @@ def _check_pd(kf, counts) -> None:
 
 
 def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv,
-                   dtv: float = 0.0) -> bool:
+                   dtv: float = 0.0, matched=None) -> bool:
     """Classes that cannot gyrocompass: once the GNSS ground speed exceeds the threshold,
-    reset heading to the track (no crab on the runway), and position and velocity to the
-    fix (the wrong heading has spoilt them), with matching covariances."""
+    reset heading to the track (no crab on the runway) or, heading_reset_mode
+    "velocity_match", to ``matched`` = (yaw, sigma) (none yet: wait), and position and
+    velocity to the fix (the wrong heading has spoilt them), with matching covariances."""
     vn, ve = fix[3], fix[4]
     speed = math.hypot(vn, ve)
     if not moving_allowed or speed < opts.heading_reset_speed_m_s:
         return False
+    if opts.heading_reset_mode not in ("course", "velocity_match"):
+        raise ValueError(f"FilterOptions.heading_reset_mode = {opts.heading_reset_mode!r}; "
+                         "choose 'course' or 'velocity_match'")
+    if opts.heading_reset_mode == "velocity_match" and matched is None:
+        return False
     lat, lon, _ = frames.ecef_to_lla(ins.r)
     C_en = frames.C_en(lat, lon)
     roll, pitch, yaw = frames.dcm_to_euler(C_en.T @ ins.C_out[kv])
-    yaw_new = math.atan2(ve, vn)
+    yaw_new = math.atan2(ve, vn) if matched is None else float(matched[0])
     R = C_en @ frames.euler_to_dcm(0.0, 0.0, yaw_new - yaw) @ C_en.T
     ins.C_out[kv] = R @ ins.C_out[kv]
     C = R @ ins.C
@@ -500,7 +541,8 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
         Pn[i, :] = Pn[:, i] = 0.0
     Pn[lay.POS, lay.POS] = np.eye(3) * 5.0**2
     Pn[lay.VEL, lay.VEL] = np.eye(3) * 0.2**2
-    Pn[yaw_i, yaw_i] = (0.1 / speed) ** 2 + math.radians(2.0) ** 2
+    Pn[yaw_i, yaw_i] = ((0.1 / speed) ** 2 + math.radians(2.0) ** 2 if matched is None else
+                        float(matched[1]) ** 2)
     # the tilt learned while standing used the wrong heading (Earth rate removed in the
     # wrong direction): re-open it to the levelling accuracy, -b_h / g
     A = _levelling_tilt(C_en.T @ C)
@@ -513,4 +555,7 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     kf.P = M.T @ Pn @ M
     counts["heading_resets"].append({"t_s": float(tv), "from_deg": math.degrees(yaw),
                                      "to_deg": math.degrees(yaw_new)})
+    if matched is not None:
+        counts["heading_resets"][-1].update(source="velocity_match",
+                                            sigma_deg=math.degrees(float(matched[1])))
     return True
