@@ -84,7 +84,20 @@ def run_ours(log, fixes, vehicle, spec, ref, outages, adaptive: bool):
     run = pc.process_log(synthetic_log(log, fixes), vehicle, spec, "loose", "ground",
                          tuple(outages), ref,
                          "RTK reference", adaptive=AdaptiveOptions() if adaptive else None)
-    return run["run"].result.nav
+    return run["run"].result.nav, run["run"].result.innovations
+
+
+def rejected_after(inn: pd.DataFrame, outages, window_s: float = 30.0) -> list[str]:
+    """Our fix rows (pos, vel) rejected in the ``window_s`` after each outage: every fix
+    here is the reference plus white noise of its stated sigma, so each one is consistent
+    with the reference (issue 12 item 3: none may be rejected)."""
+    out = []
+    fix = inn[inn.kind.isin(["pos", "vel"])]
+    for s, d in outages:
+        w = fix[(fix.t_s >= s + d) & (fix.t_s < s + d + window_s)]
+        out.append(f"{s:.0f}+{d:.0f} s: {int((~w.accepted).sum())} of {len(w)} fix rows rejected, "
+                   f"{int((w.weight < 1).sum())} down-weighted in the {window_s:.0f} s after")
+    return out
 
 
 def peer_settings(spec, fixes, noise_factor: float = 1.0) -> dict:
@@ -205,7 +218,7 @@ def main(argv=None) -> int:
     log = load_log([str(WALK)], "auto", ImportOptions(vehicle=vehicle))
     ref = pc.retime_reference_velocity(pc.load_reference(WALK / "gnss_1730_sf.pos", log), log)
     fixes = noisy_fixes(log, ref, a.seed)
-    ours = run_ours(log, fixes, vehicle, spec, ref, outages, a.adaptive)
+    ours, inn = run_ours(log, fixes, vehicle, spec, ref, outages, a.adaptive)
     peer, st = run_peer(log, fixes, spec, outages, a.peer_noise_factor)
     t0 = st["start_s"]
     h_fix = horizontal(fixes[fixes.fix_type >= 3], ref, t0)
@@ -221,6 +234,8 @@ def main(argv=None) -> int:
     for name, h in (("ours", h_ours), ("pyins", h_peer)):
         for row in outage_rows(h, outages):
             print(f"  {name} outage {row}")
+    for row in rejected_after(inn, outages):
+        print(f"  ours after outage {row}")
     print("  pyins settings: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else
                                            f"{k}={v}" for k, v in st.items()))
     return 0

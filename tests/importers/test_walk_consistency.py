@@ -6,14 +6,18 @@ The .pos "RTK reference" is the receiver's own NAV-PVT solution (the fixes sit o
     covariance plus the reference's own sigmas, e^T (P + R_ref)^-1 e, per degree of
     freedom (metrics.json consistency.nees_norm) within [0.5, 2];
   - the innovation sigma ratios of the fix stream (RMS of innovation / predicted sigma) per
-    kind (NED pooled) and per horizontal channel within [0.7, 1.4]; the vertical channels
-    are not there yet (1.43 position, 1.47 velocity: a strict xfail below).
+    kind (NED pooled) and per channel within [0.7, 1.4] (measured: NEES/6 0.81; pos
+    0.99 / 1.30 / 1.36, vel 0.83 / 1.07 / 1.34 n/e/d).
 What made it inconsistent (NEES/6 2.0, innovations 1.7-1.9x): the NAV-PVT velocity is the
 mean over the 0.25 s measurement interval (valid 0.125 s before the fix time, found in
 the data: the innovations' optimum), and the automotive class is not the logger's IMU
 (an ICM-20602-class part: its datasheet noise matches the data author's figures). Both are
 fixed at the cause (harness.nav.coupling.loose vel_window_s, `--imu icm20602`); the bands
-are the issue's.
+are the issue's. The heading: a handheld logger does not point along its course (the walk
+starts ~95 deg off the first course), so `harness process` takes the heading from matching
+velocity changes (FilterOptions.heading_reset_mode "velocity_match") and applies the
+stationary updates (ZARU in the alignment: the vertical gyro bias); that brought pos_e
+from 1.44 to 1.31 (docs/real_data.md).
 """
 from __future__ import annotations
 
@@ -32,7 +36,12 @@ VEHICLE = REPO / "vehicles" / "handheld_walk_0827.toml"
 
 @lru_cache(maxsize=None)
 def walk(imu: str, window: bool = True):
-    """process_log on walk_0827 as `harness process` runs it (loose, init ground)."""
+    """process_log on walk_0827 exactly as `harness process DIR --vehicle
+    vehicles/handheld_walk_0827.toml --reference DIR/gnss_1730_sf.pos --imu IMU` runs it
+    (loose, init ground; the vehicle's kind "handheld" selects the velocity-matching heading
+    reset and the stationary updates in process_cli.filter_options; the reference velocity
+    is re-timed inside process_log). The CLI gives the same innovations row for row
+    (checked: ratios identical to 1e-12)."""
     from harness import process_cli as pc
     from harness.importers import ImportOptions, load_log
     from harness.sensors.presets import load_imu_spec
@@ -65,10 +74,6 @@ def _ratios(inn) -> dict:
     return out
 
 
-@pytest.mark.xfail(strict=True, reason="after the merge with the stationary updates (ZUPT at "
-                   "the walk's still start): pos_e innovation ratio 1.44 > 1.4, and this "
-                   "direct process_log path shows vel_n 8.3 where `harness process --imu "
-                   "icm20602` gives 0.80 (NEES/6 0.85): not yet found, issue 12")
 def test_walk_nees_and_innovations_within_their_bands():
     m, inn = walk("icm20602")
     nees = m["consistency"]["nees_norm"]
@@ -82,18 +87,15 @@ def test_walk_nees_and_innovations_within_their_bands():
     assert all(0.7 <= v <= 1.4 for k, v in ratios.items() if k[-1] in "ne"), ratios
 
 
-@pytest.mark.xfail(strict=True, reason="vertical innovations 1.43x (position) and 1.47x "
-                   "(velocity) their sigma: NAV-PVT gives one speed accuracy sAcc, split "
-                   "isotropically (sAcc/sqrt(3)) where GNSS vertical errors are larger "
-                   "(VDOP > HDOP); not fixed")
 def test_walk_vertical_innovations_within_the_band():
+    """The vertical channels: NAV-PVT's one speed accuracy sAcc split like the position
+    (hAcc, vAcc: the same satellite geometry; harness.importers.ubx) rather than
+    isotropically (that left vel_d at 1.47 and, through the velocity weights, pos_d 1.43)."""
     _, inn = walk("icm20602")
     ratios = _ratios(inn)
     assert 0.7 <= ratios["pos_d"] <= 1.4 and 0.7 <= ratios["vel_d"] <= 1.4, ratios
 
 
-@pytest.mark.xfail(strict=True, reason="pos_e ratio 1.44 > 1.4 after the merge with the "
-                   "stationary updates (see the test above), issue 12")
 def test_the_velocity_window_is_what_the_data_says():
     """Control: the same run with the velocity taken as instantaneous has the position
     innovations far outside the band (the old 1.9x): the window is the cause, not noise."""
