@@ -100,6 +100,13 @@ def rejected_after(inn: pd.DataFrame, outages, window_s: float = 30.0) -> list[s
     return out
 
 
+def scoring_start(fixes: pd.DataFrame) -> float:
+    """The peer's start and both filters' scoring start: the first valid fix above
+    START_SPEED_M_S (pyins has no alignment; it starts from that fix's course)."""
+    ok = fixes[fixes.fix_type >= 3]
+    return float(ok[np.hypot(ok.vn_m_s, ok.ve_m_s) > START_SPEED_M_S].index[0])
+
+
 def peer_settings(spec, fixes, noise_factor: float = 1.0) -> dict:
     from harness.sensors.presets import bias_model
 
@@ -182,14 +189,22 @@ def horizontal(nav, ref, t_from) -> pd.Series:
 END_GUARD_S = 0.05
 
 
-def outage_rows(h: pd.Series, outages) -> list[str]:
+def outage_numbers(h: pd.Series, outages, after_s: float = 30.0) -> list[dict]:
+    """Per outage: the horizontal error at its end (END_GUARD_S before the first returning
+    fix), the largest inside it and the peak in the ``after_s`` after it."""
     out = []
     for s, d in outages:
         inside = h[(h.index >= s) & (h.index < s + d - END_GUARD_S)]
-        after = h[(h.index >= s + d) & (h.index < s + d + 30.0)]
-        out.append(f"{s:.0f}+{d:.0f} s: drift at end {inside.iloc[-1]:.2f} m (max "
-                   f"{inside.max():.2f}), peak in the 30 s after {after.max():.2f} m")
+        after = h[(h.index >= s + d) & (h.index < s + d + after_s)]
+        out.append({"start_s": s, "duration_s": d, "end_m": float(inside.iloc[-1]),
+                    "max_m": float(inside.max()), "peak_after_m": float(after.max())})
     return out
+
+
+def outage_rows(h: pd.Series, outages) -> list[str]:
+    return [f"{o['start_s']:.0f}+{o['duration_s']:.0f} s: drift at end {o['end_m']:.2f} m "
+            f"(max {o['max_m']:.2f}), peak in the 30 s after {o['peak_after_m']:.2f} m"
+            for o in outage_numbers(h, outages)]
 
 
 def main(argv=None) -> int:
