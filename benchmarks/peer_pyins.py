@@ -84,7 +84,27 @@ def run_ours(log, fixes, vehicle, spec, ref, outages, adaptive: bool):
     run = pc.process_log(synthetic_log(log, fixes), vehicle, spec, "loose", "ground",
                          tuple(outages), ref,
                          "RTK reference", adaptive=AdaptiveOptions() if adaptive else None)
-    return run["run"].result.nav
+    return run["run"].result.nav, run["run"].result.innovations
+
+
+def rejected_after(inn: pd.DataFrame, outages, window_s: float = 30.0) -> list[str]:
+    """Our fix rows (pos, vel) rejected in the ``window_s`` after each outage: every fix
+    here is the reference plus white noise of its stated sigma, so each one is consistent
+    with the reference (issue 12 item 3: none may be rejected)."""
+    out = []
+    fix = inn[inn.kind.isin(["pos", "vel"])]
+    for s, d in outages:
+        w = fix[(fix.t_s >= s + d) & (fix.t_s < s + d + window_s)]
+        out.append(f"{s:.0f}+{d:.0f} s: {int((~w.accepted).sum())} of {len(w)} fix rows rejected, "
+                   f"{int((w.weight < 1).sum())} down-weighted in the {window_s:.0f} s after")
+    return out
+
+
+def scoring_start(fixes: pd.DataFrame) -> float:
+    """The peer's start and both filters' scoring start: the first valid fix above
+    START_SPEED_M_S (pyins has no alignment; it starts from that fix's course)."""
+    ok = fixes[fixes.fix_type >= 3]
+    return float(ok[np.hypot(ok.vn_m_s, ok.ve_m_s) > START_SPEED_M_S].index[0])
 
 
 def peer_settings(spec, fixes, noise_factor: float = 1.0) -> dict:
@@ -162,14 +182,29 @@ def horizontal(nav, ref, t_from) -> pd.Series:
     return np.hypot(e.north_m, e.east_m)
 
 
-def outage_rows(h: pd.Series, outages) -> list[str]:
+#: the end of an outage is the last reference epoch at least this long before the first
+#: returning fix: walk_0827's reference epochs sit 1 ms before the fix epochs, so the epoch
+#: at s + d - 1 ms is interpolated between the IMU samples before and after the first
+#: update (it read 91 m for ours and 2.5-5.5 m for pyins where the drift was 200-550 m)
+END_GUARD_S = 0.05
+
+
+def outage_numbers(h: pd.Series, outages, after_s: float = 30.0) -> list[dict]:
+    """Per outage: the horizontal error at its end (END_GUARD_S before the first returning
+    fix), the largest inside it and the peak in the ``after_s`` after it."""
     out = []
     for s, d in outages:
-        inside = h[(h.index >= s) & (h.index < s + d)]
-        after = h[(h.index >= s + d) & (h.index < s + d + 30.0)]
-        out.append(f"{s:.0f}+{d:.0f} s: drift at end {inside.iloc[-1]:.2f} m (max "
-                   f"{inside.max():.2f}), peak in the 30 s after {after.max():.2f} m")
+        inside = h[(h.index >= s) & (h.index < s + d - END_GUARD_S)]
+        after = h[(h.index >= s + d) & (h.index < s + d + after_s)]
+        out.append({"start_s": s, "duration_s": d, "end_m": float(inside.iloc[-1]),
+                    "max_m": float(inside.max()), "peak_after_m": float(after.max())})
     return out
+
+
+def outage_rows(h: pd.Series, outages) -> list[str]:
+    return [f"{o['start_s']:.0f}+{o['duration_s']:.0f} s: drift at end {o['end_m']:.2f} m "
+            f"(max {o['max_m']:.2f}), peak in the 30 s after {o['peak_after_m']:.2f} m"
+            for o in outage_numbers(h, outages)]
 
 
 def main(argv=None) -> int:
@@ -198,7 +233,7 @@ def main(argv=None) -> int:
     log = load_log([str(WALK)], "auto", ImportOptions(vehicle=vehicle))
     ref = pc.retime_reference_velocity(pc.load_reference(WALK / "gnss_1730_sf.pos", log), log)
     fixes = noisy_fixes(log, ref, a.seed)
-    ours = run_ours(log, fixes, vehicle, spec, ref, outages, a.adaptive)
+    ours, inn = run_ours(log, fixes, vehicle, spec, ref, outages, a.adaptive)
     peer, st = run_peer(log, fixes, spec, outages, a.peer_noise_factor)
     t0 = st["start_s"]
     h_fix = horizontal(fixes[fixes.fix_type >= 3], ref, t0)
@@ -214,6 +249,8 @@ def main(argv=None) -> int:
     for name, h in (("ours", h_ours), ("pyins", h_peer)):
         for row in outage_rows(h, outages):
             print(f"  {name} outage {row}")
+    for row in rejected_after(inn, outages):
+        print(f"  ours after outage {row}")
     print("  pyins settings: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else
                                            f"{k}={v}" for k, v in st.items()))
     return 0
