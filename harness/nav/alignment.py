@@ -5,7 +5,10 @@ Stationary coarse alignment (Groves 2nd ed. 5.6.2; Titterton & Weston 10.2):
     heading from the Earth rate seen in the levelled frame l:
         w_l = (W cos L cos psi, -W cos L sin psi, -W sin L)  ->  psi = atan2(-w_l_y, w_l_x)
 The heading error is the east gyro error over the horizontal Earth rate:
-    sigma_psi = sqrt(b_g^2 + ARW^2 / T) / (W cos L)
+    sigma_psi = sqrt(b_g^2 + s_run^2 + ARW^2 / T) / (W cos L)
+with s_run the in-run part of the east gyro error averaged over the window T, from the
+spec's own figures (``in_run_gyro_sigma``: the bias-instability processes, the rate random
+walk and the g-sensitivity to gravity).
 A class whose sigma_psi exceeds ``max_gyrocompass_sigma`` (default 2 deg) cannot
 gyrocompass: the result says so and takes the heading from another source.
 
@@ -43,10 +46,47 @@ class Alignment:
 
 
 def expected_heading_sigma(gyro_bias_rad_s: float, arw_rad_s_rt_hz: float, lat_rad: float,
-                           duration_s: float) -> float:
-    """sigma_psi = sqrt(b^2 + ARW^2 / T) / (W_ie cos L), rad."""
+                           duration_s: float, in_run_rad_s: float = 0.0) -> float:
+    """sigma_psi = sqrt(b^2 + s_run^2 + ARW^2 / T) / (W_ie cos L), rad (``in_run_rad_s``
+    = s_run, the window mean's in-run gyro error, :func:`in_run_gyro_sigma`)."""
     w_h = earth.OMEGA_IE_RAD_S * math.cos(lat_rad)
-    return math.sqrt(gyro_bias_rad_s**2 + arw_rad_s_rt_hz**2 / duration_s) / w_h
+    return math.sqrt(gyro_bias_rad_s**2 + in_run_rad_s**2
+                     + arw_rad_s_rt_hz**2 / duration_s) / w_h
+
+
+def gm_mean_variance_factor(duration_s: float, tau_s: float) -> float:
+    """Var of the mean over T of a stationary Gauss-Markov process of unit variance and
+    time constant tau: 2 (tau/T)^2 (T/tau - 1 + exp(-T/tau)) (the double integral of
+    exp(-|t - t'| / tau) over [0, T]^2, divided by T^2). 1 for
+    T << tau (a constant over the window), 2 tau / T for T >> tau (averaged down)."""
+    u = duration_s / tau_s
+    if u < 1e-6:  # series 1 - u/3 + u^2/12: avoids the cancellation
+        return 1.0 - u / 3.0
+    return 2.0 * (u - 1.0 + math.exp(-u)) / (u * u)
+
+
+def in_run_gyro_sigma(spec, duration_s: float, lat_rad: float = math.radians(45.0)) -> float:
+    """1-sigma per axis of the in-run gyro error averaged over a stationary window of
+    ``duration_s`` (rad/s), from the spec's figures as the emulator parameterises them
+    (``presets.bias_model``, ``imu.draw``):
+      - the bias-instability processes, each GM(sigma_k, tau_k) stationary from the start:
+        sigma_k^2 gm_mean_variance_factor(T, tau_k) (for the slow tau_k of the navigation
+        grades ~sigma_k^2: the in-run bias is a second constant over a coarse window);
+      - the rate random walk K starting at 0 at power-on: its mean over [0, T] has the
+        variance K^2 T / 3;
+      - the g-sensitivity G_g (elements N(0, sigma_G)) times the specific force at rest,
+        |f| = g: each axis's error G_g[i, :] . f has the variance (sigma_G g)^2.
+    Not included (below 1e-3 of the variance for every shipped class): the scale factor and
+    misalignment on the Earth rate (sigma 50 ppm x 5e-5 rad/s ~ 3e-9 rad/s for the
+    intermediate class) and the levelling error's leak of the vertical Earth rate
+    (heading error (b_a / g) tan L, 3e-4 rad against the gyro term's 1e-2 rad)."""
+    from harness.sensors.presets import bias_model
+
+    bm = bias_model(spec, "gyro")
+    var = sum(s * s * gm_mean_variance_factor(duration_s, tau) for s, tau in bm.components)
+    var += bm.rrw**2 * duration_s / 3.0
+    var += (spec.gyro_g_sensitivity_rad_s_per_m_s2 * earth.normal_gravity(lat_rad)) ** 2
+    return math.sqrt(var)
 
 
 def coarse_align(imu: pd.DataFrame, lat_rad: float, spec, external_heading_rad: float | None = None,
@@ -67,7 +107,8 @@ def coarse_align(imu: pd.DataFrame, lat_rad: float, spec, external_heading_rad: 
     C_nb_level = frames.euler_to_dcm(roll, pitch, 0.0)  # body -> levelled frame
     w_l = C_nb_level @ w
     psi_gc = math.atan2(-w_l[1], w_l[0])
-    sigma = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, lat_rad, dt_total)
+    sigma = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, lat_rad, dt_total,
+                                   in_run_gyro_sigma(spec, dt_total, lat_rad))
     if rocking:  # the east part of the body's own mean rotation reads as an east gyro error
         # psi = atan2(-w_y, w_x) with w_l = W cos L (cos psi, -sin psi, .) gives
         # d psi = -(sin psi dw_x + cos psi dw_y) / (W cos L) = -(east . dw_l) / (W cos L)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from harness.flight.analytic import stationary_truth
-from harness.nav.alignment import coarse_align, expected_heading_sigma
+from harness.nav.alignment import (coarse_align, expected_heading_sigma,
+                                   gm_mean_variance_factor, in_run_gyro_sigma)
 from harness.sensors.imu import emulate_imu
 from harness.sensors.presets import load_imu_spec
 from harness.sensors.streams import sensor_rngs
@@ -31,15 +32,19 @@ def test_ideal_alignment_is_exact(static):
     assert a.yaw_rad == pytest.approx(math.radians(30), abs=1e-7)
 
 
-@pytest.mark.parametrize("cls", ["aircraft", pytest.param("intermediate", marks=pytest.mark.xfail(
-    strict=True, reason="intermediate: heading RMS 1.38x the formula over 40 sensors, above "
-    "the chi2(40) 99.9% bound 1.355; the formula has the turn-on bias and ARW only, not the "
-    "in-run bias drift over the window (open, issue 12)"))])
+@pytest.mark.parametrize("cls", ["aircraft", "intermediate"])
 def test_gyrocompass_heading_error_matches_formula(static, cls):
-    """Over 40 drawn sensors the heading errors scatter with sigma = b_g / (W cos L)
-    (the spread of a 40-sample RMS is ~11%: bounds [0.7, 1.35])."""
+    """Over 40 drawn sensors the heading errors scatter with
+    sigma = sqrt(b_g^2 + s_run^2 + ARW^2 / T) / (W cos L), s_run the in-run gyro error over
+    the window from the spec's figures (alignment.in_run_gyro_sigma: the bias-instability
+    processes, the rate random walk, the g-sensitivity to gravity). Without s_run the
+    intermediate class read 1.38x the formula: its in-run bias (2.13 x the 0.03 deg/h
+    floor) and its 0.05 deg/h/g g-sensitivity are 0.62 and 0.48 of its 0.1 deg/h turn-on
+    bias, 1.23x in sigma together. The spread of a 40-sample RMS is ~11%: bounds
+    [0.7, 1.35], inside the chi2(40) 99.9 % two-sided band 0.65 .. 1.38."""
     spec = load_imu_spec(cls)
-    sigma = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, LAT, 120.0)
+    sigma = expected_heading_sigma(spec.gyro_bias_rad_s, spec.arw_rad_s_rt_hz, LAT, 120.0,
+                                   in_run_gyro_sigma(spec, 120.0, LAT))
     errs = []
     for seed in range(40):
         imu, _ = emulate_imu(static, spec, sensor_rngs(seed)["imu"], rate_hz=100.0)
@@ -47,6 +52,17 @@ def test_gyrocompass_heading_error_matches_formula(static, cls):
         errs.append(math.remainder(a.yaw_rad - math.radians(30), 2 * math.pi))
     ratio = np.sqrt(np.mean(np.square(errs))) / sigma
     assert 0.7 < ratio < 1.35, ratio
+
+
+def test_gm_window_mean_variance_limits():
+    """The mean over T of a unit GM process: variance 1 for T << tau (a constant), 2 tau / T
+    for T >> tau (tau / T independent pieces of length 2 tau), and the closed form against
+    a direct double sum of exp(-|t - t'| / tau) at T = tau."""
+    assert gm_mean_variance_factor(1e-9, 1.0) == pytest.approx(1.0, abs=1e-9)
+    assert gm_mean_variance_factor(1e4, 1.0) == pytest.approx(2e-4, rel=1e-3)
+    t = (np.arange(2000) + 0.5) / 2000.0
+    direct = np.mean(np.exp(-np.abs(t[:, None] - t[None, :])))
+    assert gm_mean_variance_factor(1.0, 1.0) == pytest.approx(direct, rel=1e-5)
 
 
 @pytest.mark.parametrize("cls", ["tactical", "automotive"])
