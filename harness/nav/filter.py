@@ -85,8 +85,10 @@ class FilterOptions:
     heading_reset_speed_m_s: float = 5.0
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
-    unmodelled: str = "gain7"        # process noise for the unmodelled IMU errors: "spec"
+    unmodelled: str = "spec"         # process noise for the unmodelled IMU errors: "spec"
     #                                  (bounds from the spec, docs/sensors.md) or "gain7"
+    #                                  (the legacy gain fitted on the emulator, kept to
+    #                                  reproduce old numbers)
     antenna_b_m: tuple[float, float, float] | None = None  # the filter's belief (default:
     #                                  the aircraft file's antenna), CG-referenced body axes
     adaptive: adaptive.AdaptiveOptions | None = None  # --adaptive (harness.nav.adaptive)

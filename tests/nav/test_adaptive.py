@@ -97,17 +97,52 @@ def _single_window_sd(res, kind: str) -> float:
     return math.sqrt(2.0 / (AD.window * N_ROWS)) * s_over_r
 
 
-@pytest.mark.parametrize("kind", ["pos", pytest.param("vel", marks=pytest.mark.xfail(
-    strict=True, reason="velocity R factor reaches 1.81 in one window with the noise known "
-    "(4-sd window bound 0.67): the velocity innovations carry more than the fix noise "
-    "(the filter's velocity model, see the tight consistency xfail), open in issue 12"))])
+def _estimate_sds(res, kind: str) -> pd.Series:
+    """Per epoch of ``kind`` (as ``_r_history``), the sd of the factor it was processed
+    with, from the rows that estimate used: the accepted rows of the previous
+    min(j, window) epochs (adaptive.Adaptive.observe; no estimate, factor 1, before
+    min_fill epochs: NaN here). The estimate is s = sum(y^2 - hph) / sum R0 over those
+    rows, so with the model right (E y^2 = S0 = hph + R0, the rows independent, y
+    Gaussian: var(y^2) = 2 S0^2) its sd is sqrt(2 sum S0^2) / sum R0, S0 = S + R0 (1 - f)
+    from the logged S and the factor f in use. A partly filled window (the first
+    ``window`` epochs) holds fewer rows and, while the filter converges, a larger S0 / R0
+    than the flight's median: the one-number ``_single_window_sd`` (the full window at
+    the median S / R) understates it there by sqrt(window / min_fill) x those S / R."""
+    inn = res.innovations
+    rows = inn[inn.kind == kind]
+    told = (SIG_TRUE[:3] if kind == "pos" else SIG_TRUE[3:]) ** 2
+    r0 = np.array([told["ned".index(ch)] for ch in rows.channel.astype(str)])
+    s0 = rows.sigma.to_numpy() ** 2 + r0 * (1.0 - rows.r_factor.to_numpy())
+    ok = rows.accepted.to_numpy(bool)
+    ep = pd.DataFrame({"t": rows.t_s.to_numpy(), "s2": np.where(ok, s0**2, 0.0),
+                       "r0": np.where(ok, r0, 0.0)}).groupby("t", sort=True).sum()
+    c_s2, c_r0 = np.concatenate([[0.0], np.cumsum(ep.s2)]), np.concatenate([[0.0], np.cumsum(ep.r0)])
+    j = np.arange(len(ep))
+    a = np.maximum(j - AD.window, 0)
+    sd = np.sqrt(2.0 * (c_s2[j] - c_s2[a])) / np.maximum(c_r0[j] - c_r0[a], 1e-300)
+    return pd.Series(np.where(j >= AD.min_fill, sd, np.nan), index=ep.index.to_numpy())
+
+
+@pytest.mark.parametrize("kind", ["pos", "vel"])
 def test_factors_stay_near_one_when_the_noise_is_known(kind):
     res, _ = run(1.0, True)
     f = _r_history(res, kind)
     assert AD.r_min <= f.min() and f.max() <= AD.r_max
-    # every window's estimate within 4 sd of one window (false alarm ~6e-5 per window)
+    # every estimate within 4 of its own sd (false alarm ~6e-5 per estimate), the sd from
+    # the rows it used (``_estimate_sds``); the full window's sd at the median S / R
+    # (``_single_window_sd``) bounds the flight after the first windows. Velocity, seed 1:
+    # the largest factor, 1.81, is the estimate at t = 13 s from 12 epochs (S0 / R0 ~ 1.7
+    # while the filter converges: sd 0.39, z = 2.1; it failed the full window's 4 sd, 0.67,
+    # which does not apply to it); |z| <= 2.6 over the flight, and the velocity
+    # innovations' mean y^2 / S is 0.95 / 1.05 / 1.06 N / E / D (the white fix noise, as
+    # told: no velocity error beyond the fix noise and the covariance)
+    sd = _estimate_sds(res, kind).reindex(f.index)
+    est = sd.notna().to_numpy()
+    z = (f.to_numpy()[est] - 1.0) / sd.to_numpy()[est]
+    assert np.all(np.abs(z) <= 4.0), (float(z.min()), float(z.max()), f.min(), f.max())
+    late = f.index >= f.index[0] + 2 * AD.window
     tol = 4.0 * _single_window_sd(res, kind)
-    assert np.all(np.abs(f.to_numpy() - 1.0) <= tol), (f.min(), f.max(), tol)
+    assert np.all(np.abs(f.to_numpy()[late] - 1.0) <= tol), (f[late].min(), f[late].max(), tol)
     # the IMU noise is the spec's: innovations white, Q factor unchanged (at most one
     # false alarm at z_rho = 3 over the flight's windows)
     assert len(res.info["adaptive"]["q_changes"]) <= 1, res.info["adaptive"]["q_changes"]

@@ -179,10 +179,13 @@ def _nis_bounds(innov, prob=0.999):
     return chi2.ppf(a / 2, n_eff) / n_eff, chi2.ppf(1 - a / 2, n_eff) / n_eff
 
 
-@pytest.mark.parametrize("scheme", ["loose", pytest.param("tight", marks=pytest.mark.xfail(
-    strict=True, reason="tight's velocity is over-cautious: vel_n error/sigma 0.908 over "
-    "seeds 1-6 against the derived band [0.917, 1.084] (0.92-0.96 over 20 seeds); the "
-    "velocity process noise is too large, open in issue 12"))])
+#: tight's velocity was over-cautious with the legacy unmodelled-error noise ("gain7":
+#: independent per-interval misalignment terms x 7 inflate the tilt, and through g the
+#: velocity): vel_n error / sigma 0.908 over seeds 1-6 against the derived band
+#: [0.917, 1.084]; with the spec's margins (the default) 0.927 / 0.985 / 1.007 N / E / D,
+#: and 0.960 / 0.994 / 1.046 on a sensor without the unmodelled terms and no margins (the
+#: matched model), so the rest of the velocity model (VRW, range-rate noise, clock) holds
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
 def test_errors_are_consistent_with_the_covariance(scheme):
     seeds = (1, 2, 3, 4, 5, 6)
     runs = [run(scheme, "tactical", seed) for seed in seeds]
