@@ -26,7 +26,7 @@ from harness.pipeline import emulate_sensors
 from harness.sensors.gnss import antenna_state
 from harness.sensors.gnss_config import GnssConfig
 from harness.sensors import budget
-from harness.sensors.presets import load_imu_spec
+from harness.sensors.presets import bias_model, load_imu_spec
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "flight"))
 from flight_cache import flown  # noqa: E402
@@ -235,7 +235,25 @@ def test_tactical_biases_converge_to_the_drawn_sensor():
         # and the filter learned something: accelerometer sigmas well below the turn-on value
         assert sg["sigma_baz_m_s2"] < 0.15 * s0["sigma_baz_m_s2"]
         assert sg["sigma_bax_m_s2"] < 0.6 * s0["sigma_bax_m_s2"]
-        assert sg["sigma_bgz_rad_s"] < 0.95 * s0["sigma_bgz_rad_s"]
+        # the z gyro (heading, weakly observable): below what its state would hold with no
+        # measurement at all. That prior is not s0: the spec's unmodelled margin
+        # (error_model.UnmodelledTracker) lets the bias state's random walk cover the
+        # g-sensitivity bias G_g f (the test's eff_g), its sum over (0, k] at least
+        # sigma_G^2 |f_k|^2 at every epoch k, plus the in-run walk rw_psd T. So the prior
+        # variance is at least P0 + sigma_G^2 max_k |f_k|^2 + rw_psd T (f_k the 1 s means
+        # of the specific force at the filter epochs); a sigma below that lower bound is
+        # below the prior, i.e. the measurements taught the filter something (the old
+        # 0.95 s0 held for the legacy noise, whose gyro bias walk had no g-sensitivity
+        # term: s0 was its prior). Measured, seed 1: 0.97 of the bound (the heading gyro's
+        # bias is barely observable once the filter must allow for its g-sensitivity)
+        f1 = c.vec(s.imu, c.SPECIFIC_FORCE_COLS)
+        f1 = f1[:len(f1) // 100 * 100].reshape(-1, 100, 3).mean(axis=1)
+        spec = s.imu_spec
+        T = float(res.sigma.index[-1] - res.sigma.index[0])
+        prior = (s0["sigma_bgz_rad_s"] ** 2
+                 + (spec.gyro_g_sensitivity_rad_s_per_m_s2 * np.linalg.norm(f1, axis=1).max()) ** 2
+                 + bias_model(spec, "gyro").rw_psd * T)
+        assert sg["sigma_bgz_rad_s"] < np.sqrt(prior), (seed, sg["sigma_bgz_rad_s"], prior)
 
 
 def _fix_h_errors(s):
