@@ -211,6 +211,9 @@ def test_consistency_over_many_seeds(scheme, imu):
     # 20 runs their chi-square band is +-5 % (nu ~ 1400-2800) and the filter's velocity is
     # 5-8 % conservative (0.92-0.96, tight and loose, tactical: the IMU / process-noise
     # side, not the GNSS budget), a known gap reported, not hidden by a wider band.
+    # (Those figures are of the legacy gain7 noise; over seeds 1-6 the spec margins,
+    # the default since, give tight vel_n 0.927 where gain7 gave 0.908; not re-run
+    # over 20 seeds.)
     ratios = _check_consistency(runs, blocks=("pos",))
     assert all(0.7 <= v <= 1.4 for ch, v in ratios.items() if ch[:3] in ("vel", "att")), ratios
 
