@@ -26,7 +26,7 @@ from harness.pipeline import emulate_sensors
 from harness.sensors.gnss import antenna_state
 from harness.sensors.gnss_config import GnssConfig
 from harness.sensors import budget
-from harness.sensors.presets import load_imu_spec
+from harness.sensors.presets import bias_model, load_imu_spec
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "flight"))
 from flight_cache import flown  # noqa: E402
@@ -179,10 +179,13 @@ def _nis_bounds(innov, prob=0.999):
     return chi2.ppf(a / 2, n_eff) / n_eff, chi2.ppf(1 - a / 2, n_eff) / n_eff
 
 
-@pytest.mark.parametrize("scheme", ["loose", pytest.param("tight", marks=pytest.mark.xfail(
-    strict=True, reason="tight's velocity is over-cautious: vel_n error/sigma 0.908 over "
-    "seeds 1-6 against the derived band [0.917, 1.084] (0.92-0.96 over 20 seeds); the "
-    "velocity process noise is too large, open in issue 12"))])
+#: tight's velocity was over-cautious with the legacy unmodelled-error noise ("gain7":
+#: independent per-interval misalignment terms x 7 inflate the tilt, and through g the
+#: velocity): vel_n error / sigma 0.908 over seeds 1-6 against the derived band
+#: [0.917, 1.084]; with the spec's margins (the default) 0.927 / 0.985 / 1.007 N / E / D,
+#: and 0.960 / 0.994 / 1.046 on a sensor without the unmodelled terms and no margins (the
+#: matched model), so the rest of the velocity model (VRW, range-rate noise, clock) holds
+@pytest.mark.parametrize("scheme", ["loose", "tight"])
 def test_errors_are_consistent_with_the_covariance(scheme):
     seeds = (1, 2, 3, 4, 5, 6)
     runs = [run(scheme, "tactical", seed) for seed in seeds]
@@ -208,6 +211,9 @@ def test_consistency_over_many_seeds(scheme, imu):
     # 20 runs their chi-square band is +-5 % (nu ~ 1400-2800) and the filter's velocity is
     # 5-8 % conservative (0.92-0.96, tight and loose, tactical: the IMU / process-noise
     # side, not the GNSS budget), a known gap reported, not hidden by a wider band.
+    # (Those figures are of the legacy gain7 noise; over seeds 1-6 the spec margins,
+    # the default since, give tight vel_n 0.927 where gain7 gave 0.908; not re-run
+    # over 20 seeds.)
     ratios = _check_consistency(runs, blocks=("pos",))
     assert all(0.7 <= v <= 1.4 for ch, v in ratios.items() if ch[:3] in ("vel", "att")), ratios
 
@@ -232,7 +238,25 @@ def test_tactical_biases_converge_to_the_drawn_sensor():
         # and the filter learned something: accelerometer sigmas well below the turn-on value
         assert sg["sigma_baz_m_s2"] < 0.15 * s0["sigma_baz_m_s2"]
         assert sg["sigma_bax_m_s2"] < 0.6 * s0["sigma_bax_m_s2"]
-        assert sg["sigma_bgz_rad_s"] < 0.95 * s0["sigma_bgz_rad_s"]
+        # the z gyro (heading, weakly observable): below what its state would hold with no
+        # measurement at all. That prior is not s0: the spec's unmodelled margin
+        # (error_model.UnmodelledTracker) lets the bias state's random walk cover the
+        # g-sensitivity bias G_g f (the test's eff_g), its sum over (0, k] at least
+        # sigma_G^2 |f_k|^2 at every epoch k, plus the in-run walk rw_psd T. So the prior
+        # variance is at least P0 + sigma_G^2 max_k |f_k|^2 + rw_psd T (f_k the 1 s means
+        # of the specific force at the filter epochs); a sigma below that lower bound is
+        # below the prior, i.e. the measurements taught the filter something (the old
+        # 0.95 s0 held for the legacy noise, whose gyro bias walk had no g-sensitivity
+        # term: s0 was its prior). Measured, seed 1: 0.97 of the bound (the heading gyro's
+        # bias is barely observable once the filter must allow for its g-sensitivity)
+        f1 = c.vec(s.imu, c.SPECIFIC_FORCE_COLS)
+        f1 = f1[:len(f1) // 100 * 100].reshape(-1, 100, 3).mean(axis=1)
+        spec = s.imu_spec
+        T = float(res.sigma.index[-1] - res.sigma.index[0])
+        prior = (s0["sigma_bgz_rad_s"] ** 2
+                 + (spec.gyro_g_sensitivity_rad_s_per_m_s2 * np.linalg.norm(f1, axis=1).max()) ** 2
+                 + bias_model(spec, "gyro").rw_psd * T)
+        assert sg["sigma_bgz_rad_s"] < np.sqrt(prior), (seed, sg["sigma_bgz_rad_s"], prior)
 
 
 def _fix_h_errors(s):
