@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from operator import call
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -99,6 +100,23 @@ class _Recorder:
         self.k += 1
         return r
 
+    def write(self, flat: list, maneuver_index: int) -> None:
+        """Append rows given flat (row after row, JSBSim units; a control tick's samples),
+        crossing into new blocks exactly where :meth:`row` would."""
+        x = np.array(flat, dtype=np.float64).reshape(-1, self.n_cols)
+        pos = 0
+        while pos < len(x):
+            if self.k == self.chunk:
+                self.new_block()
+            n = min(self.chunk - self.k, len(x) - pos)
+            self.blocks[-1][self.k:self.k + n] = x[pos:pos + n]
+            self.man[-1][self.k:self.k + n] = maneuver_index
+            self.k += n
+            pos += n
+
+    def last(self) -> np.ndarray:
+        return self.blocks[-1][self.k - 1]
+
     def restart_from_last(self) -> None:
         """Forget every row but the last (live flights: the rows were handed out); the
         last one stays as the next chunk's first row (its differences need it)."""
@@ -118,20 +136,54 @@ class _Recorder:
         return raw, man
 
 
+# The recorded properties the controllers see, in FlightState's field order (after t_s).
+_STATE_PROPS = ("position/lat-geod-rad", "position/long-gc-rad", "position/geod-alt-ft",
+                "position/h-agl-ft", "velocities/v-north-fps", "velocities/v-east-fps",
+                "velocities/v-down-fps", "attitude/phi-rad", "attitude/theta-rad",
+                "attitude/psi-rad", "velocities/pi-rad_sec", "velocities/qi-rad_sec",
+                "velocities/ri-rad_sec", "velocities/vc-fps", "velocities/vtrue-fps",
+                "aero/alpha-rad", "aero/beta-rad")
+_STATE_FIELDS = ("lat_rad", "lon_rad", "alt_m", "agl_m", "vn", "ve", "vd", "roll", "pitch",
+                 "yaw", "p", "q", "r", "cas", "tas", "alpha", "beta")
+_STATE_IDX = tuple(REC[n] for n in _STATE_PROPS)
+_STATE_SCALE = tuple(float(RECORD_SCALE[i]) for i in _STATE_IDX)
+_FBZ, _MASS, _WOW = REC["forces/fbz-total-lbs"], REC["inertia/mass-slugs"], REC["gear/wow"]
+_FBZ_SCALE, _MASS_SCALE = float(RECORD_SCALE[_FBZ]), float(RECORD_SCALE[_MASS])
+
+
 def _state(t_s: float, r: list) -> FlightState:
-    return FlightState(
-        t_s=t_s, lat_rad=r[REC["position/lat-geod-rad"]], lon_rad=r[REC["position/long-gc-rad"]],
-        alt_m=r[REC["position/geod-alt-ft"]], agl_m=r[REC["position/h-agl-ft"]],
-        vn=r[REC["velocities/v-north-fps"]], ve=r[REC["velocities/v-east-fps"]],
-        vd=r[REC["velocities/v-down-fps"]], roll=r[REC["attitude/phi-rad"]],
-        pitch=r[REC["attitude/theta-rad"]], yaw=r[REC["attitude/psi-rad"]],
-        p=r[REC["velocities/pi-rad_sec"]], q=r[REC["velocities/qi-rad_sec"]],
-        r=r[REC["velocities/ri-rad_sec"]], cas=r[REC["velocities/vc-fps"]],
-        tas=r[REC["velocities/vtrue-fps"]], alpha=r[REC["aero/alpha-rad"]],
-        beta=r[REC["aero/beta-rad"]],
-        nz_g=-r[REC["forces/fbz-total-lbs"]] / r[REC["inertia/mass-slugs"]] / c.G0_M_S2,
-        on_ground=r[REC["gear/wow"]] > 0.5,
-    )
+    """The FlightState of one recorded row ``r`` already in SI (row * RECORD_SCALE)."""
+    return FlightState(t_s=t_s, **{k: r[i] for k, i in zip(_STATE_FIELDS, _STATE_IDX)},
+                       nz_g=-r[_FBZ] / r[_MASS] / c.G0_M_S2, on_ground=r[_WOW] > 0.5)
+
+
+def _state_raw(t_s: float, r) -> FlightState:
+    """:func:`_state` of a row in JSBSim units: each used value scaled alone (the same
+    products as row * RECORD_SCALE, IEEE multiplication being the same in numpy)."""
+    return FlightState(t_s=t_s, **{k: r[i] * f for k, i, f in
+                                   zip(_STATE_FIELDS, _STATE_IDX, _STATE_SCALE)},
+                       nz_g=-(r[_FBZ] * _FBZ_SCALE) / (r[_MASS] * _MASS_SCALE) / c.G0_M_S2,
+                       on_ground=r[_WOW] > 0.5)
+
+
+def _fly_tick(run, n_samples: int, sub: int, hr_getters, getters, hr_out: list,
+              rec_out: list) -> None:
+    """The JSBSim steps of one control tick: ``n_samples`` truth samples of ``sub`` steps.
+    After every step the high-rate properties (``hr_getters``, None: not read) are appended
+    to ``hr_out``, after every sample the recorded ones to ``rec_out`` (flat, JSBSim units;
+    one C-level map per read, no per-value Python loop: the harness's whole cost per step)."""
+    hr_ext, rec_ext = hr_out.extend, rec_out.extend
+    if hr_getters is None:
+        for _ in range(n_samples):
+            for _ in range(sub):
+                run()
+            rec_ext(map(call, getters))
+        return
+    for _ in range(n_samples):
+        for _ in range(sub):
+            run()
+            hr_ext(map(call, hr_getters))
+        rec_ext(map(call, getters))
 
 
 def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
@@ -293,14 +345,16 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                                  shaft_hz=_shaft_hz(aircraft, rpm_log))
         hri.mass_kg = buf[REC["inertia/mass-slugs"]] * RECORD_SCALE[REC["inertia/mass-slugs"]]
         hri.row()[:] = [g() for g in ac.high_rate_getters]
-    hr_getters = ac.high_rate_getters
+    hr_getters = ac.high_rate_getters if hri is not None else None
+    hr_vals: list[float] = []  # one tick's high-rate reads, flat
+    rec_vals: list[float] = []  # one tick's recorded rows, flat
+    n_rec, samples_per_tick = len(RECORD_PROPS), ctrl_every // sub
     # live: a chunk's rows (plus a tick) per block instead of 60,000 (bounded memory)
     rec = (_Recorder(len(RECORD_PROPS), int(round(chunk_s * rate)) + ctrl_every // sub + 2)
            if chunk_s else _Recorder(len(RECORD_PROPS)))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
     segments: list[dict] = []
     k = 0  # truth sample counter; t_s = k * dt_truth
-    n_steps = 0
     step, getters = ac.fdm.run, ac._getters
     next_bar = int(rate)
     row = rec.row(0)
@@ -362,24 +416,18 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                 else:
                     ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
                 ac.set_controls(*controls)
-                for _ in range(ctrl_every):
-                    step()
-                    n_steps += 1
-                    if hri is not None:
-                        hri.row()[:] = [g() for g in hr_getters]
-                    if n_steps % sub == 0:
-                        k += 1
-                        if rec.k == rec.chunk:
-                            rec.new_block()
-                        rec.man[-1][rec.k] = i
-                        row = rec.blocks[-1][rec.k]
-                        row[:] = [g() for g in getters]
-                        rec.k += 1
-                s = _state(k * dt_truth, (row * RECORD_SCALE).tolist())
+                _fly_tick(step, samples_per_tick, sub, hr_getters, getters, hr_vals, rec_vals)
+                k += samples_per_tick
+                if hri is not None:
+                    hri.write(hr_vals)
+                    hr_vals.clear()
+                rec.write(rec_vals, i)
+                s = _state_raw(k * dt_truth, rec_vals[-n_rec:])
+                rec_vals.clear()
                 if hri is not None and hri.vibration is not None:
                     rpm_log[0].append(s.t_s)
                     rpm_log[1].append(ac.engine_rpm())
-                    hri.mass_kg = row[REC["inertia/mass-slugs"]] * RECORD_SCALE[
+                    hri.mass_kg = rec.last()[REC["inertia/mass-slugs"]] * RECORD_SCALE[
                         REC["inertia/mass-slugs"]]
                 if k >= next_bar:
                     bar.update(1)

@@ -165,6 +165,22 @@ class HighRateIntegrator:
         self.j += 1
         return r
 
+    def write(self, flat: list) -> None:
+        """Append rows given flat (row after row; a control tick's steps), reducing a full
+        block exactly where :meth:`row` would (same blocks, same arithmetic)."""
+        x = np.array(flat, dtype=np.float64).reshape(-1, self.buf.shape[1])
+        pos, cap = 0, self.buf.shape[0]
+        while pos < len(x):
+            if self.j == cap:
+                self._reduce(self.j)
+                self.buf[0] = self.buf[self.j - 1]
+                self.t0 += (self.j - 1) * self.h
+                self.j = 1
+            n = min(cap - self.j, len(x) - pos)
+            self.buf[self.j:self.j + n] = x[pos:pos + n]
+            self.j += n
+            pos += n
+
     def _reduce(self, n_rows: int) -> None:
         x = self.buf[:n_rows] * HIGH_RATE_SCALE
         w, force = x[:, :3], x[:, 3:]
