@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-from operator import call
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,6 +14,7 @@ from harness.flight.grading import grade_segment, misses
 from harness.flight.jsbsim_model import (INTEGRATORS_HIGH_ORDER, REC, RECORD_PROPS,
                                          RECORD_SCALE, JsbsimAircraft, StartCondition)
 from harness.flight.maneuvers import MANEUVERS, Maneuver, ManeuverTimeout
+from harness.flight.stepping import TickPlan
 from harness.flight.truth import TRUTH_INCREMENT_MODES, HighRateIntegrator, build_truth
 
 _SETTLE_S = 5.0  # runway starts: seconds of settling on the gear before t_s = 0
@@ -100,10 +100,9 @@ class _Recorder:
         self.k += 1
         return r
 
-    def write(self, flat: list, maneuver_index: int) -> None:
-        """Append rows given flat (row after row, JSBSim units; a control tick's samples),
-        crossing into new blocks exactly where :meth:`row` would."""
-        x = np.array(flat, dtype=np.float64).reshape(-1, self.n_cols)
+    def write(self, x: np.ndarray, maneuver_index: int) -> None:
+        """Append rows ``x`` (n, n_cols; JSBSim units; a control tick's samples), crossing
+        into new blocks exactly where :meth:`row` would."""
         pos = 0
         while pos < len(x):
             if self.k == self.chunk:
@@ -164,26 +163,6 @@ def _state_raw(t_s: float, r) -> FlightState:
                                    zip(_STATE_FIELDS, _STATE_IDX, _STATE_SCALE)},
                        nz_g=-(r[_FBZ] * _FBZ_SCALE) / (r[_MASS] * _MASS_SCALE) / c.G0_M_S2,
                        on_ground=r[_WOW] > 0.5)
-
-
-def _fly_tick(run, n_samples: int, sub: int, hr_getters, getters, hr_out: list,
-              rec_out: list) -> None:
-    """The JSBSim steps of one control tick: ``n_samples`` truth samples of ``sub`` steps.
-    After every step the high-rate properties (``hr_getters``, None: not read) are appended
-    to ``hr_out``, after every sample the recorded ones to ``rec_out`` (flat, JSBSim units;
-    one C-level map per read, no per-value Python loop: the harness's whole cost per step)."""
-    hr_ext, rec_ext = hr_out.extend, rec_out.extend
-    if hr_getters is None:
-        for _ in range(n_samples):
-            for _ in range(sub):
-                run()
-            rec_ext(map(call, getters))
-        return
-    for _ in range(n_samples):
-        for _ in range(sub):
-            run()
-            hr_ext(map(call, hr_getters))
-        rec_ext(map(call, getters))
 
 
 def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
@@ -345,17 +324,14 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                                  shaft_hz=_shaft_hz(aircraft, rpm_log))
         hri.mass_kg = buf[REC["inertia/mass-slugs"]] * RECORD_SCALE[REC["inertia/mass-slugs"]]
         hri.row()[:] = [g() for g in ac.high_rate_getters]
-    hr_getters = ac.high_rate_getters if hri is not None else None
-    hr_vals: list[float] = []  # one tick's high-rate reads, flat
-    rec_vals: list[float] = []  # one tick's recorded rows, flat
-    n_rec, samples_per_tick = len(RECORD_PROPS), ctrl_every // sub
+    plan = TickPlan(ac.fdm.run, ctrl_every // sub, sub,
+                    ac.high_rate_getters if hri is not None else None, ac._getters)
     # live: a chunk's rows (plus a tick) per block instead of 60,000 (bounded memory)
     rec = (_Recorder(len(RECORD_PROPS), int(round(chunk_s * rate)) + ctrl_every // sub + 2)
            if chunk_s else _Recorder(len(RECORD_PROPS)))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
     segments: list[dict] = []
     k = 0  # truth sample counter; t_s = k * dt_truth
-    step, getters = ac.fdm.run, ac._getters
     next_bar = int(rate)
     row = rec.row(0)
     row[:] = buf
@@ -416,14 +392,12 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                 else:
                     ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
                 ac.set_controls(*controls)
-                _fly_tick(step, samples_per_tick, sub, hr_getters, getters, hr_vals, rec_vals)
-                k += samples_per_tick
+                hr_rows, rec_rows = plan.fly()
+                k += plan.n_samples
                 if hri is not None:
-                    hri.write(hr_vals)
-                    hr_vals.clear()
-                rec.write(rec_vals, i)
-                s = _state_raw(k * dt_truth, rec_vals[-n_rec:])
-                rec_vals.clear()
+                    hri.write(hr_rows)
+                rec.write(rec_rows, i)
+                s = _state_raw(k * dt_truth, rec_rows[-1].tolist())
                 if hri is not None and hri.vibration is not None:
                     rpm_log[0].append(s.t_s)
                     rpm_log[1].append(ac.engine_rpm())

@@ -196,6 +196,11 @@ class JsbsimAircraft:
         self._n_engines = max(self._n_engines, 1)
         steer = pm.get_node("fcs/steer-cmd-norm", False)
         self._steer = steer.set_double_value if steer is not None else None
+        # Per-tick inputs and reads through cached nodes, not a property path lookup each
+        # control tick (fdm[name] = v creates a missing node, so create=True here as well).
+        self._throttles = [pm.get_node(f"fcs/throttle-cmd-norm[{i}]", True).set_double_value
+                           for i in range(self._n_engines)]
+        self._qbar = pm.get_node("aero/qbar-psf", False).get_double_value
 
     def _prop(self, name: str, default: float | None = None) -> float:
         try:
@@ -305,8 +310,8 @@ class JsbsimAircraft:
             # its positive rudder-cmd yaws left (measured on the 737 at 9 kt: +0.2 steer gives
             # +3 deg/s yaw rate), hence the minus sign.
             self._steer(-rudder)
-        for i in range(self._n_engines):
-            self.fdm[f"fcs/throttle-cmd-norm[{i}]"] = throttle
+        for set_throttle in self._throttles:
+            set_throttle(throttle)
 
     def step(self) -> None:
         self.fdm.run()
@@ -334,4 +339,4 @@ class JsbsimAircraft:
         return self._prop("fcs/throttle-cmd-norm", 0.0)
 
     def qbar_pa(self) -> float:
-        return self._prop("aero/qbar-psf") * PSF_TO_PA
+        return self._qbar() * PSF_TO_PA

@@ -165,10 +165,9 @@ class HighRateIntegrator:
         self.j += 1
         return r
 
-    def write(self, flat: list) -> None:
-        """Append rows given flat (row after row; a control tick's steps), reducing a full
-        block exactly where :meth:`row` would (same blocks, same arithmetic)."""
-        x = np.array(flat, dtype=np.float64).reshape(-1, self.buf.shape[1])
+    def write(self, x: np.ndarray) -> None:
+        """Append rows ``x`` (n, 6; a control tick's steps), reducing a full block exactly
+        where :meth:`row` would (same blocks, same arithmetic)."""
         pos, cap = 0, self.buf.shape[0]
         while pos < len(x):
             if self.j == cap:
