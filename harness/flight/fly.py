@@ -1,6 +1,7 @@
 """Fly a profile on an aircraft with JSBSim and the harness autopilot; return the Truth."""
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -156,13 +157,23 @@ def _state(t_s: float, r: list) -> FlightState:
                        nz_g=-r[_FBZ] / r[_MASS] / c.G0_M_S2, on_ground=r[_WOW] > 0.5)
 
 
-def _state_raw(t_s: float, r) -> FlightState:
-    """:func:`_state` of a row in JSBSim units: each used value scaled alone (the same
-    products as row * RECORD_SCALE, IEEE multiplication being the same in numpy)."""
-    return FlightState(t_s=t_s, **{k: r[i] * f for k, i, f in
-                                   zip(_STATE_FIELDS, _STATE_IDX, _STATE_SCALE)},
-                       nz_g=-(r[_FBZ] * _FBZ_SCALE) / (r[_MASS] * _MASS_SCALE) / c.G0_M_S2,
-                       on_ground=r[_WOW] > 0.5)
+# FlightState built positionally when its fields are (t_s, these 17, nz_g, on_ground), the
+# cheaper call; by keyword otherwise (the dataclass is the autopilot's and may change).
+_STATE_POSITIONAL = tuple(f.name for f in dataclasses.fields(FlightState)) == (
+    ("t_s",) + _STATE_FIELDS + ("nz_g", "on_ground"))
+_STATE_IDX_A = np.array(_STATE_IDX)
+_STATE_SCALE_A = np.array(_STATE_SCALE)
+
+
+def _state_raw(t_s: float, row: np.ndarray) -> FlightState:
+    """:func:`_state` of a row in JSBSim units: only the used values scaled (the same
+    products as row * RECORD_SCALE)."""
+    v = (row[_STATE_IDX_A] * _STATE_SCALE_A).tolist()
+    nz = -float(row[_FBZ] * _FBZ_SCALE) / float(row[_MASS] * _MASS_SCALE) / c.G0_M_S2
+    if _STATE_POSITIONAL:
+        return FlightState(t_s, *v, nz, bool(row[_WOW] > 0.5))
+    return FlightState(t_s=t_s, **dict(zip(_STATE_FIELDS, v)), nz_g=nz,
+                       on_ground=bool(row[_WOW] > 0.5))
 
 
 def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
@@ -180,7 +191,9 @@ def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
 
 
 def _check_physical(s: FlightState, env: dict, airborne: bool, stall_t: list) -> str | None:
-    if not all(math.isfinite(x) for x in (s.alt_m, s.vn, s.roll, s.pitch, s.cas)):
+    isfinite = math.isfinite
+    if not (isfinite(s.alt_m) and isfinite(s.vn) and isfinite(s.roll) and isfinite(s.pitch)
+            and isfinite(s.cas)):
         return "the simulation produced NaN/inf values"
     if airborne:
         if s.agl_m < 0.5 or s.on_ground:
@@ -397,7 +410,7 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                 if hri is not None:
                     hri.write(hr_rows)
                 rec.write(rec_rows, i)
-                s = _state_raw(k * dt_truth, rec_rows[-1].tolist())
+                s = _state_raw(k * dt_truth, rec_rows[-1])
                 if hri is not None and hri.vibration is not None:
                     rpm_log[0].append(s.t_s)
                     rpm_log[1].append(ac.engine_rpm())
