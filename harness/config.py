@@ -128,8 +128,9 @@ _GAIN_NAMES = (
     "windup_gamma_kp", "windup_gamma_ki", "windup_gamma_rate",
 )
 # Feedforwards, 0 = off: load-factor ramp (harness/flight/autopilot.py), wind-up airspeed
-# hold (harness/flight/maneuvers.py WindupTurn).
-_OPTIONAL_GAINS = {"nz_ff": 0.0, "windup_gamma_ff": 0.0}
+# hold (harness/flight/maneuvers.py WindupTurn); windup_throttle_max_norm: the wind-up's
+# throttle rises on the airspeed error up to this (0 = held at the entry's).
+_OPTIONAL_GAINS = {"nz_ff": 0.0, "windup_gamma_ff": 0.0, "windup_throttle_max_norm": 0.0}
 
 
 @dataclass(frozen=True)

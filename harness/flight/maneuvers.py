@@ -500,6 +500,8 @@ class WindupTurn(Maneuver):
               Param("duration", "time", default=30.0),
               Param("direction", "text", default="right", choices=("left", "right"))]
 
+    GAMMA_LP_S = 0.5  # s, see _gamma_lp
+
     def start(self, s, ctx):
         super().start(s, ctx)
         if self.p["nz_end"] > self.env["nz_max"]:
@@ -513,6 +515,7 @@ class WindupTurn(Maneuver):
         self.t_end = None
         self.i_gamma = 0.0
         self.v_prev, self.vdot = None, 0.0
+        self.gamma_f = None
         self.throttle = None
         self.recovered = False
 
@@ -531,17 +534,18 @@ class WindupTurn(Maneuver):
         gamma_dot = k (gamma_c - gamma), giving cos(phi) = (cos(gamma) + V gamma_dot / g) / nz.
         """
         g, dt = self.ctx["gains"], self.ctx["dt_s"]
+        gamma = self._gamma_lp(s.gamma, dt)
         err = s.cas - self.cas  # m/s, positive = too fast -> climb
         self.i_gamma = min(max(self.i_gamma + g["windup_gamma_ki"] * err * dt, -0.5), 0.3)
         gamma_c = min(max(self._gamma_ff(s, g["windup_gamma_ff"], dt)
                           + g["windup_gamma_kp"] * err + self.i_gamma, -0.6), 0.3)
-        gdot = g["windup_gamma_rate"] * (gamma_c - s.gamma)
+        gdot = g["windup_gamma_rate"] * (gamma_c - gamma)
         # The pull (g) is bounded, and near the entry's 1.1 g more tightly: there the bank
         # from cos(phi) = vertical / nz moves 2 rad per g of vertical, so the full 0.3 g
         # rolled a fast aircraft (the F-16 at 180 m/s) back and forth through 15 deg.
         lim = 0.3 * min(1.0, max(nz_c - 1.0, 0.1) / 0.5)
         pull = min(max(max(s.tas, 10.0) * gdot / 9.80665, -lim), lim)
-        vertical = math.cos(s.gamma) + pull
+        vertical = math.cos(gamma) + pull
         # A 5 deg margin under the envelope's bank for the roll loop's tracking error (the
         # c172x overbanks 3 deg past a steady 57 deg command while its load factor rises). At
         # that bank the load factor is capped where the airspeed can still be held: the
@@ -549,6 +553,37 @@ class WindupTurn(Maneuver):
         bank_lim = self.env["max_bank"] - 5 * DEG
         nz = min(nz_c, vertical / math.cos(bank_lim))
         return math.acos(min(max(vertical / nz, 0.0), 1.0)), nz
+
+    def _gamma_lp(self, gamma: float, dt: float) -> float:
+        """The flight path the bank is computed from, low-passed over GAMMA_LP_S. On the raw
+        angle the bank command closed a loop at the control rate: aileron -> normal force
+        (the F-16's flaperons: 0.04 of aileron moved nz by 0.4 g within a tick) -> vertical
+        speed -> gamma -> bank -> commanded roll rate -> aileron, with a gain near 1 at
+        25 Hz (the F-16 chattered +/-0.4 g through 1.1-1.2 g wind-ups: tracking RMS 0.10-0.18 g).
+        The flight path itself moves at a fraction of a degree per second."""
+        if self.gamma_f is None:
+            self.gamma_f = gamma
+        self.gamma_f += (gamma - self.gamma_f) * dt / (self.GAMMA_LP_S + dt)
+        return self.gamma_f
+
+    def _throttle(self, s) -> float:
+        """The throttle during the ramp. With ``windup_throttle_max_norm`` 0 (the default) it
+        stays where the entry left it (the card's constant throttle). With it, the throttle
+        rises on the airspeed error (a PI with the speed loop's gains, started at the entry
+        throttle) up to that maximum (the F-16: 1.0, full afterburner; its FCS doubles the
+        command and runs the augmentation above 1): the drag of the load factor is met by
+        thrust while there is thrust, and by the flight path (the nose drops) beyond.
+        A fixed maximum from the entry instead would ask the F-16 in afterburner, whose
+        excess thrust at 1.1 g is about half its weight, for a 30 deg climb."""
+        g, dt = self.ctx["gains"], self.ctx["dt_s"]
+        top = min(g.get("windup_throttle_max_norm", 0.0), 1.0)
+        if top <= 0.0:
+            return self.throttle
+        err = self.cas - s.cas  # m/s, positive = too slow -> more thrust
+        raw = self.i_throttle + g["speed_kp"] * err
+        if 0.0 < raw < top or (raw >= top) == (err < 0.0):  # no wind-up at the stops
+            self.i_throttle = min(max(self.i_throttle + g["speed_ki"] * err * dt, 0.0), top)
+        return min(max(self.i_throttle + g["speed_kp"] * err, 0.0), top)
 
     def _gamma_ff(self, s, gain: float, dt: float) -> float:
         """Feedforward of the airspeed hold (``windup_gamma_ff`` x): the flight path at which
@@ -568,7 +603,7 @@ class WindupTurn(Maneuver):
         if self.ramp_t0 is None:  # roll into the entry bank with the attitude loops
             if abs(s.roll - self.sign * entry_bank) < 2 * DEG and abs(s.p) < 1 * DEG:
                 self.ramp_t0 = s.t_s
-                self.throttle = self.ctx["throttle"]()
+                self.throttle = self.i_throttle = self.ctx["throttle"]()
                 self.entry_cas = s.cas
                 self.bank_c = entry_bank
             return Setpoint(bank=self.sign * entry_bank, alt=self.alt, cas=self.cas)
@@ -577,6 +612,7 @@ class WindupTurn(Maneuver):
         if self.t_end is not None:
             return self._recover(s)
         bank, nz = self._bank(s, self.nz_cmd(s))
+        self.throttle = self._throttle(s)
         # The bank moves at most 10 deg/s here: the ramp needs a few deg/s, and a faster
         # bank (the F-16's 30 deg/s command rate) let the flight-path loop roll it back and
         # forth through the entry.

@@ -144,7 +144,7 @@ _COMMON = dict(derandomize=True, deadline=None, database=None,
                phases=[Phase.explicit, Phase.generate],
                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 _CI = settings(max_examples=6, **_COMMON)
-_SLOW = settings(max_examples=25, **_COMMON)
+SLOW_SEED, SLOW_CARDS = 1414, 25
 
 
 @pytest.mark.parametrize("aircraft", AIRCRAFT)
@@ -155,10 +155,55 @@ def test_random_short_cards(aircraft, data):
     _check(aircraft, data.draw(_card(aircraft, 2)))
 
 
+def _outcome(aircraft: str, maneuvers: list[str]) -> dict:
+    """Fly one card and return every miss (graded from the truth) instead of stopping."""
+    try:
+        res, _ = _fly_card(aircraft, maneuvers)
+    except FlightFailure as exc:
+        return {"card": maneuvers, "misses": [f"{exc.kind}: {exc.reason}"]}
+    out = list(res.misses)
+    env, tr = load_aircraft(aircraft).envelope, res.truth
+    if not (env["nz_min"] <= tr.nz_g.min() and tr.nz_g.max() <= env["nz_max"]
+            and tr.cas_m_s.max() <= env["vne_cas"] and tr.alpha_rad.max() <= env["alpha_max"]
+            and np.abs(tr.roll_rad).max() <= env["max_bank"]):
+        out.append("envelope (truth check)")
+    return {"card": maneuvers, "misses": out}
+
+
+def card_report(aircraft: str, seed_: int = SLOW_SEED, n_cards: int = SLOW_CARDS,
+                n_maneuvers: int = 4, path: str | None = None) -> list[dict]:
+    """Fly the same random cards as the slow test (same seed, same strategy) and collect
+    every card's misses (the seed report); written as JSON to ``path`` after each card."""
+    import json
+
+    report: list[dict] = []
+
+    @seed(seed_)
+    @settings(max_examples=n_cards, **_COMMON)
+    @given(data=st.data())
+    def run(data):
+        report.append(_outcome(aircraft, data.draw(_card(aircraft, n_maneuvers))))
+        if path:
+            Path(path).write_text(json.dumps({"aircraft": aircraft, "seed": seed_,
+                                              "cards": report}, indent=1))
+    run()
+    return report
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("aircraft", AIRCRAFT)
-@seed(1414)
-@_SLOW
-@given(data=st.data())
-def test_random_cards_slow(aircraft, data):
-    _check(aircraft, data.draw(_card(aircraft, 4)))
+def test_random_cards_slow(aircraft):
+    report = card_report(aircraft)
+    bad = [r for r in report if r["misses"]]
+    assert not bad, (f"{aircraft}: {len(bad)} of {len(report)} cards (seed {SLOW_SEED}) "
+                     "missed:\n" + "\n".join("; ".join(r["misses"]) + "\ncard:\n"
+                                              + "\n".join(r["card"]) for r in bad))
+
+
+if __name__ == "__main__":  # seed report: python tests/flight/test_cards_property.py f16
+    import sys
+
+    rep = card_report(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else SLOW_SEED,
+                      int(sys.argv[3]) if len(sys.argv) > 3 else SLOW_CARDS,
+                      path=sys.argv[4] if len(sys.argv) > 4 else None)
+    print(f"{sys.argv[1]}: {sum(not r['misses'] for r in rep)}/{len(rep)} cards met")
