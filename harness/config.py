@@ -129,8 +129,10 @@ _GAIN_NAMES = (
 )
 # Feedforwards, 0 = off: load-factor ramp (harness/flight/autopilot.py), wind-up airspeed
 # hold (harness/flight/maneuvers.py WindupTurn); windup_throttle_max_norm: the wind-up's
-# throttle rises on the airspeed error up to this (0 = held at the entry's).
-_OPTIONAL_GAINS = {"nz_ff": 0.0, "windup_gamma_ff": 0.0, "windup_throttle_max_norm": 0.0}
+# throttle rises on the airspeed error up to this (0 = held at the entry's); roll_turn_ff:
+# the aileron of a steady turn (harness/flight/autopilot.py).
+_OPTIONAL_GAINS = {"nz_ff": 0.0, "windup_gamma_ff": 0.0, "windup_throttle_max_norm": 0.0,
+                   "roll_turn_ff": 0.0}
 
 
 @dataclass(frozen=True)

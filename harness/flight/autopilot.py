@@ -177,8 +177,18 @@ class Autopilot:
                                  * self.dt, -0.5, 0.5)
         # Rate damping about the commanded roll rate: a ramped bank command is followed
         # without lag, so the integrator does not wind up on the way and overshoot.
-        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * (s.p - self.bank_rate_c))
-                      + self.i_roll, -1.0, 1.0)
+        return _clamp(k * (self.g["roll_kp"] * err - self.g["roll_kd"] * (s.p - self.bank_rate_c)
+                           + self._turn_aileron()) + self.i_roll, -1.0, 1.0)
+
+    def _turn_aileron(self) -> float:
+        """Feedforward of the aileron a steady turn needs (``roll_turn_ff``, per unit of
+        tan(bank) at qbar_ref; 0: off). In a turn the yaw rate r = g tan(phi) / V gives a
+        rolling moment C_l_r r b / (2 V) (the outer wing is faster: overbanking), held by
+        aileron delta_a = -(C_l_r / C_l_da) b g tan(phi) / (2 V^2), i.e. proportional to
+        tan(phi) / qbar at a given density, the 1/qbar schedule of the other gains (Etkin &
+        Reid, lateral trim in a turn). The integrator, frozen during the roll-in so it does
+        not wind up, could not supply it in time: the c172x held 47.1 deg for 45."""
+        return self.g.get("roll_turn_ff", 0.0) * math.tan(_clamp(self.bank_c, -1.3, 1.3))
 
     def _pitch_cmd(self, s: FlightState, sp: Setpoint) -> float:
         if sp.pitch is not None:

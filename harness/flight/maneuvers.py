@@ -663,9 +663,17 @@ class Accelerate(Maneuver):
             raise ValueError(f"{self.NAME}: cas {self.cas:.1f} m/s outside [{lo:.1f}, {hi:.1f}] "
                              "m/s (1.25 x stall to the lower of 1.3 x cruise and 0.95 x Vne)")
         self.t_ok = None
+        self.cas_ref = s.cas
+
+    # The airspeed reference moves to the target at most this fast (m/s^2, 0.3 g): the F-16
+    # in full afterburner gained 8 m/s^2 from 100 m/s and, as the lift grew with V^2 faster
+    # than the attitude loop lowered the nose, climbed 21 m off its altitude (15 m allowed).
+    RATE_M_S2 = 3.0
 
     def command(self, s):
-        return self.hold()
+        step = self.RATE_M_S2 * self.ctx["dt_s"]
+        self.cas_ref = min(max(self.cas, self.cas_ref - step), self.cas_ref + step)
+        return self.hold(cas=self.cas_ref)
 
     def done(self, s):
         ok = abs(s.cas - self.cas) < 0.5
