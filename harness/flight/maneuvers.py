@@ -493,8 +493,8 @@ class RollerCoaster(Maneuver):
 
 class WindupTurn(Maneuver):
     NAME = "windup_turn"
-    DESCRIPTION = ("wind-up turn: load factor ramped up at constant throttle and airspeed, "
-                   "altitude traded")
+    DESCRIPTION = ("wind-up turn: load factor ramped up at constant airspeed, altitude traded "
+                   "(throttle held, or raised up to the TOML's windup_throttle_max_norm)")
     PARAMS = [Param("nz_start", "load_factor", default=1.2),
               Param("nz_end", "load_factor", required=True),
               Param("duration", "time", default=30.0),
