@@ -66,11 +66,6 @@ def test_f16_windup_has_no_control_rate_chatter():
     assert np.sqrt(np.mean(chatter ** 2)) < 0.5 * TOLERANCES["nz_g"]
 
 
-@pytest.mark.xfail(strict=True, reason="c172x roll_turn_ff = -0.06 holds 44.9 deg (slow set "
-                   "25/25) but is left off: it moves the acceptance flight so that the strict "
-                   "xfail tests/nav/test_filter.py::test_errors_are_consistent_with_the_"
-                   "covariance[tight] XPASSes (vel_n ratio back in its band); for the "
-                   "integrator to enable with that xfail revisited")
 def test_c172x_holds_45_deg_bank():
     """Was: bank_to_bank at 45 deg held 47.1 deg (tolerance 2 deg) while its roll
     integrator, frozen during the roll-in, caught up with the overbanking of the turn.
