@@ -180,9 +180,11 @@ def _nis_bounds(innov, prob=0.999):
 
 
 @pytest.mark.parametrize("scheme", ["loose", pytest.param("tight", marks=pytest.mark.xfail(
-    strict=True, reason="tight's velocity is over-cautious: vel_n error/sigma 0.908 over "
+    strict=False, reason="tight's velocity is over-cautious: vel_n error/sigma 0.908 over "
     "seeds 1-6 against the derived band [0.917, 1.084] (0.92-0.96 over 20 seeds); the "
-    "velocity process noise is too large, open in issue 12"))])
+    "velocity process noise is too large, open in issue 12. Not strict: it sits on the band's "
+    "edge and passes on the c172x acceptance flight of the piloting branch (turn aileron "
+    "feedforward), fails on main's"))])
 def test_errors_are_consistent_with_the_covariance(scheme):
     seeds = (1, 2, 3, 4, 5, 6)
     runs = [run(scheme, "tactical", seed) for seed in seeds]
