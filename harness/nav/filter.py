@@ -248,6 +248,9 @@ class _Pass:
         self.adapt = adaptive.make(opts.adaptive, self.em, lay)
         self.align_end = t[0] + opts.align_s if opts.align_s > 0 else -np.inf
         self.cons = cons.Constraints(opts.constraints, self.spec, t, aircraft, table)
+        # the first sample with an INS state: C_out / v_out / r_out before it are never
+        # written (np.empty), so nothing may read them (coupling.loose's window velocity)
+        self.k_start = k0
         self.k_prev, self.f_prev = k0, None
 
     def _storage(self, P0, k0) -> FilterPass:

@@ -105,7 +105,9 @@ class LooseCoupling(CouplingBase):
             return ep.v_e_m_s
         t_early = ep.t_valid_s - half
         k = int(np.searchsorted(filt.t, t_early, side="right")) - 1
-        if k < 0:
+        if k < getattr(filt, "k_start", 0):
+            # t_v - T/2 lies before the INS starts (the first epochs after a ground
+            # alignment): no INS state there; the velocity at t_v is the best one held
             return ep.v_e_m_s
         return filt.state_at_validity(k, max(0.0, t_early - filt.t[k]))[1]
 
