@@ -24,6 +24,12 @@ from harness import frames
 
 ERR6 = ("north_m", "east_m", "down_m", "vn_m_s", "ve_m_s", "vd_m_s")
 RECOVERY_S = 30.0
+#: the end of an outage window as scored: an error epoch closer than this to the window's
+#: end may already carry the first returning fix's correction (the navigation at a reference
+#: epoch is interpolated from the IMU samples around it, and the sample the returning update
+#: is applied at is already corrected; walk_0827's reference epochs sit 1 ms before the fix
+#: epochs). 50 ms is one IMU interval at 20 Hz, so it covers every IMU rate we read.
+END_GUARD_S = 0.05
 
 
 def _interp(track: pd.DataFrame, t: np.ndarray, cols, max_gap_s: float) -> np.ndarray:
@@ -111,12 +117,13 @@ def error_metrics(err: pd.DataFrame) -> dict:
 def outage_table(err: pd.DataFrame, outages, recovery_s: float = RECOVERY_S) -> list[dict]:
     """Per outage (start_s, duration_s): the largest horizontal error and drift (change
     from the error at the window's start) inside it, and the peak horizontal error in the
-    ``recovery_s`` after it ends."""
+    ``recovery_s`` after it ends. "Inside" stops END_GUARD_S before the window's end, so
+    the drift is never read from an epoch the returning fix has already corrected."""
     t, h = err.index.to_numpy(), err.h_m.to_numpy()
     out = []
     for start, dur, *_ in outages:
         rec = {"start_s": float(start), "duration_s": float(dur), "recovery_window_s": recovery_s}
-        inside = (t >= start) & (t <= start + dur)
+        inside = (t >= start) & (t <= start + dur - END_GUARD_S)
         after = (t > start + dur) & (t <= start + dur + recovery_s)
         if inside.any():
             hh = h[inside]

@@ -75,16 +75,20 @@ def test_bad_vehicle_kind(tmp_path):
 
 
 def test_outage_table_drift_and_recovery():
-    """Error 0.1 m outside, growing 1 m/s inside a 10 s window from 20 s, decaying after."""
-    t = np.arange(0.0, 60.0, 0.25)
-    h = np.where((t >= 20) & (t <= 30), 0.1 + (t - 20.0), 0.1)
+    """Error 0.1 m outside, growing 1 m/s inside a 10 s window from 20 s, decaying after.
+    The reference epochs sit 1 ms before the fix grid (walk_0827's .pos), so the epoch at
+    29.999 s already carries the first returning fix's correction (here: back to 0.1 m);
+    the drift is the error before it, 29.749 s (END_GUARD_S)."""
+    t = np.arange(0.0, 60.0, 0.25) - 0.001
+    h = np.where((t >= 20) & (t < 29.9), 0.1 + (t - 20.0), 0.1)
     after = (t > 30) & (t < 40)
     h[after] = 10.1 * np.exp(-(t[after] - 30.0))
     err = pd.DataFrame({"h_m": h}, index=pd.Index(t, name="t_s"))
     (row,) = outage_table(err, [(20.0, 10.0)])
-    assert row["max_h_drift_m"] == pytest.approx(10.0)
-    assert row["max_h_m"] == pytest.approx(10.1)
-    assert row["recovery_peak_h_m"] == pytest.approx(10.1 * math.exp(-0.25))
+    assert row["max_h_drift_m"] == pytest.approx(29.749 - 20.249)
+    assert row["max_h_m"] == pytest.approx(0.1 + 29.749 - 20.0)
+    assert row["end_h_m"] == pytest.approx(row["max_h_m"])
+    assert row["recovery_peak_h_m"] == pytest.approx(10.1 * math.exp(-0.249))
 
 
 def test_track_errors_interpolates_to_reference_epochs():
