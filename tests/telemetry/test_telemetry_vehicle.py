@@ -26,12 +26,14 @@ def ack_for(gs, command, after_index):
 
 @pytest.fixture(scope="module")
 def session(run_dir, tmp_path_factory):
-    """A 45 s replay at 5x (9 s wall) with a ground station talking to it."""
+    """A 50 s replay at 2x (25 s wall) with a ground station talking to it. The tests below
+    talk to the vehicle while it plays, so the replay must outlast them: at 5x (9 s wall)
+    the command test's last requests fell after the end of the stream on the CI machine."""
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled",
-                       "--duration-s", "45",
+                       f"udpout:127.0.0.1:{gs.port}", "--speed", "2", "--unthrottled",
+                       "--duration-s", "50",
                        "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
                        str(tmp / "s.json")])
     assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
@@ -55,7 +57,7 @@ def test_parameters_are_listed_read_and_read_only(session):
     assert values["HRN_SCHEME"].param_value == 0.0  # free
     assert values["HRN_IMU_RATE_HZ"].param_value == 200.0
     assert values["RATE_ATTITUDE"].param_value == 20.0
-    assert values["HRN_SPEED"].param_value == 5.0
+    assert values["HRN_SPEED"].param_value == 2.0
     n = len(gs.of("PARAM_VALUE"))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"HRN_GNSS_RATE_HZ", -1))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"", 2))
