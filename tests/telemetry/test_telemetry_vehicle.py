@@ -26,14 +26,16 @@ def ack_for(gs, command, after_index):
 
 @pytest.fixture(scope="module")
 def session(run_dir, tmp_path_factory):
-    """A 50 s replay at 2x (25 s wall) with a ground station talking to it. The tests below
-    talk to the vehicle while it plays, so the replay must outlast them: at 5x (9 s wall)
-    the command test's last requests fell after the end of the stream on the CI machine."""
+    """The whole 60 s replay at 5x (12 s wall) with a ground station talking to it. The
+    tests below talk to the vehicle while it plays, so the replay must outlast them: with
+    45 s (9 s wall) the command test's last requests once fell after the end of the stream
+    in a clean-clone CI run (the live stream of test_telemetry_live runs beside it). Not
+    slower than 5x: a longer session loads the machine while that live stream is paced."""
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
     st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "2", "--unthrottled",
-                       "--duration-s", "50",
+                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled",
+                       "--duration-s", "60",
                        "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
                        str(tmp / "s.json")])
     assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
@@ -57,7 +59,7 @@ def test_parameters_are_listed_read_and_read_only(session):
     assert values["HRN_SCHEME"].param_value == 0.0  # free
     assert values["HRN_IMU_RATE_HZ"].param_value == 200.0
     assert values["RATE_ATTITUDE"].param_value == 20.0
-    assert values["HRN_SPEED"].param_value == 2.0
+    assert values["HRN_SPEED"].param_value == 5.0
     n = len(gs.of("PARAM_VALUE"))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"HRN_GNSS_RATE_HZ", -1))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"", 2))
