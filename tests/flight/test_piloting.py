@@ -4,29 +4,23 @@ physics behind each fix checked on the truth itself."""
 from __future__ import annotations
 
 import math
-import tempfile
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from harness.config import load_aircraft, load_profile
-from harness.flight.fly import fly
 from harness.flight.grading import TOLERANCES
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_cards_property import _fly_card  # noqa: E402
 
 DEG = math.pi / 180
 
 
 def _fly(aircraft: str, maneuvers: list[str]):
-    text = (f'name = "piloting"\ndescription = "regression card"\naircraft = "{aircraft}"\n'
-            '[settings]\ntruth_rate_hz = 100\n[start]\nmode = "airborne"\nlat_deg = 61.0\n'
-            'lon_deg = 10.0\nheading_deg = 270\n[[maneuver]]\ntype = "level"\nduration_s = 5\n'
-            + "".join(f"[[maneuver]]\n{m}\n" for m in maneuvers))
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "card.toml"
-        path.write_text(text)
-        prof = load_profile(str(path))
-    return fly(prof, load_aircraft(aircraft))
+    """The card test's own card (a 5 s level leg, then ``maneuvers``), flown; the result."""
+    return _fly_card(aircraft, maneuvers)[0]
 
 
 @pytest.fixture(scope="module")
