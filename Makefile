@@ -24,9 +24,19 @@ demo: $(STAMP)
 	@echo "truth: runs/demo/truth.parquet (plot runs/demo/truth.png)"
 	@echo "IMU class comparison (free-inertial and loosely coupled): runs/demo/compare/compare.html"
 
+# The suite in two parts: everything but the telemetry tests on two pytest-xdist workers
+# (a file stays on one worker, so module fixtures are built once), then the telemetry
+# tests alone in one process: they pace streams against the wall clock and play a live
+# stream in the background while their other tests run, so they get the machine to
+# themselves. Both parts always run; the target fails if either does.
+PYTEST_WORKERS ?= 2
 test: $(STAMP)
 	@bash scripts/ensure_chromium.sh
-	$(BIN)/python -m pytest -q
+	@rc=0; \
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile --durations=15 \
+		--ignore=tests/telemetry || rc=$$?; \
+	$(BIN)/python -m pytest -q --durations=10 tests/telemetry || rc=$$?; \
+	exit $$rc
 
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -q -m "slow or not slow"
