@@ -254,6 +254,29 @@ class VelocityMatchHeading:
     C_nb_end: np.ndarray    # the re-integrated attitude at k_end, corrected by eps
 
 
+def _heading_fit(A: np.ndarray, V: np.ndarray, tau: np.ndarray, sigma_v: float):
+    """(eps, sigma) of the least squares in velocity_match_heading's docstring, or None if
+    the rows do not determine the rotation (no horizontal specific force)."""
+    n = len(A)
+    X = np.zeros((2 * n, 6))
+    X[0::2, 0], X[0::2, 1], X[0::2, 2], X[0::2, 4] = A[:, 0], -A[:, 1], tau, 1.0
+    X[1::2, 0], X[1::2, 1], X[1::2, 3], X[1::2, 5] = A[:, 1], A[:, 0], tau, 1.0
+    y = V.reshape(-1)
+    XtX = X.T @ X
+    if np.sum(A**2) <= 0.0 or np.linalg.cond(XtX) > 1e12:
+        return None
+    cov = np.linalg.inv(XtX)
+    th = cov @ (X.T @ y)
+    rss = float(np.sum((y - X @ th) ** 2))
+    s2 = max(rss / max(2 * n - 6, 1), sigma_v**2)
+    a, b = th[0], th[1]
+    r2 = a * a + b * b
+    if r2 <= 0.0:
+        return None
+    g = np.array([-b, a]) / r2  # d eps / d (a, b)
+    return math.atan2(b, a), math.sqrt(s2 * float(g @ cov[:2, :2] @ g))
+
+
 def velocity_match_heading(C_nb0, dth_b, dv_b, k_fix, v_fix_ned, sigma_v_m_s: float,
                            k_end: int | None = None) -> VelocityMatchHeading | None:
     """Heading from the velocity *changes*, for a body whose heading is not its course (a
@@ -263,13 +286,20 @@ def velocity_match_heading(C_nb0, dth_b, dv_b, k_fix, v_fix_ned, sigma_v_m_s: fl
     increments (C <- C R(dtheta); the Earth and transport rates, < 1e-4 rad/s, are
     negligible over seconds), and the specific force is integrated in that frame:
         A_k = sum_{samples in (k_0, k_k]} C_nb dv_b          (horizontal part)
-    The fixes' velocity changes B_k = v_k - v_0 equal R_z(eps) A_k if the INS heading is off
-    by -eps (gravity is vertical, tilt errors are second order), so (2-D Procrustes)
-        eps = atan2(sum A_k x B_k, sum A_k . B_k).
-    1-sigma: the perpendicular residual per fix s (the larger of its scatter and the fixes'
-    sigma) acts once independently and once through the common first fix v_0:
-        sigma^2 = s^2 / sum |A_k|^2 + s^2 |sum A_k|^2 / (sum |A_k|^2)^2.
-    ``k_fix``: the sample index of each fix (first = window start), ascending; the attitude
+    The fixes' velocities v_k equal v_0 + R_z(eps) A_k if the INS heading is off by -eps,
+    plus the gravity the INS tilt error delta leaks into the horizontal: g x delta, constant
+    over the window in the carried frame, so a velocity ramp d tau_k (tau_k the time since
+    the first fix). The tilt term is first order, not second: 1 deg of tilt leaks 0.17 m/s^2,
+    0.7 m/s over 4 s, as large as a walker's velocity changes (and the filter that has run
+    without a heading has corrupted its tilt exactly so). Linear least squares in
+    theta = (cos eps, sin eps, d, v_0) over the rows
+        v_k = [[A_x, -A_y], [A_y, A_x]] (cos eps, sin eps) + d tau_k + v_0,
+    eps = atan2(sin, cos). 1-sigma: each fix's error independent with the larger of the
+    rows' residual scatter s (2n - 6 degrees of freedom) and the fixes' sigma:
+    Cov theta = s^2 (X^T X)^-1, projected on the direction of eps. A straight-line
+    acceleration (A_k along tau_k) leaves the heading unresolved and the sigma says so.
+    ``k_fix``: the sample index of each fix (first = window start), ascending, samples
+    uniform in time (tau in samples, scaled: d absorbs the scale); the attitude
     is carried on to ``k_end`` (default the last fix) and returned there, corrected by eps
     (``C_nb_end``). Returns None with fewer than 4 fixes."""
     k_fix = np.asarray(k_fix, dtype=np.int64)
@@ -291,20 +321,14 @@ def velocity_match_heading(C_nb0, dth_b, dv_b, k_fix, v_fix_ned, sigma_v_m_s: fl
         while j < len(k_fix) and k_fix[j] == k:
             A[j] = acc[:2]
             j += 1
-    B = np.asarray(v_fix_ned, float)[:, :2] - np.asarray(v_fix_ned, float)[0, :2]
-    cross = float(np.sum(A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]))
-    dot = float(np.sum(A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1]))
-    eps = math.atan2(cross, dot)
-    ce, se = math.cos(eps), math.sin(eps)
-    RA = np.stack([ce * A[:, 0] - se * A[:, 1], se * A[:, 0] + ce * A[:, 1]], axis=1)
-    res = B[1:] - RA[1:]
-    nrm = np.linalg.norm(RA[1:], axis=1)
-    perp = np.abs(RA[1:, 0] * res[:, 1] - RA[1:, 1] * res[:, 0]) / np.maximum(nrm, 1e-9)
-    s = max(float(np.sqrt(np.mean(perp**2))), float(sigma_v_m_s))
-    a2 = float(np.sum(A**2))
-    if a2 <= 0.0:
+    tau = (k_fix - k_fix[0]).astype(float)
+    fit = _heading_fit(A, np.asarray(v_fix_ned, float)[:, :2], tau / max(tau[-1], 1.0),
+                       float(sigma_v_m_s))
+    if fit is None:
         return None
-    var = s**2 / a2 + s**2 * float(np.sum(A.sum(axis=0) ** 2)) / a2**2
+    eps, sigma = fit
+    ce, se = math.cos(eps), math.sin(eps)
+    B = np.asarray(v_fix_ned, float)[:, :2] - np.asarray(v_fix_ned, float)[0, :2]
     Rz = np.array([[ce, -se, 0.0], [se, ce, 0.0], [0.0, 0.0, 1.0]])
-    return VelocityMatchHeading(eps, math.sqrt(var), len(k_fix),
+    return VelocityMatchHeading(eps, sigma, len(k_fix),
                                 float(np.sqrt(np.mean(np.sum(B[1:] ** 2, axis=1)))), Rz @ C_end)

@@ -6,8 +6,8 @@ The .pos "RTK reference" is the receiver's own NAV-PVT solution (the fixes sit o
     covariance plus the reference's own sigmas, e^T (P + R_ref)^-1 e, per degree of
     freedom (metrics.json consistency.nees_norm) within [0.5, 2];
   - the innovation sigma ratios of the fix stream (RMS of innovation / predicted sigma) per
-    kind (NED pooled) and per channel within [0.7, 1.4] (measured: NEES/6 0.81; pos
-    0.99 / 1.30 / 1.36, vel 0.83 / 1.07 / 1.34 n/e/d).
+    kind (NED pooled) and per channel within [0.7, 1.4] (measured: NEES/6 0.90; pos
+    1.02 / 1.39 / 1.37, vel 0.86 / 1.14 / 1.27 n/e/d).
 What made it inconsistent (NEES/6 2.0, innovations 1.7-1.9x): the NAV-PVT velocity is the
 mean over the 0.25 s measurement interval (valid 0.125 s before the fix time, found in
 the data: the innovations' optimum), and the automotive class is not the logger's IMU
@@ -87,14 +87,14 @@ def test_walk_nees_and_innovations_within_their_bands():
     assert all(0.7 <= v <= 1.4 for k, v in ratios.items() if k[-1] in "ne"), ratios
 
 
-@pytest.mark.xfail(strict=True, reason="with the spec-derived unmodelled margins as the "
-                   "default (issue 12) vel_d is 1.45 (pos_d 1.39) against the 1.4 bound; it was "
-                   "1.34 (1.36) with the tuned gain of 7: the spec margins of the icm20602 "
-                   "preset do not cover the walk's vertical channel, open in issue 12")
 def test_walk_vertical_innovations_within_the_band():
     """The vertical channels: NAV-PVT's one speed accuracy sAcc split like the position
     (hAcc, vAcc: the same satellite geometry; harness.importers.ubx) rather than
-    isotropically (that left vel_d at 1.47 and, through the velocity weights, pos_d 1.43)."""
+    isotropically (that left vel_d at 1.47 and, through the velocity weights, pos_d 1.43);
+    and the fix velocity, a mean over the 0.25 s measurement interval, compared with the
+    INS's own mean over that window rather than its value at mid-window (the walker's
+    2.2 Hz vertical bounce: a window mean keeps sinc(pi 2.2 0.25) = 0.57 of it, the
+    mid-window value all of it; that left vel_d 1.45, pos_d 1.39; now 1.27 / 1.37)."""
     _, inn = walk("icm20602")
     ratios = _ratios(inn)
     assert 0.7 <= ratios["pos_d"] <= 1.4 and 0.7 <= ratios["vel_d"] <= 1.4, ratios
@@ -141,11 +141,11 @@ def test_adaptive_on_the_walk_is_bounded_and_logged():
     assert set(m["adaptive"]["r_factor"]) == {"pos", "vel"}
 
 
-@pytest.mark.xfail(strict=True, reason="--adaptive on the walk with the spec-derived margins "
-                   "as the default: NEES/6 2.79 (innovation ratios up to 3.2 vertical), was "
-                   "1.24 with the tuned gain of 7; the adaptive Q factor does not make up for "
-                   "the smaller margins on this consumer IMU, open in issue 12")
 def test_adaptive_on_the_walk_is_consistent():
+    """Measured NEES/6 1.06 (was 2.79: the velocity-matching heading, fitted without the
+    tilt's gravity leak, took a wrong heading with a 4 deg sigma, and the adaptive run's
+    different updates before the heading reset made it take a worse one; with the tilt
+    term in the fit alone 1.28)."""
     from harness import process_cli as pc
     from harness.importers import ImportOptions, load_log
     from harness.nav.adaptive import AdaptiveOptions

@@ -68,3 +68,22 @@ def test_sigma_is_honest_over_seeds():
 def test_too_few_fixes_gives_none():
     C, dth, dv, k, v = _circle(1, 0.0)
     assert velocity_match_heading(C, dth, dv, k[:3], v[:3], 0.1) is None
+
+
+def test_a_tilt_error_in_the_carried_attitude_does_not_bias_the_heading():
+    """The INS attitude the fit starts from has a 3 deg roll error (a filter that ran
+    without a heading pulls its tilt so): g x tilt leaks 0.51 m/s^2 into the horizontal,
+    2 m/s over the 4 s window, more than the walker's own velocity changes. The fit's
+    velocity-ramp term takes it; the heading comes out within 3.5 sigma (the bound of the
+    tests above) over 20 seeds. Without that term (the earlier fit) the same case missed by
+    tens of degrees with a sigma of a few (checked on walk_0827: successive epochs gave
+    -20 / 148 / 23 deg at 7 deg sigma)."""
+    err = math.radians(95.0)
+    worst = 0.0
+    for seed in range(20):
+        C, dth, dv, k, v = _circle(seed, err)
+        C_tilted = frames.euler_to_dcm(math.radians(3.0), 0.0, 0.0) @ C
+        m = velocity_match_heading(C_tilted, dth, dv, k, v, 0.1)
+        d = math.atan2(math.sin(m.correction_rad - err), math.cos(m.correction_rad - err))
+        worst = max(worst, abs(d) / m.sigma_rad)
+    assert worst <= 3.5, worst

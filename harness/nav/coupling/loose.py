@@ -98,18 +98,20 @@ class LooseCoupling(CouplingBase):
                            self.sig_fix[ep.row])]
 
     def _velocity(self, filt, ep: EpochState) -> np.ndarray:
-        """The INS velocity the fix velocity is compared with: at t_v - T/2 for a window
-        mean over T (module docstring), else at t_v."""
+        """The INS velocity the fix velocity is compared with: for a window mean over T the
+        INS's own mean over the same window (t_v - T, t_v] (module docstring), else the
+        velocity at t_v."""
         half = self.vel_half_window[ep.row] if len(self.vel_half_window) else 0.0
         if half <= 0.0:
             return ep.v_e_m_s
-        t_early = ep.t_valid_s - half
-        k = int(np.searchsorted(filt.t, t_early, side="right")) - 1
-        if k < getattr(filt, "k_start", 0):
-            # t_v - T/2 lies before the INS starts (the first epochs after a ground
+        t0 = ep.t_valid_s - 2.0 * half
+        k0 = int(np.searchsorted(filt.t, t0, side="right")) - 1
+        if k0 < getattr(filt, "k_start", 0):
+            # the window starts before the INS does (the first epochs after a ground
             # alignment): no INS state there; the velocity at t_v is the best one held
             return ep.v_e_m_s
-        return filt.state_at_validity(k, max(0.0, t_early - filt.t[k]))[1]
+        v0 = filt.state_at_validity(k0, max(0.0, t0 - filt.t[k0]))[1]
+        return window_mean(filt.t, filt.ins.v_out, t0, v0, ep.t_valid_s, ep.v_e_m_s)
 
     def sigma_columns(self, lay, sd) -> dict:
         if lay.gnss_gm < 0:
@@ -120,4 +122,15 @@ class LooseCoupling(CouplingBase):
         if lay.gnss_gm < 0:
             return {}
         return {f"gnss_err_{ax}_m": x[:, lay.gnss_gm + i] for i, ax in enumerate("ned")}
+
+
+def window_mean(t: np.ndarray, v: np.ndarray, t0: float, v0, t1: float, v1) -> np.ndarray:
+    """Mean of the sampled velocity v (rows at times t, linear between samples) over
+    (t0, t1], v0 / v1 its values at the ends: the trapezoidal integral / (t1 - t0)."""
+    i0 = int(np.searchsorted(t, t0, side="right"))
+    i1 = int(np.searchsorted(t, t1, side="left"))  # samples strictly inside (t0, t1)
+    tt = np.concatenate(([t0], t[i0:i1], [t1]))
+    vv = np.vstack((np.asarray(v0, float)[None], v[i0:i1], np.asarray(v1, float)[None]))
+    h = np.diff(tt)[:, None]
+    return (0.5 * h * (vv[1:] + vv[:-1])).sum(axis=0) / (t1 - t0)
 
