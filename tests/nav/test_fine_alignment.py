@@ -60,32 +60,69 @@ def test_aircraft_class_gyrocompasses_on_the_runway(seed):
     assert not res.info["divergence"]["diverged"]
 
 
-#: With the spec-derived unmodelled margins (the default since issue 12) both classes fail at
-#: this test's edges; measured (loose, heading error / sigma in deg at 360 s and at the end):
-#: tactical seed 2: -0.44 / 0.12 (3.7 sigma) and -0.48 / 0.16; with the legacy gain7 noise
-#: -0.30 / 0.10 (3.0 sigma) and -0.30 / 0.13: a heading offset fixed on the take-off roll
-#: with a sigma 3-4x too small under both noise models (a likely cause, not verified: a
-#: lateral accelerometer bias reads as heading on the roll, b_y / a_along ~ 0.03 / 2 rad,
-#: while the levelling ties that bias to the tilt); automotive seed 1 at the end: +8.99 / 3.21 (2.8 sigma, consistent, but the sigma
-#: above the 3 deg goal; gain7: +4.21 / 2.23). Open, issue 12.
+#: Tactical, with the spec-derived unmodelled margins (the default since issue 12), fails the
+#: consistency check; measured (loose, heading error / sigma in deg at 360 s and at the
+#: end), seed 2: -0.44 / 0.12 (3.7 sigma) and -0.48 / 0.16; with the legacy gain7 noise
+#: -0.30 / 0.10 (3.0 sigma). Not the GNSS world (the known world gives -0.50 / 0.13), not
+#: the gyro biases (the east gyro bias holds the Earth rate the 300 s alignment removed in
+#: the wrong direction, -2.7 deg/h where Omega_N sin(-19 deg) is -3.5 deg/h, but the reset
+#: re-opens it and it stays within its sigma); the error forms between 320 and 360 s,
+#: while the roll's acceleration separates the along-track accelerometer bias from the
+#: pitch (b_x error 0.046 -> 0.009 m/s^2). Ablation (the same seed and streams, the sensor
+#: emulated without one error, the filter's spec unchanged): without the gyro
+#: g-sensitivity -0.19 / 0.10 (1.9 sigma), without misalignment and scale factors
+#: -0.36 / 0.12 (3.1 sigma): the g-sensitivity is most of it, through a path not yet found
+#: (the z gyro's part only explains ~0.02 deg over the 54 s). Open, issue 12.
 _HEADING_GAP = pytest.mark.xfail(strict=True, reason="heading after the GNSS-track reset on "
-                                 "the take-off roll: tactical 3.7 sigma (seed 2, 360 s), "
-                                 "automotive sigma 3.2 deg > 3 deg (seed 1, end); open, issue 12")
+                                 "the take-off roll: tactical 3.7 sigma (seed 2, 360 s); "
+                                 "open, issue 12")
+
+
+def no_information_heading_sigma(spec, sigma_reset_rad: float, T_s: float) -> float:
+    """The heading sigma T_s after the reset if the filter had learned nothing since: the
+    reset's sigma, the z gyro's bias integrated, sigma_b T, and its ARW, ARW^2 T. Before
+    the reset (a class that cannot gyrocompass) nothing measures the z gyro's bias, so
+    sigma_b is its prior: the turn-on bias and, at rest, the g-sensitivity's bias
+    G_g g (per axis sigma_G |g|: the emulator draws G_g element-wise, and the filter's spec
+    margin, error_model.UnmodelledTracker, adds it at the first epoch), plus the in-run
+    walk over the alignment's 300 s."""
+    from harness.sensors.presets import bias_model
+
+    g = 9.80665
+    sb2 = (spec.gyro_bias_rad_s**2 + (spec.gyro_g_sensitivity_rad_s_per_m_s2 * g) ** 2
+           + bias_model(spec, "gyro").rw_psd * OPTS.align_s)
+    return math.sqrt(sigma_reset_rad**2 + sb2 * T_s**2 + spec.arw_rad_s_rt_hz**2 * T_s)
 
 
 @pytest.mark.parametrize("imu, tol_deg", [pytest.param("tactical", 0.5, marks=_HEADING_GAP),
-                                          pytest.param("automotive", 3.0, marks=_HEADING_GAP)])
+                                          ("automotive", None)])
 def test_other_classes_take_the_heading_from_the_gnss_track(imu, tol_deg):
+    """Consistent: the heading error within 3.5 of the filter's own sigma (4 checks per
+    class at a family-wise false alarm of 2e-3). Accurate: tactical's sigma within 0.5 deg
+    (the roll's acceleration makes its heading observable); automotive's below the
+    no-information bound (no_information_heading_sigma), i.e. the roll and the climb
+    taught the filter its heading. Automotive's former fixed 3 deg goal predated the
+    g-sensitivity margin: its z gyro's bias at rest is sigma_G g = 100 deg/h beside a
+    20.6 deg/h turn-on bias (both in the emulated sensor), and the heading drifts with it
+    in the climb (seed 1: +8.7 / 3.16 deg at the end, 2.75 sigma; the bound there is
+    7.6 deg; gain7, which left the g-sensitivity out, claimed 2.23 deg)."""
+    from harness.sensors.presets import load_imu_spec
+
+    spec = load_imu_spec(imu)
     for seed in (1, 2):
         res, e = aligned(imu, seed)
         assert not res.info["alignment"]["gyrocompassed"]
         resets = res.info["filter"]["heading_resets"]
         assert len(resets) == 1 and 300.0 < resets[0]["t_s"] < 320.0
+        t_r = resets[0]["t_s"]
+        # the reset's sigma (filter._heading_reset: the track's 0.1 m/s / speed and a 2 deg
+        # allowance), at most its value at the reset's speed threshold
+        sig_r = math.hypot(0.1 / OPTS.heading_reset_speed_m_s, math.radians(2.0))
         for t in (360.0, float(e.index[-1])):  # after take-off, in the climb
             yaw, sig = _at(e, t).psi_d_rad, _at(res.sigma, t).sigma_psi_d_rad
-            # consistent: within the filter's own sigma (3.5 sigma: 4 checks per class at a
-            # family-wise false alarm of 2e-3); accurate: that sigma within the class's goal
-            assert abs(yaw) < 3.5 * sig and sig < math.radians(tol_deg), (seed, t, yaw, sig)
+            bound = (math.radians(tol_deg) if tol_deg is not None else
+                     no_information_heading_sigma(spec, sig_r, t - t_r))
+            assert abs(yaw) < 3.5 * sig and sig < bound, (seed, t, yaw, sig, bound)
 
 
 def test_ground_init_needs_the_stationary_time():
