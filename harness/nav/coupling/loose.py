@@ -3,9 +3,12 @@
 Fix velocity as a window mean: a fix table may carry ``vel_window_s`` (per fix; absent or
 0 = instantaneous). A receiver that reports the mean velocity over the measurement interval
 (t - T, t] (time-differenced carrier phase / Doppler averaged over the epoch: u-blox
-NAV-PVT at 4 Hz on walk_0827, see docs/real_data.md) reports the velocity of t - T/2 to
-second order (mean of a linear velocity ramp); its rows are formed with the INS velocity at
-t - T/2 (the error state referred to t: first order, like the delivery latency).
+NAV-PVT at 4 Hz on walk_0827, see docs/real_data.md) reports the velocity of t - T/2 only
+to second order (the mean of a linear velocity ramp): a motion of frequency f passes the
+window with the gain sinc(pi f T), 0.57 for a walker's 2.2 Hz bounce at T = 0.25 s, where
+the value at t - T/2 keeps all of it. So its rows are formed with the INS's own mean
+velocity over (t - T, t] (:func:`window_mean`; the error state referred to t: first order,
+like the delivery latency).
 
 Extra states: the fix's correlated error as a first-order Gauss-Markov process per NED axis
 (the receiver's reported correlated sigma and its time constant), when the receiver
