@@ -71,8 +71,10 @@ def test_aircraft_class_gyrocompasses_on_the_runway(seed):
 #: pitch (b_x error 0.046 -> 0.009 m/s^2). Ablation (the same seed and streams, the sensor
 #: emulated without one error, the filter's spec unchanged): without the gyro
 #: g-sensitivity -0.19 / 0.10 (1.9 sigma), without misalignment and scale factors
-#: -0.36 / 0.12 (3.1 sigma): the g-sensitivity is most of it, through a path not yet found
-#: (the z gyro's part only explains ~0.02 deg over the 54 s). Open, issue 12.
+#: -0.36 / 0.12 (3.1 sigma); without the g-sensitivity and the turn-on gyro bias -0.19 /
+#: 0.10. The g-sensitivity is most of it, but not directly: sigma_G g is ~1 deg/h, which
+#: turns the heading by ~0.014 deg in the 40 s where the error grows 0.3 deg (that needs
+#: ~22 deg/h), so the path is through the filter's estimates on the roll. Open, issue 12.
 _HEADING_GAP = pytest.mark.xfail(strict=True, reason="heading after the GNSS-track reset on "
                                  "the take-off roll: tactical 3.7 sigma (seed 2, 360 s); "
                                  "open, issue 12")
