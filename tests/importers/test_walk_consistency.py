@@ -112,8 +112,8 @@ def test_the_velocity_window_is_what_the_data_says():
 
 
 @pytest.mark.xfail(strict=True, reason="the automotive class (ARW 2 deg/rt-h, turn-on gyro "
-                   "bias 0.006 deg/s) is not the walk logger's consumer MEMS: NEES/6 2.03, "
-                   "innovation ratios pos 1.88/2.08/1.34, vel 1.75/1.77/1.44 (n/e/d)")
+                   "bias 0.006 deg/s) is not the walk logger's consumer MEMS: NEES/6 1.31, "
+                   "innovation ratios pos 1.30/1.97/1.33, vel 1.28/1.86/1.28 (n/e/d)")
 def test_walk_with_the_automotive_class_is_consistent():
     m, inn = walk("automotive")
     assert all(0.7 <= v <= 1.4 for v in _ratios(inn).values())
