@@ -230,13 +230,82 @@ class HighRateIntegrator:
                                                                self.out_lev))
 
 
+# The Truth's float columns in their order (on_ground and the maneuver follow), and the
+# recorded property each input of truth_rows.truth_rows comes from.
+_FLOAT_COLS = (("lat_rad", "lon_rad", "alt_m", "vn_m_s", "ve_m_s", "vd_m_s", "roll_rad",
+                "pitch_rad", "yaw_rad") + c.QUAT_COLS + c.RATE_COLS + c.SPECIFIC_FORCE_COLS
+               + c.DTHETA_COLS + c.DV_COLS + c.ECEF_POS_COLS + c.ECEF_VEL_COLS
+               + c.ANG_ACCEL_COLS + ("nx_g", "ny_g", "nz_g")
+               + ("tas_m_s", "cas_m_s", "alpha_rad", "beta_rad", "p_static_pa",
+                  "alt_pressure_m", "mach", "wind_n_m_s", "wind_e_m_s", "wind_d_m_s",
+                  "elevator_cmd_norm", "aileron_cmd_norm", "rudder_cmd_norm",
+                  "throttle_cmd_norm", "elevator_pos_rad", "aileron_pos_rad", "rudder_pos_rad"))
+_IX = np.array([REC[n] for n in (
+    "position/ecef-x-ft", "position/ecef-y-ft", "position/ecef-z-ft",
+    "velocities/ecef-x-fps", "velocities/ecef-y-fps", "velocities/ecef-z-fps",
+    "attitude/phi-rad", "attitude/theta-rad", "attitude/psi-rad",
+    "velocities/pi-rad_sec", "velocities/qi-rad_sec", "velocities/ri-rad_sec",
+    "accelerations/pidot-rad_sec2", "accelerations/qidot-rad_sec2",
+    "accelerations/ridot-rad_sec2",
+    "forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs",
+    "inertia/mass-slugs",
+    "velocities/vtrue-fps", "velocities/vc-fps", "aero/alpha-rad", "aero/beta-rad",
+    "atmosphere/P-psf", "atmosphere/pressure-altitude", "velocities/mach",
+    "atmosphere/total-wind-north-fps", "atmosphere/total-wind-east-fps",
+    "atmosphere/total-wind-down-fps", "fcs/elevator-cmd-norm", "fcs/aileron-cmd-norm",
+    "fcs/rudder-cmd-norm", "fcs/throttle-cmd-norm", "fcs/elevator-pos-rad",
+    "fcs/left-aileron-pos-rad", "fcs/rudder-pos-rad")], dtype=np.int64)
+_DTH0 = _FLOAT_COLS.index(c.DTHETA_COLS[0])
+_DV0 = _FLOAT_COLS.index(c.DV_COLS[0])
+
+
 def build_truth(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
                 maneuver_names: list[str], imu_lever_arm_b_m,
                 integrated=None) -> pd.DataFrame:
     """Turn recorded JSBSim rows (SI, see jsbsim_model.RECORD_PROPS) into a Truth frame.
 
     ``integrated``: the (dtheta, force impulse, lever dv) of :meth:`HighRateIntegrator.finish`
-    for the "integrated" mode; None solves the increments from the samples ("inverted")."""
+    for the "integrated" mode; None solves the increments from the samples ("inverted").
+    The per-row arithmetic is harness.flight.truth_rows' numba pass; :func:`build_truth_numpy`
+    is the same in whole-array numpy (equal to rounding; kept as the test's reference)."""
+    from harness.flight import truth_rows as tr
+
+    t_s = np.ascontiguousarray(t_s, dtype=np.float64)
+    raw = np.ascontiguousarray(raw, dtype=np.float64)
+    n = len(t_s)
+    out = np.empty((len(_FLOAT_COLS), n))
+    C_eb, r_imu, v_imu, grad_b = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3)), \
+        np.empty((n, 3))
+    lev = np.ascontiguousarray(imu_lever_arm_b_m, dtype=np.float64).reshape(3)
+    tr.truth_rows(raw, _IX, lev, tr._WGS, tr._JSB_GRAV, earth.OMEGA_IE_RAD_S, c.G0_M_S2,
+                  out, C_eb, r_imu, v_imu, grad_b)
+    if integrated is None:
+        dth, dv = np.zeros((n, 3)), np.zeros((n, 3))
+        if n >= 2:
+            tr.inverted_increments(t_s, r_imu, v_imu, C_eb, tr._JSB_GRAV,
+                                   earth.OMEGA_IE_RAD_S, dth, dv)
+    else:
+        dth, imp, dv_lev = integrated
+        if dth.shape != (n, 3):
+            raise RuntimeError(f"{len(dth)} integrated increments for {n} samples")
+        m = raw[:, REC["inertia/mass-slugs"]]
+        m_mid = np.r_[m[0], 0.5 * (m[1:] + m[:-1])][:, None]  # mass changes slowly (fuel)
+        dv = imp / m_mid + dv_lev
+        dv[1:] += 0.5 * (grad_b[1:] + grad_b[:-1]) * np.diff(t_s)[:, None]  # slowly varying
+    out[_DTH0:_DTH0 + 3] = dth.T
+    out[_DV0:_DV0 + 3] = dv.T
+    # one float block wrapped without a copy (out is (columns, rows), pandas' own layout)
+    df = pd.DataFrame(out.T, index=pd.Index(t_s, name=c.INDEX), columns=list(_FLOAT_COLS),
+                      copy=False)
+    df["on_ground"] = raw[:, REC["gear/wow"]] > 0.5
+    df[c.MANEUVER_COL] = pd.Categorical.from_codes(maneuver, categories=maneuver_names)
+    return df
+
+
+def build_truth_numpy(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
+                      maneuver_names: list[str], imu_lever_arm_b_m,
+                      integrated=None) -> pd.DataFrame:
+    """:func:`build_truth` in whole-array numpy (the form it had before truth_rows)."""
     col = lambda name: raw[:, REC[name]]  # noqa: E731
     r_e = raw[:, [REC["position/ecef-x-ft"], REC["position/ecef-y-ft"], REC["position/ecef-z-ft"]]]
     v_e = raw[:, [REC["velocities/ecef-x-fps"], REC["velocities/ecef-y-fps"],
