@@ -15,7 +15,7 @@ from harness.flight.grading import grade_segment, misses
 from harness.flight.jsbsim_model import (INTEGRATORS_HIGH_ORDER, REC, RECORD_PROPS,
                                          RECORD_SCALE, JsbsimAircraft, StartCondition)
 from harness.flight.maneuvers import MANEUVERS, Maneuver, ManeuverTimeout
-from harness.flight.stepping import TickPlan
+from harness.flight.stepping import TickLog, TickPlan
 from harness.flight.truth import TRUTH_INCREMENT_MODES, HighRateIntegrator, build_truth
 
 _SETTLE_S = 5.0  # runway starts: seconds of settling on the gear before t_s = 0
@@ -114,6 +114,18 @@ class _Recorder:
             self.k += n
             pos += n
 
+    def write_rows(self, x: np.ndarray, maneuver: np.ndarray) -> None:
+        """:meth:`write` with a maneuver index per row (a batch of ticks)."""
+        pos = 0
+        while pos < len(x):
+            if self.k == self.chunk:
+                self.new_block()
+            n = min(self.chunk - self.k, len(x) - pos)
+            self.blocks[-1][self.k:self.k + n] = x[pos:pos + n]
+            self.man[-1][self.k:self.k + n] = maneuver[pos:pos + n]
+            self.k += n
+            pos += n
+
     def last(self) -> np.ndarray:
         return self.blocks[-1][self.k - 1]
 
@@ -165,15 +177,24 @@ _STATE_IDX_A = np.array(_STATE_IDX)
 _STATE_SCALE_A = np.array(_STATE_SCALE)
 
 
-def _state_raw(t_s: float, row: np.ndarray) -> FlightState:
-    """:func:`_state` of a row in JSBSim units: only the used values scaled (the same
+def _state_index(plan) -> np.ndarray:
+    """Where in a tick's flat values (TickPlan.fly_flat) _state_flat finds its inputs: the
+    last sample's 17 state properties, then its total z force, mass and weight on wheels."""
+    last = np.asarray(plan.rec_idx)[-1]
+    return np.concatenate([last[_STATE_IDX_A], last[[_FBZ, _MASS, _WOW]]])
+
+
+def _state_flat(t_s: float, v: np.ndarray, idx: np.ndarray) -> FlightState:
+    """:func:`_state` of the tick's last sample, read from the flat values ``v`` (JSBSim
+    units) at ``idx`` (:func:`_state_index`): only the used values scaled (the same
     products as row * RECORD_SCALE)."""
-    v = (row[_STATE_IDX_A] * _STATE_SCALE_A).tolist()
-    nz = -float(row[_FBZ] * _FBZ_SCALE) / float(row[_MASS] * _MASS_SCALE) / c.G0_M_S2
+    r = v[idx]
+    vals = (r[:17] * _STATE_SCALE_A).tolist()
+    nz = -float(r[17] * _FBZ_SCALE) / float(r[18] * _MASS_SCALE) / c.G0_M_S2
     if _STATE_POSITIONAL:
-        return FlightState(t_s, *v, nz, bool(row[_WOW] > 0.5))
-    return FlightState(t_s=t_s, **dict(zip(_STATE_FIELDS, v)), nz_g=nz,
-                       on_ground=bool(row[_WOW] > 0.5))
+        return FlightState(t_s, *vals, nz, bool(r[19] > 0.5))
+    return FlightState(t_s=t_s, **dict(zip(_STATE_FIELDS, vals)), nz_g=nz,
+                       on_ground=bool(r[19] > 0.5))
 
 
 def _check_envelope(s: FlightState, env: dict, airborne: bool) -> str | None:
@@ -339,6 +360,10 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
         hri.row()[:] = [g() for g in ac.high_rate_getters]
     plan = TickPlan(ac.fdm.run, ctrl_every // sub, sub,
                     ac.high_rate_getters if hri is not None else None, ac._getters)
+    state_idx = _state_index(plan)
+    # the tick's rows go to the integrator and recorder in batches of 100 ticks (2 s at
+    # 50 Hz); with mount vibration every tick (its block reduction uses the current mass)
+    log = TickLog(plan, 1 if hri is not None and hri.vibration is not None else 100)
     # live: a chunk's rows (plus a tick) per block instead of 60,000 (bounded memory)
     rec = (_Recorder(len(RECORD_PROPS), int(round(chunk_s * rate)) + ctrl_every // sub + 2)
            if chunk_s else _Recorder(len(RECORD_PROPS)))
@@ -361,6 +386,7 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
     def take_chunk() -> pd.DataFrame:
         """The rows recorded since the last chunk (live flights), built like result()'s;
         the previous chunk's last row is built again for the differences, then dropped."""
+        log.flush(hri, rec)
         raw, man = rec.arrays()
         k0 = taken[0]
         integ = None
@@ -374,6 +400,7 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
         return truth.iloc[1:] if k0 > 0 else truth
 
     def result() -> FlightResult:
+        log.flush(hri, rec)
         raw, man = rec.arrays()
         t = np.arange(len(raw)) * dt_truth
         integ = hri.finish() if hri is not None else None
@@ -405,12 +432,10 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
                 else:
                     ac.set_brakes(1.0 if m.NAME == "hold_ground" else 0.0)
                 ac.set_controls(*controls)
-                hr_rows, rec_rows = plan.fly()
+                v = plan.fly_flat()
                 k += plan.n_samples
-                if hri is not None:
-                    hri.write(hr_rows)
-                rec.write(rec_rows, i)
-                s = _state_raw(k * dt_truth, rec_rows[-1])
+                log.add(v, i, hri, rec)
+                s = _state_flat(k * dt_truth, v, state_idx)
                 if hri is not None and hri.vibration is not None:
                     rpm_log[0].append(s.t_s)
                     rpm_log[1].append(ac.engine_rpm())

@@ -18,6 +18,7 @@ truth is bit-identical.
 """
 from __future__ import annotations
 
+import math
 from operator import call
 
 import numpy as np
@@ -66,8 +67,14 @@ class TickPlan:
         self.hr_idx = np.array(hr_rows, dtype=np.intp).reshape(-1, len(HIGH_RATE_PROPS))
         self.rec_idx = np.where(np.array(rec_rows, dtype=np.intp) < 0, nan_slot,
                                 np.array(rec_rows, dtype=np.intp))
-        self._values = np.empty(self.n_calls + 1)
-        self._values[nan_slot] = np.nan
+        # fly_flat(): the same calls and one more giving the NaN of the state-only slots
+        self._flat_calls = self.calls + [_nan]
+        self.n_flat = len(self._flat_calls)
+
+    def fly_flat(self) -> np.ndarray:
+        """Fly the tick and return its values in call order (length ``n_flat``): the
+        high-rate rows are ``v[hr_idx]``, the recorded rows ``v[rec_idx]`` (JSBSim units)."""
+        return np.fromiter(map(call, self._flat_calls), dtype=np.float64, count=self.n_flat)
 
     def _add(self, getters) -> list[int]:
         i = len(self.calls)
@@ -78,7 +85,41 @@ class TickPlan:
         """Fly the tick: (high-rate rows (n_samples*sub, 6) or (0, 6), recorded rows
         (n_samples, len(RECORD_PROPS))), both in JSBSim units. ``run``'s return value (a
         bool) lands in slots nobody reads."""
-        v = self._values
-        v[: self.n_calls] = np.fromiter(map(call, self.calls), dtype=np.float64,
-                                        count=self.n_calls)
+        v = self.fly_flat()
         return v[self.hr_idx], v[self.rec_idx]
+
+def _nan() -> float:
+    return math.nan
+
+
+class TickLog:
+    """The flat values of the ticks flown since the last :meth:`flush`, written to the
+    high-rate integrator and the recorder together every ``every`` ticks: the gathers
+    and copies of a tick then run once per batch, over whole arrays. The integrator and
+    the recorder see the same rows in the same order (their writes cross blocks exactly
+    where per-tick writes would), so the truth is the same bytes."""
+
+    def __init__(self, plan, every: int):
+        self.plan, self.every = plan, max(int(every), 1)
+        self.values: list[np.ndarray] = []
+        self.maneuver: list[int] = []
+
+    def add(self, v: np.ndarray, maneuver_index: int, hri, rec) -> None:
+        self.values.append(v)
+        self.maneuver.append(maneuver_index)
+        if len(self.values) >= self.every:
+            self.flush(hri, rec)
+
+    def flush(self, hri, rec) -> None:
+        """Write the logged ticks: high-rate rows to ``hri`` (None: none), recorded rows
+        (with their maneuver index) to ``rec``."""
+        if not self.values:
+            return
+        plan = self.plan
+        flat = np.stack(self.values)
+        if hri is not None:
+            hri.write(flat[:, plan.hr_idx].reshape(-1, plan.hr_idx.shape[1]))
+        rows = flat[:, plan.rec_idx].reshape(-1, plan.rec_idx.shape[1])
+        rec.write_rows(rows, np.repeat(np.asarray(self.maneuver, dtype=np.int32),
+                                       plan.rec_idx.shape[0]))
+        self.values, self.maneuver = [], []

@@ -17,7 +17,7 @@ import pytest
 import harness.flight.fly as fly_mod
 from harness.config import load_aircraft, load_profile
 from harness.flight.jsbsim_model import HIGH_RATE_PROPS, RECORD_PROPS
-from harness.flight.stepping import STATE_ONLY_PROPS, TickPlan
+from harness.flight.stepping import STATE_ONLY_PROPS, TickLog, TickPlan
 from harness.flight.truth import HighRateIntegrator
 
 PROFILES = Path(__file__).parent / "profiles"
@@ -30,6 +30,24 @@ class LoopTick:
     def __init__(self, run, n_samples, sub, hr_getters, getters):
         self.run, self.n_samples, self.sub = run, n_samples, sub
         self.hr_getters, self.getters = hr_getters, getters
+        # fly_flat's layout: per sample, per step the high-rate reads, then every property
+        n_hr = len(hr_getters) if hr_getters is not None else 0
+        per_sample = sub * n_hr + len(getters)
+        self.hr_idx = np.array([[s * per_sample + j * n_hr + c for c in range(n_hr)]
+                                for s in range(n_samples) for j in range(sub)],
+                               dtype=np.intp).reshape(-1, 6)
+        self.rec_idx = np.array([[s * per_sample + sub * n_hr + c for c in range(len(getters))]
+                                 for s in range(n_samples)], dtype=np.intp)
+
+    def fly_flat(self):
+        out = []
+        for _ in range(self.n_samples):
+            for _ in range(self.sub):
+                self.run()
+                if self.hr_getters is not None:
+                    out.extend(g() for g in self.hr_getters)
+            out.extend(g() for g in self.getters)
+        return np.array(out, dtype=float)
 
     def fly(self):
         hr, rec = [], []
@@ -40,6 +58,14 @@ class LoopTick:
                     hr.append([g() for g in self.hr_getters])
             rec.append([g() for g in self.getters])
         return np.array(hr, dtype=float).reshape(-1, 6), np.array(rec, dtype=float)
+
+
+class TickByTick(TickLog):
+    """The rows written to the integrator and recorder after every tick (as before the
+    batched TickLog)."""
+
+    def __init__(self, plan, every):
+        super().__init__(plan, 1)
 
 
 def _same_bytes(a: pd.DataFrame, b: pd.DataFrame) -> None:
@@ -63,6 +89,7 @@ def test_fast_loop_truth_is_bit_identical_to_the_plain_loop(monkeypatch, profile
     ac = load_aircraft("c172x")
     fast = fly_mod.fly(prof, ac, truth_increments=mode, vibration=vibration)
     monkeypatch.setattr(fly_mod, "TickPlan", LoopTick)
+    monkeypatch.setattr(fly_mod, "TickLog", TickByTick)
     slow = fly_mod.fly(prof, ac, truth_increments=mode, vibration=vibration)
     # several 10 s blocks of the high-rate integrator and many ticks were crossed
     assert len(fast.truth) > 2500
