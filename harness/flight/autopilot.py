@@ -26,6 +26,14 @@ def _clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+# math.radians of the loops' literal angles, computed once (the same floats)
+_RAD_0_5 = math.radians(0.5)
+_RAD_1 = math.radians(1.0)
+_RAD_15 = math.radians(15.0)
+_RAD_M20 = math.radians(-20.0)
+_RAD_25 = math.radians(25.0)
+
+
 def wrap(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     a = math.fmod(a + math.pi, 2.0 * math.pi)
@@ -134,7 +142,8 @@ class Autopilot:
         self.i_pitch = elevator
 
     def _sched(self, qbar_pa: float) -> float:
-        return _clamp(self.g["qbar_ref_pa"] / max(qbar_pa, 1.0), 0.25, 4.0)
+        x = self.g["qbar_ref_pa"] / (1.0 if 1.0 > qbar_pa else qbar_pa)  # max(qbar, 1)
+        return 0.25 if x < 0.25 else 4.0 if x > 4.0 else x
 
     # ------------------------------------------------------------------ loops
     def _bank_cmd(self, s: FlightState, sp: Setpoint) -> float:
@@ -159,7 +168,7 @@ class Autopilot:
             return 0.0
         err = wrap(sp.heading - s.yaw)
         raw = self.g["heading_kp"] * err + self.i_heading
-        if abs(raw) < max_bank and abs(err) < math.radians(15.0):
+        if abs(raw) < max_bank and abs(err) < _RAD_15:
             self.i_heading += self.g["heading_ki"] * err * self.dt
         return _clamp(raw, -max_bank, max_bank)
 
@@ -170,8 +179,8 @@ class Autopilot:
         err = _clamp(self._bank_cmd(s, sp) - s.roll, -0.6, 0.6)
         # Integrate only once the roll has (nearly) stopped: no wind-up during the roll-in,
         # which would carry the bank through the target; a bank stuck short of it is pulled in.
-        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < math.radians(1.0)
-        stuck = abs(s.p) < math.radians(1.0) and abs(self.bank_rate_c) < math.radians(0.5)
+        near = abs(err) < 0.08 and abs(s.p - self.bank_rate_c) < _RAD_1
+        stuck = abs(s.p) < _RAD_1 and abs(self.bank_rate_c) < _RAD_0_5
         if near or stuck:
             self.i_roll = _clamp(self.i_roll + k * self.g["roll_ki"] * _clamp(err, -0.08, 0.08)
                                  * self.dt, -0.5, 0.5)
@@ -205,9 +214,8 @@ class Autopilot:
                 hdot_c = math.copysign(min(abs(hdot_c), abs(sp.climb_rate)), hdot_c)
         v = max(s.tas, 10.0)
         err = _clamp((hdot_c - (-s.vd)) / v, -0.2, 0.2)  # flight-path-angle error, rad
-        self.i_vs = _clamp(self.i_vs + self.g["vs_ki"] * err * self.dt,
-                           math.radians(-20.0), math.radians(25.0))
-        return _clamp(self.i_vs + self.g["vs_kp"] * err, math.radians(-20.0), math.radians(25.0))
+        self.i_vs = _clamp(self.i_vs + self.g["vs_ki"] * err * self.dt, _RAD_M20, _RAD_25)
+        return _clamp(self.i_vs + self.g["vs_kp"] * err, _RAD_M20, _RAD_25)
 
     def _nz_cmd_step(self, nz_c: float) -> float:
         """The change of a smoothly varying load-factor command since the last tick, for the
