@@ -149,3 +149,16 @@ def test_integrator_write_in_ticks_equals_row_by_row():
         b.write(x[k:k + 20])
     for u, v in zip(a.finish(), b.finish()):
         assert u.tobytes() == v.tobytes()
+
+
+def test_chunked_flight_rows_are_the_batch_rows():
+    """fly_chunks (the live stream's flight; ticks batched by TickLog, flushed before each
+    chunk) hands out exactly the rows of fly, for a chunk length that is no multiple of
+    the 100-tick batch nor of the integrator's block."""
+    prof = load_profile(str(PROFILES / "level_20s.toml"))
+    ac = load_aircraft("c172x")
+    batch = fly_mod.fly(prof, ac).truth
+    gen = fly_mod.fly_chunks(prof, ac, chunk_s=1.3, first_chunk_s=0.5)
+    parts = list(gen)
+    assert len(parts) > 10
+    _same_bytes(pd.concat(parts), batch)
