@@ -8,10 +8,11 @@ last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
 profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
 
 What runs live: the free, loose and tight schemes (the filter's forward pass through
-:class:`FilterNavStream`, harness/nav/forward_stream.py; the smoother is a post-run step
-and is not run live), the "integrated" truth, the PVT receiver model in either GNSS world.
+:class:`FilterNavStream`, harness/nav/forward_stream.py, from any start: truth, gnss or
+ground alignment, with or without adaptive noise; the smoother is a post-run step and is
+not run live), the "integrated" truth, the PVT receiver model in either GNSS world.
 Deep and the tracking receiver are computed in batch before a stream starts
-(:func:`live_supported` says why).
+(:func:`live_supported` says why: TRACKING_BATCH_ONLY).
 """
 from __future__ import annotations
 
@@ -46,13 +47,23 @@ class LiveChunk:
 LIVE_SCHEMES = ("free", "loose", "tight")
 
 
+#: why the tracking receiver (the deep scheme's, or --gnss-model tracking) is batch only
+TRACKING_BATCH_ONLY = (
+    "the tracking receiver is built over the whole flight before its loops run (its "
+    "channels go to the satellites highest over the whole record, its clock and signal "
+    "are drawn for every correlator epoch at once: harness.sensors.tracking."
+    "build_receiver), so it and the deep scheme it feeds are computed before the stream "
+    "starts")
+
+
 def live_supported(scheme: str, gnss_cfg) -> str | None:
-    """None when the run can go live, else why it cannot (one line)."""
+    """None when the run can go live, else why it cannot (one line). Every init mode and
+    --adaptive go live with loose and tight (FilterNavStream)."""
+    if scheme == "deep" or gnss_cfg.model == "tracking":
+        return f"scheme {scheme!r}: {TRACKING_BATCH_ONLY}"
     if scheme not in LIVE_SCHEMES:
-        return (f"scheme {scheme!r}: its forward pass runs over the whole record, so it is "
-                f"computed before the stream starts (live: {', '.join(LIVE_SCHEMES)})")
-    if gnss_cfg.model == "tracking":
-        return "the tracking receiver model runs in batch only"
+        return (f"scheme {scheme!r} is not run live (live: {', '.join(LIVE_SCHEMES)}); it "
+                "is computed before the stream starts")
     return None
 
 
@@ -205,27 +216,65 @@ def _empty_nav() -> pd.DataFrame:
 
 # ------------------------------------------------------------------------ the pipeline
 class FilterNavStream:
-    """A filter scheme's forward pass in the live pipeline (``init = "truth"``, the
-    default options of ``harness fly --scheme``): the rows are kept until the first valid
-    fix has arrived (the scheme's state layout reads the receiver's reported sigmas),
-    then :class:`harness.nav.forward_stream.ForwardStream` steps the filter as the IMU
-    rows and fixes arrive. :meth:`push` / :meth:`finish` return (nav, sigma,
-    innovations, states). Without a valid fix in the first START_WAIT_S the filter starts
-    anyway (the layout from the fixes so far: then it may differ from the batch run's, if
-    a valid fix comes later)."""
+    """A filter scheme's forward pass in the live pipeline (``init`` and ``options`` those
+    of ``harness fly --scheme ... --init ... --adaptive``): the rows are held until the
+    start can be computed from the data so far, then
+    :class:`harness.nav.forward_stream.ForwardStream` steps the filter as the IMU rows
+    and fixes arrive. :meth:`push` / :meth:`finish` return (nav, sigma, innovations,
+    states); no row goes out before the start (the batch navigation starts there too).
+
+    When the start is known (:meth:`_start_due`), as :func:`harness.nav.navigate._start`
+    computes it from the record:
+
+    - ``truth``: the first valid fix has arrived (the scheme's state layout reads the
+      receiver's reported sigmas); without one in the first START_WAIT_S the filter starts
+      anyway (the layout from the fixes so far: then it may differ from the batch run's,
+      if a valid fix comes later);
+    - ``gnss``: the first valid fix has arrived and the IMU has reached its time (the
+      start sample is the first one at or after it);
+    - ``ground``: the IMU has reached the end of the coarse alignment (coarse_align_s
+      from the first sample; it reads the IMU from settle_s to there and the last fix
+      before it, all received by then: a fix arrives with the truth row it is valid at).
+
+    Until then the stream has no navigation row: the vehicle sends its heartbeats and
+    the GNSS fixes only once the navigation has started (harness.telemetry.livefeed waits
+    for the first navigation row), as an INS that reports nothing while it aligns."""
 
     START_WAIT_S = 10.0
 
-    def __init__(self, scheme: str, imu, gnss_cfg, seed: int, aircraft, options=None):
+    def __init__(self, scheme: str, imu, gnss_cfg, seed: int, aircraft, options=None,
+                 init: str = "truth"):
         from harness.nav.filter import FilterOptions
+        from harness.nav.navigate import INIT_MODES
         from harness.sensors.presets import load_imu_spec
 
+        if init not in INIT_MODES:
+            raise ValueError(f"init {init!r} unknown; choose one of {', '.join(INIT_MODES)}")
         self.scheme, self.gnss_cfg, self.seed, self.aircraft = scheme, gnss_cfg, seed, aircraft
+        self.init = init
         self.spec = load_imu_spec(imu)
         self.instance = imu_instance_of(self.spec, seed)
         self.opts = options or FilterOptions()
+        if init == "ground" and self.opts.align_s <= self.opts.coarse_align_s:
+            raise ValueError(f"init 'ground': the stationary time align_s = "
+                             f"{self.opts.align_s} s must exceed the coarse alignment "
+                             f"({self.opts.coarse_align_s} s); give the profile's time on "
+                             "the ground with --align-s")
         self._held: list = []  # (truth, imu, fixes, raw) before the filter starts
         self.fs = None
+        self.align: dict | None = None  # the start's record (navigate's "alignment")
+
+    def _start_due(self, imu_all: pd.DataFrame, fixes_all: pd.DataFrame) -> bool:
+        """Whether the start can be computed from the rows so far (class docstring)."""
+        if len(imu_all) < 3:
+            return False
+        t = imu_all.index.to_numpy(dtype=float)
+        valid = fixes_all.index.to_numpy(dtype=float)[fixes_all["fix_type"].to_numpy() >= 3]
+        if self.init == "truth":
+            return len(valid) > 0 or t[-1] - t[0] >= self.START_WAIT_S
+        if self.init == "gnss":
+            return len(valid) > 0 and t[-1] >= valid[0] - 1e-9
+        return t[-1] >= t[0] + self.opts.coarse_align_s - 1e-9  # ground
 
     def push(self, truth, imu, fixes, raw):
         if self.fs is not None:
@@ -233,23 +282,37 @@ class FilterNavStream:
         self._held.append((truth, imu, fixes, raw))
         parts = list(zip(*self._held))
         imu_all, fixes_all = pd.concat(parts[1]), pd.concat(parts[2])
-        waited = imu_all.index[-1] - imu_all.index[0] if len(imu_all) else 0.0
-        if len(imu_all) < 3 or (not (fixes_all["fix_type"].to_numpy() >= 3).any()
-                                and waited < self.START_WAIT_S):
+        if not self._start_due(imu_all, fixes_all):
             return _empty_nav(), None, None, None
+        return self._begin(parts, imu_all, fixes_all)
+
+    def _begin(self, parts, imu_all, fixes_all):
+        """The start from the held rows (navigate._start, as the batch run), the filter
+        built and stepped over them."""
+        import dataclasses
+
         from harness.nav.forward_stream import ForwardStream
         from harness.nav.navigate import _start
         from harness.pipeline import SensorOutputs
 
         sensors = SensorOutputs(imu_all, fixes_all, pd.concat(parts[3], ignore_index=True),
                                 self.spec, self.instance, self.gnss_cfg, self.seed)
-        start, _ = _start("truth", pd.concat(parts[0]), sensors, self.aircraft, None,
-                          self.opts)
+        start, self.align = _start(self.init, pd.concat(parts[0]), sensors, self.aircraft,
+                                   None, self.opts)
+        opts = self.opts
+        if "zupt_sigma_m_s" in self.align:  # the fine alignment's ZUPT noise (navigate)
+            opts = dataclasses.replace(opts, zupt_sigma_m_s=self.align["zupt_sigma_m_s"])
         self._held = []
-        self.fs = ForwardStream(self.scheme, sensors, self.aircraft, start, self.opts)
+        self.fs = ForwardStream(self.scheme, sensors, self.aircraft, start, opts)
         return self.fs.push(imu_all.iloc[:0], fixes_all.iloc[:0])
 
     def finish(self):
+        if self.fs is None and self._held and self.init != "truth":
+            why = ("no valid GNSS fix in the record" if self.init == "gnss" else
+                   f"the record is shorter than the coarse alignment "
+                   f"({self.opts.coarse_align_s} s)")
+            raise ValueError(f"live filter, init {self.init!r}: the run ended before the "
+                             f"navigation could start: {why}")
         return self.fs.finish() if self.fs is not None else (_empty_nav(), None, None, None)
 
 
@@ -275,9 +338,12 @@ class _FreeNav:
 def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
                 truth_rate_hz: float, chunk_s: float = CHUNK_S,
                 first_chunk_s: float = FIRST_CHUNK_S, stop=None,
-                scheme: str = "free") -> Iterator[LiveChunk]:
+                scheme: str = "free", init: str = "truth",
+                options=None) -> Iterator[LiveChunk]:
     """The run of ``profile`` on ``aircraft`` with ``scheme`` (LIVE_SCHEMES) chunk by chunk
     (see the module docstring). ``imu``: an IMU class name, preset, TOML path or ImuSpec.
+    ``init`` / ``options`` (a FilterOptions): the filter's start and options, as
+    :func:`harness.nav.navigate.navigate` takes them (the free scheme: init truth only).
     ``stop()``: asked between chunks; True ends the flight there. Raises what :func:`fly`
     raises (TrimError, FlightFailure with ``partial`` None after the rows flown were
     yielded, ValueError)."""
@@ -289,12 +355,15 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
     why = live_supported(scheme, gnss_cfg)
     if why:
         raise ValueError(f"live pipeline: {why}")
+    if scheme == "free" and (init != "truth" or options is not None):
+        raise ValueError(f"live pipeline: the free scheme starts from the truth (init "
+                         f"{init!r} and filter options need loose or tight)")
     dt_truth = 1.0 / float(truth_rate_hz)
     rngs = sensor_rngs(seed)
     imu_stream = ImuStream(imu, rngs["imu"], imu_rate_hz, dt_truth)
     gnss_stream = GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"], dt_truth)
     nav = (_FreeNav(aircraft.imu_lever_arm_b_m) if scheme == "free" else
-           FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft))
+           FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft, options, init))
     flight = fly_chunks(profile, aircraft, chunk_s, truth_rate_hz=truth_rate_hz, seed=seed,
                         first_chunk_s=first_chunk_s)
     truth = None

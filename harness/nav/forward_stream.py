@@ -49,6 +49,14 @@ from harness import conventions as c
 MARGIN_S = 2.0  # IMU time kept before the last epoch (fix latency, detector window)
 
 
+def margin_s(opts) -> float:
+    """IMU time kept before the last epoch: MARGIN_S, plus the velocity-matching heading
+    reset's window (it reads the increments since the fixes of its last seconds)."""
+    extra = (opts.heading_match_window_s if opts.heading_reset_mode == "velocity_match"
+             else 0.0)
+    return MARGIN_S + extra
+
+
 def _rebased(a: np.ndarray, shift: int, new: np.ndarray | None, n_new: int, fill):
     """``a`` without its first ``shift`` rows, followed by ``new`` (or ``n_new`` rows of
     ``fill``: np.empty / np.zeros)."""
@@ -70,11 +78,6 @@ class ForwardStream:
         from harness.nav.integrity import InnovationLog
         from harness.live import SolutionRows
 
-        if opts.adaptive is not None:
-            raise ValueError("live filter: adaptive noise (--adaptive) runs in batch only")
-        if not start[5]:
-            raise ValueError("live filter: a start without a known heading (init 'ground' "
-                             "with a heading reset) runs in batch only")
         self.p = p = _Pass(scheme, sensors.imu, sensors, aircraft, start, opts, gravity)
         self.sensors, self.table = sensors, sensors.gnss
         self.P0 = p.kf.P.copy()
@@ -86,7 +89,8 @@ class ForwardStream:
                           np.empty((2, n, n)), np.zeros((2, n)), np.empty((2, n, n)),
                           np.empty((2, n, n)), np.zeros((2, 12)), p.ins, InnovationLog(),
                           coupling=p.coupling)
-        self.margin = max(int(round(MARGIN_S / float(np.median(np.diff(p.t))))),
+        p.fp.t_epoch[0], p.fp.k_epoch[0] = p.t[self.k0], self.k0  # (window index: rebased)
+        self.margin = max(int(round(margin_s(opts) / float(np.median(np.diff(p.t))))),
                           p.cons.n_win + 2)
         imu = sensors.imu
         self.w0 = c.vec(imu.iloc[[0]], c.RATE_COLS)[0]  # row 0: the IMU's own (batch _rates)
@@ -150,6 +154,8 @@ class ForwardStream:
             setattr(ins, name, _rebased(getattr(ins, name), shift, None, m, fill))
         ins.k -= shift
         p.k_prev -= shift
+        p.fp.k_epoch[0] -= shift  # the start sample (the alignment ZARU, velocity match)
+        p.cons.k_zaru -= shift  # (its -1 sentinel too: max(k_epoch[0], k_zaru) still holds)
         self.off += shift
         p.t = p.cons.t = ins.t
 
@@ -201,8 +207,24 @@ class ForwardStream:
             self._step(*ep)
         self._add_raw(None)  # (drop the stepped epochs' observables)
         self.p.ins.run_to(len(self.p.t) - 1)  # no feedback before the next epoch's k_d
-        nav = self._nav(self.off + self.p.ins.k)  # the newest sample may still be corrected
+        nav = self._nav(self._final_end())
         return (nav,) + self._tables()
+
+    def _final_end(self) -> int:
+        """The record index up to which the trajectory is final. The newest sample may
+        still be corrected (the next epoch's feedback). While the heading is not known
+        (init "ground", a class that cannot gyrocompass) the next epoch may reset it,
+        which rewrites the sample at its fix's time of validity (filter._heading_reset):
+        the rows from the first fix not yet stepped are held back. A fix not yet received
+        is valid after the newest truth row, so after every sample held here."""
+        k_end = self.off + self.p.ins.k
+        if self.p.heading_known or self.next_row >= len(self.table):
+            return k_end
+        from harness.nav.filter import _Epochs
+
+        tv = self.p.tv_all[self.next_row]
+        kv = int(np.searchsorted(self.p.t, tv + _Epochs.SNAP_S, side="right")) - 1
+        return min(k_end, self.off + max(kv, 0))
 
     def finish(self):
         """The end of the record: the last rows (fixes still waiting are not used, as in
