@@ -389,3 +389,4 @@ def imu_instance_of(imu, seed: int):
         return imu
     draw_rng, _ = sensor_rngs(seed)["imu"].spawn(2)
     return draw(load_imu_spec(imu), draw_rng)
+

@@ -71,6 +71,9 @@ def register(sub) -> None:
                    help="compute the whole run before streaming (not live)")
     p.add_argument("--summary", help="also write the summary as JSON to this file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    from harness.live_flags import add_filter_flags
+
+    add_filter_flags(p)  # --init, --align-s, --adaptive, --stationary-updates
     p.set_defaults(func=cmd_stream)
 
 
@@ -101,6 +104,7 @@ def _plan(args) -> _Plan:
     links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
     key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
     tlog_mode = _tlog_mode(args)
+    _nav_options(args)  # the filter flags, checked before anything flies
     return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode,
                  _budget(args))
 
@@ -182,7 +186,7 @@ def _compute(args, inputs, writer=None):
         raise _FlightFailed(4, f"harness stream: the flight failed: {exc.reason}") from exc
     sensors = emulate_sensors(truth, aircraft, args.imu, receiver_config(info.scheme, gnss),
                               info.seed, imu_rate_hz=info.imu_rate_hz)  # deep: tracking rx
-    res = navigate(info.scheme, truth, sensors, aircraft)
+    res = navigate(info.scheme, truth, sensors, aircraft, **_nav_options(args))
     if writer is not None:  # the whole run as one chunk
         from harness.live import LiveChunk
 
@@ -240,7 +244,7 @@ def cmd_stream(args) -> int:
     timeline = None
     try:  # the producer is forked first: before the vehicle's sockets and threads exist
         if live:
-            timeline = _live_timeline(inputs, writer, args.imu).start()
+            timeline = _live_timeline(inputs, writer, args.imu, _nav_options(args)).start()
         vehicle, streams, params = _open_vehicle(args, plan, info)
     except BaseException:
         if timeline is not None:
@@ -343,6 +347,12 @@ def _close_writer(writer, status: str, why: str, code: int, written=None) -> Non
     print(f"run folder: {target} ({status})", file=sys.stderr)
 
 
+def _nav_options(args) -> dict:
+    from harness.live_flags import nav_options
+
+    return nav_options(args)
+
+
 def _goes_live(args, inputs) -> bool:
     """Live unless --batch or a run the live pipeline cannot do (said on stderr)."""
     from harness.live import live_supported
@@ -386,7 +396,7 @@ def _run_writer(args, inputs):
     return LiveRunWriter(args.out, _run_config(args, inputs), force=args.force)
 
 
-def _live_timeline(inputs, writer, imu: str):
+def _live_timeline(inputs, writer, imu: str, nav: dict | None = None):
     from functools import partial
 
     from harness.flight.fly import build_maneuvers
@@ -395,7 +405,8 @@ def _live_timeline(inputs, writer, imu: str):
 
     profile, aircraft, gnss, info = inputs
     expected = sum(m.expected_duration_s() for m in build_maneuvers(profile, aircraft))
-    make = partial(_chunks, live_chunks, profile, aircraft, imu, gnss, info)
+    make = partial(_chunks, partial(live_chunks, **(nav or {})), profile, aircraft, imu, gnss,
+                   info)
     return LiveTimeline(info, make, writer, expected_s=expected)
 
 

@@ -110,7 +110,8 @@ def test_live_init_gnss_equals_the_batch_pass(tmp_path):
     _assert_tables(res, live)
 
 
-@pytest.mark.parametrize("mode, stationary", [("course", True), ("velocity_match", False)])
+@pytest.mark.parametrize("mode, stationary", [
+    ("course", True), pytest.param("velocity_match", False, marks=pytest.mark.slow)])
 def test_live_init_ground_with_heading_reset_equals_the_batch_pass(tmp_path, mode,
                                                                    stationary):
     """init "ground": coarse alignment over the first 20 s on the runway (from 5 s), fine
@@ -176,3 +177,65 @@ def test_live_ground_start_needs_the_stationary_time():
         FilterNavStream("loose", "tactical", GnssConfig(), 1, ac, FilterOptions(), "ground")
     with pytest.raises(ValueError, match="init 'sky' unknown"):
         FilterNavStream("loose", "tactical", GnssConfig(), 1, ac, None, "sky")
+
+
+def test_stream_init_gnss_adaptive_is_live_and_equals_harness_fly(tmp_path):
+    """`harness stream PROFILE --scheme loose --init gnss --adaptive --out DIR` streams live
+    (no "computing the run before streaming"; summary mode "live") and writes nav, sigma,
+    states and innovations.parquet equal bit for bit to `harness fly` with the same flags
+    (the first 4.5 s of fixes lost: the filter starts on the first fix after them)."""
+    import json
+    import subprocess
+    import sys
+
+    from test_telemetry_live_pipeline import _receiver
+
+    text = (PROFILES / "level_20s.toml").read_text().replace(
+        'aircraft = "c172x"\n',
+        'aircraft = "c172x"\n[gnss]\nfix_source = "model"\noutages = [[0.0, 4.5]]\n', 1)
+    profile = tmp_path / "level_20s_gnss.toml"
+    profile.write_text(text)
+    flags = ["--scheme", "loose", "--init", "gnss", "--adaptive", "--imu", "tactical",
+             "--imu-rate-hz", "100", "--quiet"]
+    r = subprocess.run([sys.executable, "-m", "harness.cli", "fly", str(profile), *flags,
+                        "--out", str(tmp_path / "batch")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    sock = _receiver()
+    try:
+        r = subprocess.run([sys.executable, "-m", "harness.cli", "stream", str(profile),
+                            *flags, "--speed", "max", "--unthrottled", "--to",
+                            f"udpout:127.0.0.1:{sock.getsockname()[1]}", "--out",
+                            str(tmp_path / "live"), "--summary", str(tmp_path / "s.json")],
+                           capture_output=True, text=True, timeout=600)
+    finally:
+        sock.close()
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "before streaming" not in r.stderr
+    assert json.loads((tmp_path / "s.json").read_text())["mode"] == "live"
+    for name in ("nav", "sigma", "states", "innovations"):
+        live = pd.read_parquet(tmp_path / "live" / f"{name}.parquet")
+        batch = pd.read_parquet(tmp_path / "batch" / f"{name}.parquet")
+        if name == "innovations":
+            live, batch = live.reset_index(drop=True), batch.reset_index(drop=True)
+            assert "r_factor" in batch.columns  # --adaptive reached the filter
+        _assert_same(live, batch, name)
+    nav = pd.read_parquet(tmp_path / "live" / "nav.parquet")
+    assert 4.5 <= float(nav.index[0]) < 5.6  # the live navigation starts at the start
+
+
+def test_stream_filter_flags_are_checked_before_anything_flies(tmp_path):
+    """--init ground without --align-s, or a filter flag on the free scheme: exit 2 with
+    the flag named, nothing written."""
+    import subprocess
+    import sys
+
+    for extra, word in ((["--scheme", "loose", "--init", "ground"], "--align-s"),
+                        (["--adaptive"], "'free'")):
+        r = subprocess.run([sys.executable, "-m", "harness.cli", "stream",
+                            str(PROFILES / "level_20s.toml"), *extra, "--speed", "max",
+                            "--quiet", "--out", str(tmp_path / "run"), "--tlog",
+                            str(tmp_path / "x.tlog")], capture_output=True, text=True,
+                           timeout=120)
+        assert r.returncode == 2, r.stderr[-2000:]
+        assert word in r.stderr
+        assert not (tmp_path / "run").exists() and not (tmp_path / "x.tlog").exists()

@@ -1,0 +1,51 @@
+"""``harness stream``'s filter flags (--init, --align-s, --adaptive, --stationary-updates),
+spelled as ``harness fly``'s, and the navigate() / live_chunks() keywords they give. A
+module of its own: the command line registers them at start-up without importing the
+pipeline (numpy, pandas)."""
+from __future__ import annotations
+
+
+def add_filter_flags(parser) -> None:
+    """``harness stream``'s filter start and noise flags, as ``harness fly`` spells them:
+    --init, --align-s, --adaptive, --stationary-updates (loose and tight; live or batch)."""
+    from harness.cliargs import add_adaptive_flag
+
+    parser.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
+                        help="filter start: truth (default), gnss (airborne, first fix) or "
+                             "ground (stationary alignment, needs --align-s); live, the "
+                             "first position goes out once the start is computed")
+    parser.add_argument("--align-s", type=float,
+                        help="init ground: seconds stationary on the runway from the start")
+    add_adaptive_flag(parser)
+    parser.add_argument("--stationary-updates", action="store_true",
+                        help="ZUPT + ZARU whenever the vehicle is at rest (docs/constraints.md)")
+
+
+def nav_options(args) -> dict:
+    """{"init": ..., "options": FilterOptions | None} from :func:`add_filter_flags`'s flags
+    (checked before anything flies; {} for the defaults), for navigate() and live_chunks()."""
+    import math
+
+    init = getattr(args, "init", "truth")
+    align_s = getattr(args, "align_s", None)
+    adaptive, stationary = getattr(args, "adaptive", False), getattr(args, "stationary_updates",
+                                                                      False)
+    if init == "truth" and align_s is None and not adaptive and not stationary:
+        return {}
+    from harness.nav.coupling import coupling_class
+
+    if not coupling_class(args.scheme).filtered:
+        raise ValueError(f"--init {init} / --align-s / --adaptive / --stationary-updates: "
+                         f"scheme {args.scheme!r} has no filter; use loose or tight")
+    if init == "ground" and align_s is None:
+        raise ValueError("--init ground needs --align-s (the time stationary on the runway "
+                         "from the start, e.g. 300 for ground_align_takeoff)")
+    if align_s is not None and not (math.isfinite(align_s) and align_s > 0):
+        raise ValueError(f"--align-s {align_s!r}: expected a number of seconds > 0")
+    from harness.cliargs import adaptive_options
+    from harness.nav.constraints import ConstraintOptions
+    from harness.nav.filter import FilterOptions
+
+    return {"init": init, "options": FilterOptions(
+        align_s=align_s or 0.0, adaptive=adaptive_options(args),
+        constraints=ConstraintOptions(stationary=stationary))}
