@@ -32,6 +32,9 @@ def nav_options(args) -> dict:
                                                                       False)
     if init == "truth" and align_s is None and not adaptive and not stationary:
         return {}
+    if getattr(args, "from_dir", None):
+        raise ValueError("--init / --align-s / --adaptive / --stationary-updates: a replay "
+                         "(--from) streams the run folder as it was computed")
     from harness.nav.coupling import coupling_class
 
     if not coupling_class(args.scheme).filtered:

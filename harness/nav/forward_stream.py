@@ -33,8 +33,15 @@ The tight scheme's raw observables are kept by epoch until stepped (its setup re
 the first ones: the layout and the budget's time constant depend on whether the raw
 table carries the budget column, the same from the first epoch).
 
-Supported: init "truth" (the heading is known, so no heading reset rewrites past
-samples), no adaptive noise (it reads the whole innovation history).
+Any start (``start`` as harness.nav.navigate._start computes it: init truth, gnss or
+ground, k0 the start sample): while the heading is not known (init "ground" with a class
+that cannot gyrocompass) the next epoch may reset it, which rewrites the sample at its
+fix's time of validity, so the rows from the first fix not yet stepped are held back
+(:meth:`ForwardStream._final_end`; at most the fix latency). The indices the pass keeps
+besides the integrator's (the start sample fp.k_epoch[0], the alignment ZARU's last
+sample) are shifted with the window; the velocity-matching heading reset keeps its
+window's seconds more IMU (:func:`margin_s`). Adaptive noise (harness.nav.adaptive) is
+causal (windows of past epochs) and runs as in batch: its factors tag the innovations.
 """
 from __future__ import annotations
 
