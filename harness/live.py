@@ -236,9 +236,9 @@ class FilterNavStream:
       from the first sample; it reads the IMU from settle_s to there and the last fix
       before it, all received by then: a fix arrives with the truth row it is valid at).
 
-    Until then the stream has no navigation row: the vehicle sends its heartbeats and
-    the GNSS fixes only once the navigation has started (harness.telemetry.livefeed waits
-    for the first navigation row), as an INS that reports nothing while it aligns."""
+    Until then the pipeline has no navigation row and the stream sends heartbeats only
+    (harness.telemetry.livefeed waits for the first navigation row; GPS_RAW_INT and the
+    rest start with it, at the start time): docs/telemetry.md, "the alignment window"."""
 
     START_WAIT_S = 10.0
 
