@@ -321,13 +321,28 @@ class UnmodelledTracker:
         self.k += 1
         if self.k >= len(self._h[0]):
             self._h = [np.vstack([a, np.zeros_like(a)]) for a in self._h]
-        f, v, p, A, S = self._h
         lat, lon, _ = frames.ecef_to_lla(np.asarray(r_e, dtype=float))
-        C_ne = np.ascontiguousarray(frames.C_ne(lat, lon))
-        _attitude_q(Q, C_ne @ C, np.ascontiguousarray(C_ne.T), np.asarray(dth, float), A, S,
-                    self.k, self.sig[0], self.sig[1])
-        f[self.k], v[self.k] = f_mean, f_var
-        _bias_q(Q, f, v, p, self.k, self.sig)
+        # the trigonometry of frames.C_ne (numpy's, so the numbers are frames'), the rest
+        # in one compiled call (speed: frames.C_ne's array stacking cost ~0.1 ms an epoch)
+        sc = np.array([np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)])
+        _unmodelled_q(Q, np.ascontiguousarray(C, dtype=float), sc, np.asarray(dth, float),
+                      np.asarray(f_mean, float), np.asarray(f_var, float), *self._h, self.k,
+                      self.sig)
+
+
+@numba.njit(cache=True)
+def _unmodelled_q(Q, C, sc, dth, f_mean, f_var, f, v, p, A, S, k, sig):
+    """UnmodelledTracker.add_q's work: C_ne from (sin, cos) of latitude and longitude
+    (frames.C_ne's entries), C_nb = C_ne C (np.dot: numpy's matmul, the same BLAS call),
+    the attitude terms, then the bias terms with the interval's f and v stored at row k."""
+    sl, cl, so, co = sc[0], sc[1], sc[2], sc[3]
+    C_ne = np.empty((3, 3))
+    C_ne[0, 0], C_ne[0, 1], C_ne[0, 2] = -sl * co, -sl * so, cl
+    C_ne[1, 0], C_ne[1, 1], C_ne[1, 2] = -so, co, 0.0
+    C_ne[2, 0], C_ne[2, 1], C_ne[2, 2] = -cl * co, -cl * so, -sl
+    _attitude_q(Q, np.dot(C_ne, C), np.ascontiguousarray(C_ne.T), dth, A, S, k, sig[0], sig[1])
+    f[k], v[k] = f_mean, f_var
+    _bias_q(Q, f, v, p, k, sig)
 
 
 def continuous_q(lay: StateLayout, nm: NoiseModel) -> np.ndarray:

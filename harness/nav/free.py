@@ -14,7 +14,7 @@ import pandas as pd
 
 from harness import conventions as c
 from harness import frames
-from harness.nav.kernels import nav_rows
+from harness.nav.kernels import at_epoch, gradient, nav_rows
 from harness.nav.lever import truth_at_imu
 from harness.nav.strapdown import InsTrajectory, integrate
 
@@ -55,6 +55,13 @@ def _at_epoch(mean: np.ndarray) -> np.ndarray:
     return out
 
 
+def _at_epoch_rows(mean) -> np.ndarray:
+    mean = np.ascontiguousarray(mean, dtype=float)
+    out = np.empty_like(mean)
+    at_epoch(mean, out)
+    return out
+
+
 def nav_frame(ins: InsTrajectory, imu: pd.DataFrame | None, lever_b_m, gps_week0: int = 2300,
               gps_tow0_s: float = 345600.0, w_ib_b=None, f_ib_b=None) -> pd.DataFrame:
     """Turn an IMU-point trajectory into the NavSolution DataFrame at the CG. Body rate and
@@ -64,9 +71,11 @@ def nav_frame(ins: InsTrajectory, imu: pd.DataFrame | None, lever_b_m, gps_week0
     t = ins.t_s
     # The IMU's rate and specific force are interval means, i.e. values at mid-interval
     # t_k - dt/2; extrapolate half an interval (causally) to the sample time t_k.
-    w = _at_epoch(c.vec(imu, c.RATE_COLS) if w_ib_b is None else np.asarray(w_ib_b))
-    f = _at_epoch(c.vec(imu, c.SPECIFIC_FORCE_COLS) if f_ib_b is None else np.asarray(f_ib_b))
-    wdot = np.gradient(w, t, axis=0) if len(t) > 2 else np.zeros_like(w)
+    # (compiled one-pass forms of _at_epoch and numpy.gradient: the same numbers, no
+    # temporaries; an hour at 200 Hz is 720,000 rows per frame)
+    w = _at_epoch_rows(c.vec(imu, c.RATE_COLS) if w_ib_b is None else w_ib_b)
+    f = _at_epoch_rows(c.vec(imu, c.SPECIFIC_FORCE_COLS) if f_ib_b is None else f_ib_b)
+    wdot = gradient(w, t) if len(t) > 2 else np.zeros_like(w)
     return solution_frame(t, ins.C_eb, ins.r_e, ins.v_e, w, wdot, f, lev, gps_week0,
                           gps_tow0_s)
 

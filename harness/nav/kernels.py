@@ -248,6 +248,54 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
 
 
 @numba.njit(cache=True)
+def at_epoch(mean, out):
+    """free._at_epoch in one pass: out_k = xbar_k + 0.5 (xbar_k - xbar_{k-1}) for k >= 2,
+    out_k = xbar_k for k < 2 (the same operations, so the same numbers)."""
+    n = mean.shape[0]
+    for k in range(min(n, 2)):
+        for j in range(mean.shape[1]):
+            out[k, j] = mean[k, j]
+    for k in range(2, n):
+        for j in range(mean.shape[1]):
+            out[k, j] = mean[k, j] + 0.5 * (mean[k, j] - mean[k - 1, j])
+
+
+@numba.njit(cache=True)
+def gradient_rows(x, t, uniform, out):
+    """numpy.gradient(x, t, axis=0) (edge_order 1) without its temporaries, operation for
+    operation as numpy writes it: interior a x_{k-1} + b x_k + c x_{k+1} with
+    a = -h2 / (h1 (h1 + h2)), b = (h2 - h1) / (h1 h2), c = h1 / (h2 (h1 + h2)), or
+    (x_{k+1} - x_{k-1}) / (2 h) when ``uniform`` (numpy's test: every diff equals the
+    first); one-sided first differences at both ends. Needs at least 2 rows."""
+    n, m = x.shape
+    h0 = t[1] - t[0]
+    for k in range(1, n - 1):
+        h1, h2 = t[k] - t[k - 1], t[k + 1] - t[k]
+        if uniform:
+            for j in range(m):
+                out[k, j] = (x[k + 1, j] - x[k - 1, j]) / (2.0 * h0)
+        else:
+            a = -h2 / (h1 * (h1 + h2))
+            b = (h2 - h1) / (h1 * h2)
+            c = h1 / (h2 * (h1 + h2))
+            for j in range(m):
+                out[k, j] = a * x[k - 1, j] + b * x[k, j] + c * x[k + 1, j]
+    hn = h0 if uniform else t[n - 1] - t[n - 2]
+    for j in range(m):
+        out[0, j] = (x[1, j] - x[0, j]) / h0
+        out[n - 1, j] = (x[n - 1, j] - x[n - 2, j]) / hn
+
+
+def gradient(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """numpy.gradient(x, t, axis=0) for (n, m) rows, n >= 2 (compiled, same numbers)."""
+    x, t = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(t, dtype=float)
+    d = np.diff(t)
+    out = np.empty_like(x)
+    gradient_rows(x, t, bool((d == d[0]).all()), out)
+    return out
+
+
+@numba.njit(cache=True)
 def inv(A):
     return np.linalg.inv(A)
 

@@ -85,3 +85,42 @@ def test_gate_weights_match_the_numpy_gate(block3, robust):
         assert nacc == keep.sum() and nunit == (w == 1.0).sum()
         seen |= {"in" if x == 1.0 else "out" if x == 0.0 else "down" for x in w}
     assert seen == ({"in", "down", "out"} if robust else {"in", "out"})
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 57])
+@pytest.mark.parametrize("uniform", [True, False])
+def test_frame_kernels_are_numpys_bit_for_bit(n, uniform):
+    """kernels.gradient = numpy.gradient(x, t, axis=0) and free._at_epoch_rows = free._at_epoch
+    exactly (nav_frame uses them for speed; jittery and uniform clocks)."""
+    from harness.nav import free
+
+    t = 0.25 * np.arange(n) if uniform else np.cumsum(RNG.uniform(0.004, 0.006, n))
+    x = RNG.standard_normal((n, 3))
+    assert np.array_equal(kernels.gradient(x, t), np.gradient(x, t, axis=0))
+    assert np.array_equal(free._at_epoch_rows(x), free._at_epoch(x))
+
+
+def test_unmodelled_margins_are_the_array_functions_bit_for_bit():
+    """UnmodelledTracker.add_q's compiled body gives the Q of frames.C_ne and numpy's
+    matmul (the order of operations of the version it replaced), epoch after epoch."""
+    from harness import frames
+    from harness.nav import error_model as em
+
+    sig = np.array([3e-4, 2e-4, 1e-5, 3e-4, 2e-4, 1e-4])
+    tracker, k = em.UnmodelledTracker(sig), 0
+    f, v, p, A, S = (np.zeros((80, m)) for m in (3, 3, 6, 27, 3))
+    for _ in range(70):
+        C = frames.rotvec_to_dcm(RNG.normal(0, 1, 3))
+        dth, fm, fv = RNG.normal(0, 0.05, 3), RNG.normal(0, 5, 3), RNG.uniform(0, 1, 3)
+        r = frames.lla_to_ecef(RNG.uniform(-1, 1), RNG.uniform(-3, 3), 500.0)
+        Q = np.zeros((15, 15))
+        tracker.add_q(Q, C, dth, fm, fv, r)
+        k += 1
+        lat, lon, _ = frames.ecef_to_lla(r)
+        C_ne = np.ascontiguousarray(frames.C_ne(lat, lon))
+        Q_ref = np.zeros((15, 15))
+        em._attitude_q(Q_ref, C_ne @ C, np.ascontiguousarray(C_ne.T), dth, A, S, k, sig[0],
+                       sig[1])
+        f[k], v[k] = fm, fv
+        em._bias_q(Q_ref, f, v, p, k, sig)
+        assert np.array_equal(Q, Q_ref)
