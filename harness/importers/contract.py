@@ -31,7 +31,7 @@ def read_table(path: Path) -> pd.DataFrame:
     columns (a ``t_s`` index becomes a column)."""
     try:
         if path.suffix == ".csv":
-            df = pd.read_csv(path, engine="pyarrow") if path.stat().st_size else pd.DataFrame()
+            df = _read_csv(path) if path.stat().st_size else pd.DataFrame()
         else:
             df = pd.read_parquet(path)
     except Exception as exc:  # the parsers raise many types; name the file
@@ -41,6 +41,23 @@ def read_table(path: Path) -> pd.DataFrame:
     if df.empty:
         raise ValueError(f"{path}: no rows")
     return df
+
+
+def _read_csv(path: Path) -> pd.DataFrame:
+    """pyarrow's vectorised CSV reader (what pandas' engine="pyarrow" calls) on one thread:
+    an hour of 200 Hz IMU rows (97 MB) parses in ~0.3 s of CPU; its thread pool adds CPU
+    time on a busy machine and little wall time on two cores. Same NA strings as pandas."""
+    import pyarrow.csv as pcsv
+
+    try:
+        from pandas._libs.parsers import STR_NA_VALUES
+        nulls = sorted(STR_NA_VALUES)
+    except ImportError:  # pragma: no cover  (pyarrow's own list, nearly the same)
+        nulls = None
+    return pcsv.read_csv(path, read_options=pcsv.ReadOptions(use_threads=False),
+                         convert_options=pcsv.ConvertOptions(null_values=nulls,
+                                                             strings_can_be_null=True)
+                         ).to_pandas()
 
 
 def pick(df: pd.DataFrame, base: str, units: dict, where: str) -> np.ndarray | None:

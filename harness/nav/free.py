@@ -88,7 +88,7 @@ def solution_frame(t, C_eb, r_e, v_e, w, wdot, f, lever_b_m, gps_week0: int = 23
     n = len(t)
     cols = list(NAV_COLS)
     arr = np.empty((n, len(cols)), order="F")  # column blocks: no copy into pandas
-    C_nb = np.empty((n, 3, 3))
+    C_nb = np.empty((1, 3, 3))  # scratch: the frame does not keep C_nb
     nav_rows(np.ascontiguousarray(C_eb), np.ascontiguousarray(r_e),
              np.ascontiguousarray(v_e), np.ascontiguousarray(w), np.ascontiguousarray(wdot),
              np.ascontiguousarray(f), -np.asarray(lever_b_m, dtype=float), c.G0_M_S2, arr,

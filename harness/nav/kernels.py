@@ -181,7 +181,9 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
     velocity, C_nb, Euler angles and quaternion, and the load factors at the CG. out
     columns 0..12: lat, lon, alt, vn, ve, vd, roll, pitch, yaw, qw, qx, qy, qz; 22..24:
     nx, ny, nz (g) from f_cg = f + wdot x l + w x (w x l), l = lever_back.
-    Written without temporaries (one pass, ~0.3 us per sample)."""
+    Written without temporaries (one pass, ~0.3 us per sample). C_nb_out (N, 3, 3) gets
+    every sample's C_nb, or, with one row, is a scratch row (solution_frame: no 72 bytes a
+    sample written for nothing)."""
     lx, ly, lz = lever_back[0], lever_back[1], lever_back[2]
     q = np.empty(4)
     for k in range(C_eb.shape[0]):
@@ -214,7 +216,7 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
         out[k, 3] = n0 * vx + n1 * vy + n2 * vz
         out[k, 4] = e0 * vx + e1 * vy
         out[k, 5] = d0 * vx + d1 * vy + d2 * vz
-        Cb = C_nb_out[k]
+        Cb = C_nb_out[k if C_nb_out.shape[0] > 1 else 0]  # one row: scratch only
         for j in range(3):
             Cb[0, j] = n0 * C[0, j] + n1 * C[1, j] + n2 * C[2, j]
             Cb[1, j] = e0 * C[0, j] + e1 * C[1, j]
