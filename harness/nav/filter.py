@@ -269,13 +269,23 @@ class _Pass:
         returns Phi(t_d, t_v) for the delayed-state measurement."""
         ins, em = self.ins, self.em
         self.coupling.before_predict(self, self.tv_all[row])
+        if em.lay.mp < 0:  # no per-PRN states: Phi_a, Phi_b, Phi and Q in one compiled call
+            ins.run_to(kv)
+            ins.run_to(kd)
+            Phi, Q, Phi_b = kernels.predict_phi_q(em, ins, self.k_prev, kv, kd,
+                                                  self.t[kd] - self.t[self.k_prev])
+            return self._predicted(j, kd, Phi, Q, Phi_b)
         ins.run_to(kv)
         Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, self.k_prev, kv)
         ins.run_to(kd)
         Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
         Phi = em.start_scaling(Phi_b @ Phi_a)
         Q = em.process_noise(Phi, self.t[kd] - self.t[self.k_prev])
-        self.f_prev = _dynamic_q(Q, ins, self.k_prev, kd, self.spec, self.opts, self.f_prev)
+        return self._predicted(j, kd, Phi, Q, Phi_b)
+
+    def _predicted(self, j, kd, Phi, Q, Phi_b) -> np.ndarray:
+        """The unmodelled margins into Q, filterpy's predict, the prior stored."""
+        self.f_prev = _dynamic_q(Q, self.ins, self.k_prev, kd, self.spec, self.opts, self.f_prev)
         kernels.kf_predict(self.kf, Phi, Q)  # filterpy's predict, bit-identical, lean
         self.fp.x_prior[j], self.fp.P_prior[j], self.fp.Phi[j] = self.kf.x[:, 0], self.kf.P, Phi
         return Phi_b

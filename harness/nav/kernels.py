@@ -13,7 +13,7 @@ import numpy as np
 
 from harness import earth
 from harness.frames import A_M, B_M, E2, F
-from harness.nav.error_model import I_ATT, I_BA, I_BG, I_POS, I_SA, I_SG, I_VEL
+from harness.nav.error_model import I_ATT, I_BA, I_BG, I_POS, I_SA, I_SG, I_VEL, _transition
 from harness.nav.strapdown import _rotvec_dcm
 
 W_IE = earth.OMEGA_IE_RAD_S
@@ -400,6 +400,32 @@ try:  # numpy's private gufunc behind np.linalg.inv (the same routine); public c
     _UMATH_INV = _umath_linalg.inv
 except (ImportError, AttributeError):  # pragma: no cover
     _UMATH_INV = None
+
+
+# ------------------------------------------------------------------ transition + process noise
+@numba.njit(cache=True)
+def _phi_q(C_out, r_out, dth_c, dv_c, dt, k_prev, kv, kd, sub, n, mu, sa, sg, gmi, gm_tau,
+           clk, qc, T):
+    Phi_a, Phi_b = np.empty((n, n)), np.empty((n, n))
+    _transition(C_out, r_out, dth_c, dv_c, dt, k_prev, kv, sub, n, mu, sa, sg, gmi, gm_tau,
+                clk, Phi_a)
+    _transition(C_out, r_out, dth_c, dv_c, dt, kv, kd, sub, n, mu, sa, sg, gmi, gm_tau, clk,
+                Phi_b)
+    Phi = np.dot(Phi_b, Phi_a)
+    qd = 0.5 * (np.dot(np.dot(Phi, qc), Phi.T) + qc) * T
+    return Phi, 0.5 * (qd + qd.T), Phi_b
+
+
+def predict_phi_q(em, ins, k_prev: int, kv: int, kd: int, T: float):
+    """ErrorModel.transition over (k_prev, kv] and (kv, kd], their product Phi and
+    ErrorModel.process_noise(Phi, T) in one compiled call, for a layout without per-PRN
+    states (em.lay.mp < 0: Phi is the core block, no start scaling): the same operations
+    (np.dot is numpy's matmul, the same BLAS dgemm), so the same numbers. The strapdown must
+    have run to kd. Returns (Phi, Q, Phi_b)."""
+    lay = em.lay
+    return _phi_q(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv, kd, em.sub,
+                  lay.n_core, em.mu, lay.sa, lay.sg, lay.gnss_gm, em.noise.gm_tau_s, lay.clock,
+                  em._qc, T)
 
 
 # ------------------------------------------------------------------ measurement integrity

@@ -124,3 +124,30 @@ def test_unmodelled_margins_are_the_array_functions_bit_for_bit():
         f[k], v[k] = fm, fv
         em._bias_q(Q_ref, f, v, p, k, sig)
         assert np.array_equal(Q, Q_ref)
+
+
+@pytest.mark.parametrize("scale_factors,gnss_gm", [(False, False), (True, True)])
+def test_fused_transition_and_q_are_the_error_models_bit_for_bit(scale_factors, gnss_gm):
+    """kernels.predict_phi_q = ErrorModel.transition twice, their product and
+    ErrorModel.process_noise (the filter's predict for layouts without per-PRN states)."""
+    from harness import frames
+    from harness.nav.error_model import ErrorModel, NoiseModel, layout
+    from harness.nav.strapdown import SegmentIntegrator
+
+    n = 400
+    t = np.cumsum(RNG.uniform(0.0045, 0.0055, n))
+    dth, dv = RNG.normal(0, 2e-3, (n, 3)), RNG.normal([0, 0, -0.049], 0.01, (n, 3))
+    ins = SegmentIntegrator(t, dth, dv, frames.C_en(0.8, 0.1),
+                            np.array([50.0, 10.0, 0.0]), frames.lla_to_ecef(0.8, 0.1, 900.0))
+    ins.run_to(n - 1)
+    lay = layout("loose", scale_factors, gnss_gm=gnss_gm)
+    em = ErrorModel(lay, NoiseModel(2e-3, 3e-5, 1e-8, 1e-12, (0.5, 0.5, 1.0), 60.0),
+                    "jsbsim", sub_samples=3)
+    for k_prev, kv, kd in [(0, 37, 40), (40, 40, 79), (79, 150, 151), (151, 330, 399)]:
+        Phi_a = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv)
+        Phi_b = em.transition(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, kv, kd)
+        Phi = em.start_scaling(Phi_b @ Phi_a)
+        Q = em.process_noise(Phi, t[kd] - t[k_prev])
+        got = kernels.predict_phi_q(em, ins, k_prev, kv, kd, t[kd] - t[k_prev])
+        for a, b in zip(got, (Phi, Q, Phi_b)):
+            assert np.array_equal(a, b)
