@@ -13,7 +13,7 @@ import numpy as np
 
 from harness import earth
 from harness.frames import A_M, B_M, E2, F
-from harness.nav.error_model import I_ATT, I_BA, I_BG, I_POS, I_SA, I_SG, I_VEL
+from harness.nav.error_model import I_ATT, I_BA, I_BG, I_POS, I_SA, I_SG, I_VEL, _transition
 from harness.nav.strapdown import _rotvec_dcm
 
 W_IE = earth.OMEGA_IE_RAD_S
@@ -181,7 +181,9 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
     velocity, C_nb, Euler angles and quaternion, and the load factors at the CG. out
     columns 0..12: lat, lon, alt, vn, ve, vd, roll, pitch, yaw, qw, qx, qy, qz; 22..24:
     nx, ny, nz (g) from f_cg = f + wdot x l + w x (w x l), l = lever_back.
-    Written without temporaries (one pass, ~0.3 us per sample)."""
+    Written without temporaries (one pass, ~0.3 us per sample). C_nb_out (N, 3, 3) gets
+    every sample's C_nb, or, with one row, is a scratch row (solution_frame: no 72 bytes a
+    sample written for nothing)."""
     lx, ly, lz = lever_back[0], lever_back[1], lever_back[2]
     q = np.empty(4)
     for k in range(C_eb.shape[0]):
@@ -214,7 +216,7 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
         out[k, 3] = n0 * vx + n1 * vy + n2 * vz
         out[k, 4] = e0 * vx + e1 * vy
         out[k, 5] = d0 * vx + d1 * vy + d2 * vz
-        Cb = C_nb_out[k]
+        Cb = C_nb_out[k if C_nb_out.shape[0] > 1 else 0]  # one row: scratch only
         for j in range(3):
             Cb[0, j] = n0 * C[0, j] + n1 * C[1, j] + n2 * C[2, j]
             Cb[1, j] = e0 * C[0, j] + e1 * C[1, j]
@@ -245,6 +247,54 @@ def nav_rows(C_eb, r_e, v_e, w, wdot, f, lever_back, g0, out, C_nb_out):
         sgn = -1.0 if q[0] < 0.0 else 1.0
         for j in range(4):
             out[k, 9 + j] = sgn * q[j] / nq
+
+
+@numba.njit(cache=True)
+def at_epoch(mean, out):
+    """free._at_epoch in one pass: out_k = xbar_k + 0.5 (xbar_k - xbar_{k-1}) for k >= 2,
+    out_k = xbar_k for k < 2 (the same operations, so the same numbers)."""
+    n = mean.shape[0]
+    for k in range(min(n, 2)):
+        for j in range(mean.shape[1]):
+            out[k, j] = mean[k, j]
+    for k in range(2, n):
+        for j in range(mean.shape[1]):
+            out[k, j] = mean[k, j] + 0.5 * (mean[k, j] - mean[k - 1, j])
+
+
+@numba.njit(cache=True)
+def gradient_rows(x, t, uniform, out):
+    """numpy.gradient(x, t, axis=0) (edge_order 1) without its temporaries, operation for
+    operation as numpy writes it: interior a x_{k-1} + b x_k + c x_{k+1} with
+    a = -h2 / (h1 (h1 + h2)), b = (h2 - h1) / (h1 h2), c = h1 / (h2 (h1 + h2)), or
+    (x_{k+1} - x_{k-1}) / (2 h) when ``uniform`` (numpy's test: every diff equals the
+    first); one-sided first differences at both ends. Needs at least 2 rows."""
+    n, m = x.shape
+    h0 = t[1] - t[0]
+    for k in range(1, n - 1):
+        h1, h2 = t[k] - t[k - 1], t[k + 1] - t[k]
+        if uniform:
+            for j in range(m):
+                out[k, j] = (x[k + 1, j] - x[k - 1, j]) / (2.0 * h0)
+        else:
+            a = -h2 / (h1 * (h1 + h2))
+            b = (h2 - h1) / (h1 * h2)
+            c = h1 / (h2 * (h1 + h2))
+            for j in range(m):
+                out[k, j] = a * x[k - 1, j] + b * x[k, j] + c * x[k + 1, j]
+    hn = h0 if uniform else t[n - 1] - t[n - 2]
+    for j in range(m):
+        out[0, j] = (x[1, j] - x[0, j]) / h0
+        out[n - 1, j] = (x[n - 1, j] - x[n - 2, j]) / hn
+
+
+def gradient(x: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """numpy.gradient(x, t, axis=0) for (n, m) rows, n >= 2 (compiled, same numbers)."""
+    x, t = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(t, dtype=float)
+    d = np.diff(t)
+    out = np.empty_like(x)
+    gradient_rows(x, t, bool((d == d[0]).all()), out)
+    return out
 
 
 @numba.njit(cache=True)
@@ -350,6 +400,32 @@ try:  # numpy's private gufunc behind np.linalg.inv (the same routine); public c
     _UMATH_INV = _umath_linalg.inv
 except (ImportError, AttributeError):  # pragma: no cover
     _UMATH_INV = None
+
+
+# ------------------------------------------------------------------ transition + process noise
+@numba.njit(cache=True)
+def _phi_q(C_out, r_out, dth_c, dv_c, dt, k_prev, kv, kd, sub, n, mu, sa, sg, gmi, gm_tau,
+           clk, qc, T):
+    Phi_a, Phi_b = np.empty((n, n)), np.empty((n, n))
+    _transition(C_out, r_out, dth_c, dv_c, dt, k_prev, kv, sub, n, mu, sa, sg, gmi, gm_tau,
+                clk, Phi_a)
+    _transition(C_out, r_out, dth_c, dv_c, dt, kv, kd, sub, n, mu, sa, sg, gmi, gm_tau, clk,
+                Phi_b)
+    Phi = np.dot(Phi_b, Phi_a)
+    qd = 0.5 * (np.dot(np.dot(Phi, qc), Phi.T) + qc) * T
+    return Phi, 0.5 * (qd + qd.T), Phi_b
+
+
+def predict_phi_q(em, ins, k_prev: int, kv: int, kd: int, T: float):
+    """ErrorModel.transition over (k_prev, kv] and (kv, kd], their product Phi and
+    ErrorModel.process_noise(Phi, T) in one compiled call, for a layout without per-PRN
+    states (em.lay.mp < 0: Phi is the core block, no start scaling): the same operations
+    (np.dot is numpy's matmul, the same BLAS dgemm), so the same numbers. The strapdown must
+    have run to kd. Returns (Phi, Q, Phi_b)."""
+    lay = em.lay
+    return _phi_q(ins.C_out, ins.r_out, ins.dth_c, ins.dv_c, ins.dt, k_prev, kv, kd, em.sub,
+                  lay.n_core, em.mu, lay.sa, lay.sg, lay.gnss_gm, em.noise.gm_tau_s, lay.clock,
+                  em._qc, T)
 
 
 # ------------------------------------------------------------------ measurement integrity
