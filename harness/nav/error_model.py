@@ -230,23 +230,35 @@ def _row_var(x, s, m, out):
 
 
 @numba.njit(cache=True)
-def _attitude_q(Q, C_nb, C_en, dth, a_hist, s_hist, k, s_g, m_g):
+def _attitude_q(Q, C_nb, C_en, dth, f_k, T, a_hist, b_hist, d_hist, m_hist, s_hist, k, s_g,
+                m_g, g_g):
     """The attitude terms (see UnmodelledTracker): a_hist[k] = a_hist[k-1] + the interval's
-    A_ij increments (NED), then per NED axis r the smallest q_r with sum over (u, k] >=
-    V_rr(A_k - A_u) for every window; added to Q as C_en diag(q) C_ne; sets s_hist[k]."""
+    A_ij increments (NED), b_hist / d_hist the same for B_il = sum C[:, i] f_l T and
+    D_i = sum C[:, i] T (the g-sensitivity's); then per NED axis r the smallest q_r with
+    sum over (u, k] >= V_rr over every window; added to Q as C_en diag(q) C_ne; sets
+    s_hist[k] and m_hist[k], the mean specific force over the epochs 1..k."""
+    for j in range(3):
+        m_hist[k, j] = m_hist[k - 1, j] + (f_k[j] - m_hist[k - 1, j]) / k
     for i in range(3):
+        for r in range(3):
+            d_hist[k, 3 * i + r] = d_hist[k - 1, 3 * i + r] + C_nb[r, i] * T
         for j in range(3):
             for r in range(3):
                 a_hist[k, 9 * i + 3 * j + r] = a_hist[k - 1, 9 * i + 3 * j + r] + C_nb[r, i] * dth[j]
+                b_hist[k, 9 * i + 3 * j + r] = (b_hist[k - 1, 9 * i + 3 * j + r]
+                                                + C_nb[r, i] * f_k[j] * T)
     q = np.zeros(3)
     for u in range(max(0, k - UNMODELLED_WINDOW), k):
         need = np.zeros(3)
+        ur = max(u, 1)  # the reference: the mean specific force up to u (u = 0: f_1)
         for i in range(3):
             for j in range(3):
                 sig2 = s_g * s_g if i == j else m_g * m_g
                 for r in range(3):
                     d = a_hist[k, 9 * i + 3 * j + r] - a_hist[u, 9 * i + 3 * j + r]
-                    need[r] += sig2 * d * d
+                    e = (b_hist[k, 9 * i + 3 * j + r] - b_hist[u, 9 * i + 3 * j + r]
+                         - m_hist[ur, j] * (d_hist[k, 3 * i + r] - d_hist[u, 3 * i + r]))
+                    need[r] += sig2 * d * d + g_g * g_g * e * e
         for r in range(3):
             q[r] = max(q[r], need[r] - (s_hist[k - 1, r] - s_hist[u, r]))
     for r in range(3):
@@ -267,12 +279,14 @@ def _bias_q(Q, f_hist, v_hist, p_hist, k, sig):
         for j in range(3):
             d[j] = f_hist[k, j] - f_hist[u, j]
         _row_var(d, sig[3], sig[4], v)
-        dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
         for i in range(3):
             need_a = v[i] + (sig[5] * (v_hist[k, i] - v_hist[u, i])) ** 2
-            need_g = sig[2] * sig[2] * dd
             q[i] = max(q[i], need_a - (p_hist[k - 1, i] - p_hist[u, i]))
-            q[3 + i] = max(q[3 + i], need_g - (p_hist[k - 1, 3 + i] - p_hist[u, 3 + i]))
+    # the gyro's g-sensitivity: only its constant part G_g f is a bias, the window from
+    # the reference (f = 0) to every k (its changes are attitude terms, _attitude_q)
+    ff = f_hist[k, 0] ** 2 + f_hist[k, 1] ** 2 + f_hist[k, 2] ** 2
+    for i in range(3):
+        q[3 + i] = max(0.0, sig[2] * sig[2] * ff - p_hist[k - 1, 3 + i])
     for i in range(3):
         Q[I_BA + i, I_BA + i] += q[i]
         Q[I_BG + i, I_BG + i] += q[3 + i]
@@ -294,14 +308,32 @@ class UnmodelledTracker:
     epochs u < k the error changes by sum_ij (M_g - I)_ij (A_ij(k) - A_ij(u)); per NED axis
     (A resolved in NED: tilts and heading) the random walk gets, as for the biases below,
     the smallest q with a sum over every window (u, k] of at least that change's variance.
-    Biases: (M_a - I) f, G_g f and the rectification k_vre v (f the interval's mean specific
+    Gyro g-sensitivity (a fixed matrix G_g per sensor, every element N(0, sigma_G)): the
+    gyro output's error is G_g f(t), so d(psi)/dt gets C G_g f. The filter's bias state is
+    a constant (a random walk), so at epoch u it can hold G_g fbar_u, fbar_u the mean
+    specific force of the epochs it has seen (1..u: what a constant fitted to its past
+    data explains), and the rest, G_g (f(t) - fbar_u), is bounded by |G_g| |f(t) - fbar_u|
+    and returns with f: it is not a bias walk (a random walk for it adds sigma_G^2 |f_k - f_k-1|^2 at every epoch, 220
+    deg/h by the end of the acceptance flight for automotive, where the error is ~20
+    deg/h; docs/sensors.md). Over (u, k] it leaves the attitude error
+        sum_il (G_g)_il [B_il(k) - B_il(u) - fbar_u,l (D_i(k) - D_i(u))],
+        B_il = sum_j C_j[:, i] f_j,l T_j,  D_i = sum_j C_j[:, i] T_j,
+    of variance sigma_G^2 sum_il [.]^2 per axis: a term of V like the misalignment's, and
+    independent of it (the variances add in the same window rule). At rest f = f_u and it
+    vanishes; a sustained change of f is carried coherently (a turn's load factor turns
+    the heading at G_g df for as long as it lasts). u = 0 takes f_1 as its reference.
+    (A single epoch's f_u as the reference would multiply its turbulence jitter by the
+    window's length: 1.4 deg of heading margin over 600 s for automotive.)
+    Biases: (M_a - I) f and the rectification k_vre v (f the interval's mean specific
     force, v its variance) are biases while f and v hold; between epochs u < k they change
-    by a variance W_uk (per axis s^2 d_i^2 + m^2 (|d|^2 - d_i^2) + sigma_k^2 (v_k - v_u)_i^2
-    for the accelerometer, sigma_G^2 |d|^2 for the gyro, d = f_k - f_u). A random-walk bias
+    by a variance W_uk (per axis s^2 d_i^2 + m^2 (|d|^2 - d_i^2) + sigma_k^2 (v_k - v_u)_i^2,
+    d = f_k - f_u). A random-walk bias
     state whose increments sum to at least W_uk over every window (u, k] covers the change
     whatever the filter knew at u; the smallest such q_k, chosen epoch by epoch, is
         q_k = max(0, max_u (W_uk - sum_{u<j<k} q_j)),
     with u = 0 the reference before the start (f = v = 0: the bias gravity makes).
+    The gyro bias takes only the g-sensitivity's constant part: its walk sums to at least
+    sigma_G^2 |f_k|^2 at every k (the window from the reference f = 0; G_g g at rest).
     No correlation time and no gain (the earlier version multiplied independent
     per-interval terms by a gain of 7 fitted on the emulator's Monte Carlo). Windows of up
     to UNMODELLED_WINDOW epochs are checked: O(600) per epoch, about 0.1 s for an hour of
@@ -311,22 +343,24 @@ class UnmodelledTracker:
     def __init__(self, sig: np.ndarray):
         self.sig = np.asarray(sig, dtype=float)
         self.k = 0
-        self._h = [np.zeros((64, n)) for n in (3, 3, 6, 27, 3)]  # f, v, p, A, s
+        self._h = [np.zeros((64, n)) for n in (3, 3, 6, 27, 3, 27, 9, 3)]  # f v p A s B D m
 
-    def add_q(self, Q, C, dth, f_mean, f_var, r_e) -> None:
+    def add_q(self, Q, C, dth, f_mean, f_var, r_e, T) -> None:
         """Add the interval's margins to Q (ECEF attitude block, body bias blocks); C is
-        C_eb at the end of the interval, r_e the position (for the NED axes)."""
+        C_eb at the end of the interval, r_e the position (for the NED axes), T the
+        interval's length (s)."""
         from harness import frames
 
         self.k += 1
         if self.k >= len(self._h[0]):
             self._h = [np.vstack([a, np.zeros_like(a)]) for a in self._h]
-        f, v, p, A, S = self._h
+        f, v, p, A, S, B, D, m = self._h
         lat, lon, _ = frames.ecef_to_lla(np.asarray(r_e, dtype=float))
         C_ne = np.ascontiguousarray(frames.C_ne(lat, lon))
-        _attitude_q(Q, C_ne @ C, np.ascontiguousarray(C_ne.T), np.asarray(dth, float), A, S,
-                    self.k, self.sig[0], self.sig[1])
         f[self.k], v[self.k] = f_mean, f_var
+        _attitude_q(Q, C_ne @ C, np.ascontiguousarray(C_ne.T), np.asarray(dth, float),
+                    np.asarray(f_mean, float), float(T), A, B, D, m, S, self.k,
+                    self.sig[0], self.sig[1], self.sig[2])
         _bias_q(Q, f, v, p, self.k, self.sig)
 
 

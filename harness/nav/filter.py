@@ -435,7 +435,8 @@ def _dynamic_q_spec(Q, ins, k_prev, kd, spec, opts: FilterOptions, tracker):
     if kd <= k_prev:  # no IMU sample in the interval: nothing moved
         return tracker
     dth, f_mean, f_var = interval_motion(ins.t, ins.dth_c, ins.dv_c, k_prev, kd)
-    tracker.add_q(Q, ins.C_out[kd], dth, f_mean, f_var, ins.r_out[kd])
+    tracker.add_q(Q, ins.C_out[kd], dth, f_mean, f_var, ins.r_out[kd],
+                  float(ins.t[kd] - ins.t[k_prev]))
     return tracker
 
 

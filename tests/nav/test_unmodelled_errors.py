@@ -142,7 +142,7 @@ def test_motion_margin_bounds_the_coherent_attitude_error():
     q_n, psi = [np.zeros(3)], [np.zeros((D, 3))]
     for C_nb, dth in steps:
         Q = np.zeros((15, 15))
-        tracker.add_q(Q, C_en @ C_nb, dth, zero, zero, r_e)
+        tracker.add_q(Q, C_en @ C_nb, dth, zero, zero, r_e, 1.0)
         q_n.append(np.diag(C_en.T @ Q[6:9, 6:9] @ C_en).copy())
         psi.append(psi[-1] + np.einsum("ij,djk,k->di", C_nb, M, dth))
     P = np.cumsum(q_n, axis=0)
@@ -156,10 +156,17 @@ def test_motion_margin_bounds_the_coherent_attitude_error():
 
 def test_bias_margin_covers_the_change_over_every_window():
     """Accelerometer (M_a - I) f and gyro G_g f of 2000 tactical sensors along a pull-up:
-    1 g for 5 epochs, a ramp to 2 g over 10, 2 g for 5, back to 1 g in 3. For every
-    window (u, k] (u = 0: before the start, f = 0) the margins added over it cover the
-    sample variance of the bias change, per axis, within the 2000-draw sampling (10 %:
-    3 sd), and the whole-ramp window is met with equality somewhere (no slack)."""
+    1 g for 5 epochs, a ramp to 2 g over 10, 2 g for 5, back to 1 g in 3 (1 s epochs).
+    For every window (u, k] (u = 0: before the start, f = 0) the accelerometer margins
+    added over it cover the sample variance of the bias change, per axis, within the
+    2000-draw sampling (10 %: 3 sd), and the whole-ramp window is met with equality
+    somewhere (no slack). The gyro's g-sensitivity: the bias walk holds its constant part
+    only (sum to k = sigma_G^2 max |f|^2, no walk for the epoch-to-epoch changes) and the
+    attitude margins cover, over every window (u, k], the attitude error the rest leaves,
+    sum_j C_nb G_g (f_j - fbar_u) T (fbar_u the mean of f_1..f_u: the bias the filter
+    can hold; u = 0: f_1)."""
+    from harness import frames
+
     spec = load_imu_spec("tactical")
     sig = error_model.unmodelled_sigmas(spec, False)
     rng = np.random.default_rng(6)
@@ -170,24 +177,38 @@ def test_bias_margin_covers_the_change_over_every_window():
     nz = np.concatenate([np.ones(5), np.linspace(1.1, 2.0, 10), np.full(5, 2.0),
                          np.linspace(1.67, 1.0, 3)])
     f = np.column_stack([0.3 * (nz - 1.0), np.zeros_like(nz), -9.80665 * nz])
+    r_e = np.array([6.4e6, 0.0, 0.0])
+    C_en = frames.C_en(0.0, 0.0)
     tracker = error_model.UnmodelledTracker(sig)
-    qa, qg = [np.zeros(3)], [np.zeros(3)]
+    qa, qg, qt = [np.zeros(3)], [np.zeros(3)], [np.zeros(3)]
     for fk in f:
         Q = np.zeros((15, 15))
-        tracker.add_q(Q, np.eye(3), np.zeros(3), fk, np.zeros(3), np.array([6.4e6, 0.0, 0.0]))
+        tracker.add_q(Q, np.eye(3), np.zeros(3), fk, np.zeros(3), r_e, 1.0)
         qa.append(np.diag(Q)[9:12].copy())
         qg.append(np.diag(Q)[12:15].copy())
-    Pa, Pg = np.cumsum(qa, axis=0), np.cumsum(qg, axis=0)
+        qt.append(np.diag(C_en.T @ Q[6:9, 6:9] @ C_en).copy())
+    Pa, Pg, Pt = (np.cumsum(q, axis=0) for q in (qa, qg, qt))
     ba = np.concatenate([np.zeros((D, 1, 3)), np.einsum("dij,kj->dki", Ma, f)], axis=1)
     bg = np.concatenate([np.zeros((D, 1, 3)), np.einsum("dij,kj->dki", Gg, f)], axis=1)
+    C_nb = C_en.T  # C_eb = I
     tight = 0.0
     for k in range(1, len(f) + 1):
+        assert np.all(np.mean(bg[:, k] ** 2, axis=0) <= 1.1 * Pg[k]), (k, Pg[k])
         for u in range(k):
-            for b, P in ((ba, Pa), (bg, Pg)):
-                var = np.mean((b[:, k] - b[:, u]) ** 2, axis=0)
-                assert np.all(var <= 1.1 * (P[k] - P[u]) + 1e-30), (u, k, var, P[k] - P[u])
+            var = np.mean((ba[:, k] - ba[:, u]) ** 2, axis=0)
+            assert np.all(var <= 1.1 * (Pa[k] - Pa[u]) + 1e-30), (u, k, var, Pa[k] - Pa[u])
+            df = f[u:k] - f[:max(u, 1)].mean(axis=0)
+            psi = np.einsum("ri,dil,l->dr", C_nb, Gg, df.sum(axis=0))
+            var = np.mean(psi ** 2, axis=0)
+            assert np.all(var <= 1.1 * (Pt[k] - Pt[u]) + 1e-30), (u, k, var, Pt[k] - Pt[u])
             dP = Pa[k] - Pa[u]
             if np.all(dP > 0):
                 tight = max(tight, float(np.max(np.mean((ba[:, k] - ba[:, u]) ** 2, axis=0)
                                                 / dP)))
     assert tight > 0.9, tight
+    # the gyro bias walk is the constant part alone: sigma_G^2 max |f|^2, not a sum of
+    # sigma_G^2 |f_k - f_k-1|^2 over the ramp
+    assert Pg[-1] == pytest.approx(np.full(3, (sig[2] * np.linalg.norm(f, axis=1).max()) ** 2),
+                                   rel=1e-12)
+    # and the ramp's attitude error is there: 2 g held for 5 s after the ramp from 1 g
+    assert Pt[-1, 2] > (sig[2] * 9.80665 * 5.0) ** 2
