@@ -75,6 +75,9 @@ def test_aircraft_class_gyrocompasses_on_the_runway(seed):
 #: 0.10. The g-sensitivity is most of it, but not directly: sigma_G g is ~1 deg/h, which
 #: turns the heading by ~0.014 deg in the 40 s where the error grows 0.3 deg (that needs
 #: ~22 deg/h), so the path is through the filter's estimates on the roll. Open, issue 12.
+#: Re-measured with the g-sensitivity as a coherent attitude margin (error_model,
+#: branch gsens; it vanishes at rest and on the roll's nearly constant f): unchanged,
+#: -0.437 / 0.118 deg (3.70 sigma), so not the margin's bias walk either.
 _HEADING_GAP = pytest.mark.xfail(strict=True, reason="heading after the GNSS-track reset on "
                                  "the take-off roll: tactical 3.7 sigma (seed 2, 360 s); "
                                  "open, issue 12")
