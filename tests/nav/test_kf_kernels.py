@@ -108,20 +108,21 @@ def test_unmodelled_margins_are_the_array_functions_bit_for_bit():
 
     sig = np.array([3e-4, 2e-4, 1e-5, 3e-4, 2e-4, 1e-4])
     tracker, k = em.UnmodelledTracker(sig), 0
-    f, v, p, A, S = (np.zeros((80, m)) for m in (3, 3, 6, 27, 3))
+    f, v, p, A, S, B, D, m = (np.zeros((80, n)) for n in (3, 3, 6, 27, 3, 27, 9, 3))
     for _ in range(70):
         C = frames.rotvec_to_dcm(RNG.normal(0, 1, 3))
         dth, fm, fv = RNG.normal(0, 0.05, 3), RNG.normal(0, 5, 3), RNG.uniform(0, 1, 3)
         r = frames.lla_to_ecef(RNG.uniform(-1, 1), RNG.uniform(-3, 3), 500.0)
         Q = np.zeros((15, 15))
-        tracker.add_q(Q, C, dth, fm, fv, r)
+        T = RNG.uniform(0.1, 1.0)
+        tracker.add_q(Q, C, dth, fm, fv, r, T)
         k += 1
         lat, lon, _ = frames.ecef_to_lla(r)
         C_ne = np.ascontiguousarray(frames.C_ne(lat, lon))
         Q_ref = np.zeros((15, 15))
-        em._attitude_q(Q_ref, C_ne @ C, np.ascontiguousarray(C_ne.T), dth, A, S, k, sig[0],
-                       sig[1])
         f[k], v[k] = fm, fv
+        em._attitude_q(Q_ref, C_ne @ C, np.ascontiguousarray(C_ne.T), dth, fm, T, A, B, D, m,
+                       S, k, sig[0], sig[1], sig[2])
         em._bias_q(Q_ref, f, v, p, k, sig)
         assert np.array_equal(Q, Q_ref)
 
