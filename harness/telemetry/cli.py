@@ -285,10 +285,11 @@ def cmd_stream(args) -> int:
             bar.close()
         vehicle.close()
         if writer is not None:
-            _close_writer(writer, status, why, code, timeline.written if live else None)
+            _close_writer(writer, status, why, code, timeline.written if live else None,
+                          {"producer_waits": timeline.waits.as_dict()} if live else None)
     extra = {"pipeline_peak_rss_mb": (timeline.written or {}).get("peak_rss_mb"),
              "pipeline_private_mb": (timeline.written or {}).get("private_mb"),
-             "first_position": first} if live else {}
+             "first_position": first, "producer_waits": timeline.waits.as_dict()} if live else {}
     _summary(args, vehicle, report, plan, "live" if live else "batch", extra)
     return code
 
@@ -335,11 +336,12 @@ def _producer_failed(call):
         raise RuntimeError(f"harness stream: the live pipeline failed:\n{exc.text}") from None
 
 
-def _close_writer(writer, status: str, why: str, code: int, written=None) -> None:
+def _close_writer(writer, status: str, why: str, code: int, written=None,
+                  extra=None) -> None:
     if status == "discard" or code == 3:
         writer.discard()  # bad input, a crash or no flight: nothing half-written is left
         return
-    target = writer.close(status, why, written)
+    target = writer.close(status, why, written, extra)
     print(f"run folder: {target} ({status})", file=sys.stderr)
 
 
@@ -442,7 +444,8 @@ def summary_dict(vehicle, report, plan, mode: str = "batch") -> dict:
     if report is not None:
         out.update(run_start_s=report.t_start_s, run_end_s=report.t_end_s,
                    run_s=report.t_end_s - report.t_start_s, wall_s=report.wall_s,
-                   max_late_s=report.max_late_s, mean_late_s=report.mean_late_s,
+                   max_late_s=report.max_late_s, max_late_at_s=report.max_late_at_s,
+                   mean_late_s=report.mean_late_s,
                    events=report.events, budget_wait_s=report.budget_wait_s)
     return out
 
@@ -461,6 +464,10 @@ def _summary(args, vehicle, report, plan, mode: str = "batch", extra=None) -> No
         print(f"streamed {s['run_s']:.2f} s of run time in {s['wall_s']:.2f} s wall "
               f"(speed {speed}, {budget}; latest {s['max_late_s'] * 1e3:.1f} ms behind "
               f"schedule)")
+    stalls = (s.get("producer_waits") or {}).get("stalls_over_1_s")
+    if stalls and plan.speed is not None:  # (at --speed max the producer sets the pace)
+        print("the live pipeline stalled the stream (run time s, wall s waited): "
+              + ", ".join(f"{t:g} {w:.2f}" for t, w in stalls))
     print(f"sent {s['sent_total']} frames: "
           + ", ".join(f"{k} {v}" for k, v in s["sent"].items()))
     for lk in s["links"]:

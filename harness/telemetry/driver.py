@@ -25,6 +25,7 @@ class PlayReport:
     mean_late_s: float
     events: int
     budget_wait_s: float = 0.0  # wall time spent waiting for the link budget
+    max_late_at_s: float | None = None  # run time of the latest event
 
 
 def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStreams, pacer: Pacer,
@@ -83,7 +84,7 @@ def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStrea
     n = max(pacer.n, 1)
     return PlayReport(t0, t_prev, (wall_last - wall_first) if wall_first is not None else 0.0,
                       pacer.max_late_s, pacer.sum_late_s / n, events,
-                      budget.waited_s if budget is not None else 0.0)
+                      budget.waited_s if budget is not None else 0.0, pacer.max_late_at_s)
 
 
 def _send_event(t: float, timeline: Timeline, vehicle: Vehicle, streams: LinkStreams,

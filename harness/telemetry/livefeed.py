@@ -48,7 +48,11 @@ class LiveRunWriter:
     #: tables need the whole run and are not written live)
     TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav", "sigma", "innovations", "states")
     NO_INDEX = ("gnss_raw", "innovations")  # tables without a time index
-    ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group
+    ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group at most
+    #: ... and at most this many bytes buffered per table (truth: ~450 B a row, so a row
+    #: group of ~23 s): the buffers and their copies while a row group is converted and
+    #: written were ~40 MB of the live pipeline's memory with 20,000-row groups alone
+    ROW_GROUP_BYTES = 2 << 20
     #: a table's buffered chunk frames are joined into one frame at this count: the small
     #: tables (fixes, raw observables, sigma, states, innovations: a few rows per chunk)
     #: reach ROW_GROUP_ROWS only after an hour or more, and thousands of small DataFrames
@@ -63,7 +67,8 @@ class LiveRunWriter:
         self.path = self.folder.path
         self._writers: dict = {}
         self._buffer: dict = {}  # table -> frames not yet written
-        self._buffered: dict = {}
+        self._buffered: dict = {}  # rows
+        self._buffered_b: dict = {}  # bytes (numeric columns and index)
         self.rows = {k: 0 for k in self.TABLES[:5]}
         self.t_last_s = 0.0
         write_toml(config, self.path / "config.toml")
@@ -78,8 +83,11 @@ class LiveRunWriter:
                 self.rows.setdefault(name, 0)
                 self._buffer.setdefault(name, []).append(df)
                 self._buffered[name] = self._buffered.get(name, 0) + len(df)
+                self._buffered_b[name] = (self._buffered_b.get(name, 0)
+                                          + int(df.memory_usage(index=True).sum()))
                 self.rows[name] += len(df)
-                if self._buffered[name] >= self.ROW_GROUP_ROWS:
+                if (self._buffered[name] >= self.ROW_GROUP_ROWS
+                        or self._buffered_b[name] >= self.ROW_GROUP_BYTES):
                     self._flush(name)
                 elif len(self._buffer[name]) >= self.COMPACT_PARTS:
                     self._buffer[name] = [self._joined(name, self._buffer[name])]
@@ -103,7 +111,7 @@ class LiveRunWriter:
         import pyarrow.parquet as pq
 
         parts = self._buffer.pop(name, [])
-        self._buffered[name] = 0
+        self._buffered[name] = self._buffered_b[name] = 0
         if not parts:
             return
         df = self._joined(name, parts)
@@ -124,16 +132,18 @@ class LiveRunWriter:
         self._writers = {}
         return {"rows": dict(self.rows), "t_last_s": self.t_last_s}
 
-    def close(self, status: str, reason: str = "", written: dict | None = None) -> Path:
+    def close(self, status: str, reason: str = "", written: dict | None = None,
+              extra: dict | None = None) -> Path:
         """Record ``status`` ("complete", "stopped", "interrupted", "failed") and move the
         folder into place; returns the target. ``written``: what the producer process
-        wrote (its :meth:`close_files`); None: this process wrote it."""
+        wrote (its :meth:`close_files`); None: this process wrote it. ``extra``: more
+        stream.json entries (the producer waits)."""
         from harness.io import write_json
 
         written = written or self.close_files()
         self.rows, self.t_last_s = written["rows"], written["t_last_s"]
         info = {"status": status, "reason": reason, "rows": dict(self.rows),
-                "produced_to_s": self.t_last_s}
+                "produced_to_s": self.t_last_s, **(extra or {})}
         write_json(info, self.path / "stream.json")
         if status in ("interrupted", "failed"):
             write_json({"status": "failed", "reason": status, "detail": reason,
@@ -245,6 +255,40 @@ def _private_mb() -> float | None:
         return None
 
 
+def _monotonic() -> float:
+    import time
+
+    return time.monotonic()
+
+
+class ProducerWaits:
+    """How long the sender waited for the producer while playing: the driver asks for a
+    time (or a fix) not produced yet. Short waits are normal (the sender asks ahead of
+    the deadline); a long one is a producer stall, which makes the stream late: reported
+    in the summary and stream.json (the pacer does not re-base over it: the events after
+    a stall go out late, as fast as the link budget allows, and ``max_late_s`` shows it)."""
+
+    STALL_S = 1.0  # a wait this long is listed (run time, seconds)
+    MAX_LISTED = 20
+
+    def __init__(self):
+        self.count, self.total_s, self.longest_s, self.longest_at_s = 0, 0.0, 0.0, None
+        self.stalls: list = []
+
+    def add(self, t_s: float, wait_s: float) -> None:
+        self.count += 1
+        self.total_s += wait_s
+        if wait_s > self.longest_s:
+            self.longest_s, self.longest_at_s = wait_s, float(t_s)
+        if wait_s >= self.STALL_S and len(self.stalls) < self.MAX_LISTED:
+            self.stalls.append([round(float(t_s), 3), round(wait_s, 3)])
+
+    def as_dict(self) -> dict:
+        return {"count": self.count, "total_s": round(self.total_s, 3),
+                "longest_s": round(self.longest_s, 3), "longest_at_run_s": self.longest_at_s,
+                "stalls_over_1_s": list(self.stalls)}
+
+
 class ProducerError(Exception):
     """The live pipeline failed: ``kind`` "trim", "flight", "input" or "bug"."""
 
@@ -285,10 +329,18 @@ class LiveTimeline:
         self.idle = lambda s: threading.Event().wait(s)
         self.chunks = 0
         self.first_chunk_cpu_s: float | None = None
+        self.waits = ProducerWaits()  # the sender waiting for the producer while playing
 
     # ----------------------------------------------------------------- producer process
     def start(self) -> "LiveTimeline":
-        """Fork the producer: before any socket or thread of the vehicle exists."""
+        """Fork the producer: before any socket or thread of the vehicle exists. What
+        exists now (the imports, the inputs) is frozen out of the garbage collector first:
+        the child's collections would otherwise walk every inherited object and write to
+        its header, copying each page the two processes share (copy on write) into the
+        child's private memory."""
+        import gc
+
+        gc.freeze()
         self._proc.start()
         return self
 
@@ -402,8 +454,12 @@ class LiveTimeline:
                 "bug", "live stream: the run produced no navigation row")
 
     def _ensure(self, t_s: float) -> None:
+        if self.finished or self.nav.t_last >= t_s - EPS_S:
+            return
+        w0 = _monotonic()
         while not self.finished and self.nav.t_last < t_s - EPS_S:
             self._pull()
+        self.waits.add(t_s, _monotonic() - w0)
 
     @property
     def t_start(self) -> float:
@@ -428,8 +484,11 @@ class LiveTimeline:
         return int(np.searchsorted(self.t_deliver, t_s - EPS_S, side="left"))
 
     def fix_delivery(self, k: int) -> float:
-        while k >= self.t_deliver.size and not self.finished:
-            self._pull()
+        if k >= self.t_deliver.size and not self.finished:
+            w0 = _monotonic()
+            while k >= self.t_deliver.size and not self.finished:
+                self._pull()
+            self.waits.add(self.nav.t_last, _monotonic() - w0)
         return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
 
     def fix(self, k: int) -> Row:

@@ -155,6 +155,7 @@ class Pacer:
         self.speed, self.clock, self.wait = speed, clock, wait
         self._wall0 = self._t0 = None
         self.max_late_s = 0.0
+        self.max_late_at_s = None  # the run time of the latest event
         self.sum_late_s = 0.0
         self.n = 0
 
@@ -178,7 +179,8 @@ class Pacer:
                     break
                 self.wait(remaining)
         late = max(self.clock() - target, 0.0) if self.speed is not None else 0.0
-        self.max_late_s = max(self.max_late_s, late)
+        if late > self.max_late_s:
+            self.max_late_s, self.max_late_at_s = late, t
         self.sum_late_s += late
         self.n += 1
         return late

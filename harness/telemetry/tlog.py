@@ -5,6 +5,9 @@ pymavlink's ``mavlogdump.py``).
 A tlog is appended live, so it is written in place rather than through
 :mod:`harness.io`'s write-and-rename: each record goes out in a single write to a buffered
 file, the buffer is flushed and fsync'ed at least every second of wall time and on close.
+The flush (a write to the operating system) happens in the sender; the fsync, which can
+block for seconds on a busy disk, in a background thread, so it never delays a paced
+message (the fsync of a flushed buffer covers every record written before it).
 A crash can therefore lose at most the last second and leave a truncated final record, which
 pymavlink's readers skip (tested).
 
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -54,6 +58,23 @@ class TlogWriter:
         self._last_usec = 0
         self.count = 0
         self.bytes = 0
+        self._sync_wanted = threading.Event()
+        self._closing = False
+        self._syncer = threading.Thread(target=self._sync_loop, name="tlog-fsync",
+                                        daemon=True)
+        self._syncer.start()
+
+    def _sync_loop(self) -> None:
+        """fsync after each flush, off the sending thread (os.fsync releases the GIL)."""
+        while True:
+            self._sync_wanted.wait()
+            self._sync_wanted.clear()
+            if self._closing:
+                return
+            try:
+                os.fsync(self._fh.fileno())
+            except (OSError, ValueError):  # closed meanwhile: close() syncs itself
+                return
 
     def write(self, unix_usec: int, frame: bytes) -> None:
         """Append one frame; timestamps never go backwards."""
@@ -70,15 +91,22 @@ class TlogWriter:
             self.flush()
 
     def flush(self) -> None:
+        """Hand the buffer to the operating system now; the fsync follows in the
+        background thread."""
         if self._fh.closed:
             return
         self._fh.flush()
-        os.fsync(self._fh.fileno())
+        self._sync_wanted.set()
         self._last_flush = self.clock()
 
     def close(self) -> None:
+        """Flush, stop the background thread, fsync here, close."""
         if not self._fh.closed:
-            self.flush()
+            self._fh.flush()
+            self._closing = True
+            self._sync_wanted.set()
+            self._syncer.join()
+            os.fsync(self._fh.fileno())
             self._fh.close()
 
     def __enter__(self):

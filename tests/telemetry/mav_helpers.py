@@ -31,7 +31,8 @@ SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux
 class GroundStation:
     """Receives on 127.0.0.1:<free port> in a thread, decoding every datagram with
     pymavlink; keeps (arrival time, message), the arrival time being the kernel's receive
-    timestamp (Unix seconds, SO_TIMESTAMPNS), so a busy test process cannot distort it.
+    timestamp (Unix seconds, SO_TIMESTAMPNS), so a busy test process cannot distort it,
+    corrected for any jump of the wall clock while receiving (``clock_jump_s``).
     ``send`` answers the vehicle from the same socket (to the address its frames come
     from)."""
 
@@ -56,6 +57,8 @@ class GroundStation:
             self.tx.signing.timestamp = int((time.time() - 1420070400) * 1e5)
         self.msgs: list[tuple[float, object]] = []
         self.bad: list[object] = []
+        self._offset0 = None  # wall-clock minus monotonic time at the first datagram
+        self.clock_jump_s = 0.0  # largest change of that offset since (a wall-clock jump)
         self.vehicle_addr = None
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -76,11 +79,22 @@ class GroundStation:
                 if self._stop.is_set():
                     break
                 continue
-            now = time.time()
+            read_mono, read_unix = time.monotonic(), time.time()
+            now = read_unix
             for level, kind, payload in anc:
                 if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
                     sec, nsec = struct.unpack("qq", payload[:16])
                     now = sec + nsec * 1e-9
+            # the kernel's stamp is wall-clock (CLOCK_REALTIME) time, which jumps when the
+            # clock is stepped (NTP) or the machine is suspended; the stream paces on the
+            # monotonic clock. Carried to the monotonic clock with the offset between the
+            # two at read time (constant unless the wall clock jumped; a read lags its
+            # arrival by ms, so only a datagram in flight across a jump is misplaced)
+            offset = read_unix - read_mono
+            if self._offset0 is None:
+                self._offset0 = offset
+            self.clock_jump_s = max(self.clock_jump_s, offset - self._offset0, key=abs)
+            now -= offset - self._offset0
             self.vehicle_addr = addr
             for m in self.rx.parse_buffer(data) or []:
                 with self._lock:
@@ -142,6 +156,36 @@ class StreamThread:
             raise TimeoutError("harness stream did not finish")
         if self.error is not None:
             raise self.error
+        return self.rc
+
+
+class StreamProcess:
+    """`harness stream ARGS` in a child process that plays until it is told to stop:
+    :meth:`interrupt` sends SIGINT (what Ctrl-C does: the stream closes its tlog, prints
+    and writes its summary and exits 130). A session that must outlast the tests talking
+    to it runs long and is ended by them, instead of racing its own end."""
+
+    def __init__(self, argv: list[str], log: Path):
+        self._log = open(log, "w")
+        self.log = log
+        self.proc = subprocess.Popen([sys.executable, "-m", "harness.cli", *argv],
+                                     stdin=subprocess.DEVNULL, stdout=self._log,
+                                     stderr=subprocess.STDOUT, preexec_fn=_die_with_parent)
+        self.rc = None
+
+    def interrupt(self, timeout_s: float = 60.0) -> int:
+        """Stop it (if it still plays) and return its exit code."""
+        if self.rc is None:
+            if self.proc.poll() is None:
+                self.proc.send_signal(signal.SIGINT)
+            try:
+                self.rc = self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+                raise
+            finally:
+                self._log.close()
         return self.rc
 
 

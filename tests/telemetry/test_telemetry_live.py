@@ -29,18 +29,28 @@ def live(live_run):
 def test_pacing_60_s_at_speed_1(live):
     """The stream's 60 s of flight take 60 s of wall time at the receiver (within 0.5 s),
     with no message far from its absolute deadline; the first HEARTBEAT goes out while the
-    flight is still being computed. Arrival times are the kernel's receive timestamps."""
+    flight is still being computed. Arrival times are the kernel's receive timestamps,
+    carried to the monotonic clock the stream paces on (a wall-clock step during the run,
+    NTP or a suspended machine, once made a 60.0 s stream span 112 s at the receiver).
+    The stream's waits for its live pipeline are reported beside it (summary
+    ``producer_waits``; a wait is not lateness by itself: the sender asks for the next fix
+    up to a second ahead), and a stall shows in the deviation: the events after it go out
+    late."""
     gs, s = live["gs"], live["summary"]
     att = [(t, m) for t, m in gs.msgs if m.get_type() == "ATTITUDE"]
     assert att[0][1].time_boot_ms == 0 and att[-1][1].time_boot_ms == 60000
     span = att[-1][0] - att[0][0]
     dev = max(abs((t - att[0][0]) - m.time_boot_ms / 1000) for t, m in att)
-    print(f"receiver span {span:.4f} s for 60 s of run time; worst deviation from the "
-          f"absolute schedule {dev * 1e3:.1f} ms; stream says wall {s['wall_s']:.4f} s, "
-          f"max late {s['max_late_s'] * 1e3:.1f} ms")
-    assert abs(span - 60.0) < 0.5
-    assert abs(s["wall_s"] - 60.0) < 0.5
-    assert dev < 0.25
+    waits = s.get("producer_waits", {})
+    report = (f"receiver span {span:.4f} s for 60 s of run time; worst deviation from the "
+              f"absolute schedule {dev * 1e3:.1f} ms; stream says wall {s['wall_s']:.4f} s, "
+              f"max late {s['max_late_s'] * 1e3:.1f} ms (run time {s.get('max_late_at_s')} s); "
+              f"receiver wall-clock jump {gs.clock_jump_s:.3f} s; the stream waited for "
+              f"its pipeline {waits}")
+    print(report)
+    assert abs(span - 60.0) < 0.5, report
+    assert abs(s["wall_s"] - 60.0) < 0.5, report
+    assert dev < 0.25, report
     first_hb = next(t for t, m in gs.msgs if m.get_type() == "HEARTBEAT")
     boot = [m for _, m in gs.msgs if m.get_type() == "HEARTBEAT" and m.system_status == 1]
     print(f"first HEARTBEAT {first_hb - live['t_launch']:.2f} s after launch, timeline "

@@ -150,6 +150,9 @@ def test_live_stream_folder_equals_the_batch_run(run_dir, tmp_path):
                      pd.read_parquet(run_dir / f"{name}.parquet"), name)
     info = json.loads((out / "stream.json").read_text())
     assert info["status"] == "complete" and not (out / "failure.json").exists()
+    # the sender's waits for the pipeline: recorded in both (how many: machine speed)
+    assert info["producer_waits"] == summary["producer_waits"]
+    assert summary["producer_waits"]["longest_s"] <= summary["producer_waits"]["total_s"]
     from harness.telemetry.timeline import read_run_info
     ri = read_run_info(out)
     assert (ri.scheme, ri.imu_rate_hz, ri.truth_rate_hz) == ("free", 200.0, 200.0)

@@ -7,7 +7,7 @@ import json
 import time
 
 import pytest
-from mav_helpers import GroundStation, StreamThread, free_udp_port
+from mav_helpers import GroundStation, StreamProcess, StreamThread, free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from harness.telemetry.gcs import FTP_HDR
@@ -26,26 +26,29 @@ def ack_for(gs, command, after_index):
 
 @pytest.fixture(scope="module")
 def session(run_dir, tmp_path_factory):
-    """The whole 60 s replay at 5x (12 s wall) with a ground station talking to it. The
-    tests below talk to the vehicle while it plays, so the replay must outlast them: with
-    45 s (9 s wall) the command test's last requests once fell after the end of the stream
-    in a clean-clone CI run (the live stream of test_telemetry_live runs beside it). Not
-    slower than 5x: a longer session loads the machine while that live stream is paced."""
+    """The 60 s replay at half speed (120 s wall) in its own process, with a ground station
+    talking to it; the last session test ends it (SIGINT, as Ctrl-C), so the replay
+    outlasts the tests on a loaded machine instead of racing them (a 9 s and a 12 s
+    session each once ended before the command test's last requests). Half speed also
+    sends less per second beside the paced live stream of test_telemetry_live."""
     tmp = tmp_path_factory.mktemp("gcs")
     gs = GroundStation()
-    st = StreamThread(["stream", "--from", str(run_dir), "--to",
-                       f"udpout:127.0.0.1:{gs.port}", "--speed", "5", "--unthrottled",
-                       "--duration-s", "60",
-                       "--quiet", "--tlog", str(tmp / "g.tlog"), "--summary",
-                       str(tmp / "s.json")])
-    assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 10.0) is not None
-    yield gs, st, tmp
-    gs.close()
+    st = StreamProcess(["stream", "--from", str(run_dir), "--to",
+                        f"udpout:127.0.0.1:{gs.port}", "--speed", "0.5", "--quiet",
+                        "--tlog", str(tmp / "g.tlog"), "--summary", str(tmp / "s.json")],
+                       tmp / "stream.out")
+    try:
+        # (a new interpreter: its imports take seconds on a loaded machine)
+        assert gs.wait_for(lambda m: m.get_type() == "HEARTBEAT", 120.0) is not None
+        yield gs, st, tmp
+    finally:
+        st.interrupt()
+        gs.close()
 
 
 def test_parameters_are_listed_read_and_read_only(session):
     gs, _, _ = session
-    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 10.0)
+    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 60.0)
     gs.send(mav.MAVLink_param_request_list_message(1, 1))
     deadline = time.monotonic() + 5
     while time.monotonic() < deadline and len({p.param_index for p in
@@ -59,7 +62,7 @@ def test_parameters_are_listed_read_and_read_only(session):
     assert values["HRN_SCHEME"].param_value == 0.0  # free
     assert values["HRN_IMU_RATE_HZ"].param_value == 200.0
     assert values["RATE_ATTITUDE"].param_value == 20.0
-    assert values["HRN_SPEED"].param_value == 5.0
+    assert values["HRN_SPEED"].param_value == 0.5
     n = len(gs.of("PARAM_VALUE"))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"HRN_GNSS_RATE_HZ", -1))
     gs.send(mav.MAVLink_param_request_read_message(1, 1, b"", 2))
@@ -73,7 +76,7 @@ def test_parameters_are_listed_read_and_read_only(session):
 
 def test_commands_are_acknowledged(session):
     gs, _, _ = session
-    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 10.0)
+    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 60.0)
     seen = {id(m) for m in gs.of("COMMAND_ACK")}
     gs.send(cmd(mav.MAV_CMD_NAV_TAKEOFF))
     a = ack_for(gs, mav.MAV_CMD_NAV_TAKEOFF, seen)
@@ -106,7 +109,7 @@ def test_commands_are_acknowledged(session):
 
 def test_set_message_interval_changes_the_rate(session):
     gs, _, _ = session
-    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 10.0)
+    gs.wait_for(lambda m: m.get_type() == "ATTITUDE", 60.0)
     seen = {id(m) for m in gs.of("COMMAND_ACK")}
     gs.send(cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 200000))  # ATTITUDE at 5 Hz
     assert ack_for(gs, mav.MAV_CMD_SET_MESSAGE_INTERVAL, seen).result == 0
@@ -114,13 +117,13 @@ def test_set_message_interval_changes_the_rate(session):
     gs.send(cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 108, -1))  # SIM_STATE off
     time.sleep(0.2)
     n_sim = len(gs.of("SIM_STATE"))
-    time.sleep(1.0)  # 5 s of run time at 5x
+    time.sleep(3.0)  # 1.5 s of run time at half speed: 7 ATTITUDE at 5 Hz
     att = gs.of("ATTITUDE")[n0 + 1:]
     gaps = {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:])}
     assert gaps == {200}, gaps
     assert len(gs.of("SIM_STATE")) == n_sim
     gs.send(cmd(mav.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 0))  # back to the default 20 Hz
-    time.sleep(0.5)
+    time.sleep(1.0)  # 0.5 s of run time: 10 ATTITUDE
     att = gs.of("ATTITUDE")[-5:]
     assert {b.time_boot_ms - a.time_boot_ms for a, b in zip(att, att[1:])} == {50}
 
@@ -141,8 +144,9 @@ def test_empty_mission_ftp_refusal_and_timesync(session):
 
 
 def test_session_tlog_holds_every_frame_sent(session):
+    """Ended by SIGINT (exit 130) while it plays: the tlog holds every frame sent."""
     _, st, tmp = session
-    assert st.join() == 0
+    assert st.interrupt() == 130, st.log.read_text()[-2000:]
     s = json.loads((tmp / "s.json").read_text())
     assert s["tlog_records"] == s["sent_total"] == len(read_tlog(tmp / "g.tlog"))
     assert s["received"]["COMMAND_LONG"] >= 10 and s["sent"]["PARAM_VALUE"] >= 25
