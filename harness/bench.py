@@ -383,6 +383,10 @@ def _stream_whole(path: str) -> dict:
             "stream_whole_sender_rss_mb": round(own, 1),
             "stream_whole_pipeline_rss_mb": round(pipe or 0.0, 1),
             "stream_whole_pipeline_private_mb": round(private or 0.0, 1),
+            # the whole stream's memory counted once: the sender's peak plus the pages only
+            # the pipeline holds (its private pages at its end; the rest it shares with the
+            # sender since the fork)
+            "stream_whole_once_mb": round(own + (private or 0.0), 1),
             "stream_first_position_cpu_s": fp}
 
 

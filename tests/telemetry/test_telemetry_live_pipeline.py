@@ -221,3 +221,20 @@ def test_out_is_checked_before_anything_flies(tmp_path, run_dir, capsys):
     assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
     assert main(["stream", "--from", str(run_dir), "--out", str(tmp_path / "r"), *to]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_producer_waits_record_the_stalls():
+    """The sender's waits for the pipeline: count, total, the longest and when, and every
+    wait of STALL_S or more (at most MAX_LISTED of them) as [run time, seconds]."""
+    from harness.telemetry.livefeed import ProducerWaits
+
+    w = ProducerWaits()
+    for t, s in [(0.5, 0.05), (12.0, 1.5), (14.0, 0.2), (30.0, 52.0)]:
+        w.add(t, s)
+    d = w.as_dict()
+    assert (d["count"], d["total_s"], d["longest_s"], d["longest_at_run_s"]) == (
+        4, 53.75, 52.0, 30.0)
+    assert d["stalls_over_1_s"] == [[12.0, 1.5], [30.0, 52.0]]
+    for k in range(3 * w.MAX_LISTED):
+        w.add(40.0 + k, 2.0)
+    assert len(w.as_dict()["stalls_over_1_s"]) == w.MAX_LISTED

@@ -76,6 +76,38 @@ def test_flushes_every_second_of_wall_time(tmp_path):
     assert len(read_tlog(tmp_path / "c.tlog")) == 6
 
 
+def test_fsync_runs_off_the_sending_thread(tmp_path, monkeypatch):
+    """A periodic flush hands the buffer to the kernel in the caller and leaves the fsync
+    (seconds on a busy disk) to the writer's own thread; close() fsyncs in the caller,
+    after the last record, so nothing written is left unsynced."""
+    import threading
+
+    import harness.telemetry.tlog as tl
+
+    calls, synced = [], threading.Event()
+    real = os.fsync
+
+    def fsync(fd):
+        calls.append(threading.current_thread().name)
+        real(fd)
+        synced.set()
+    monkeypatch.setattr(tl.os, "fsync", fsync)
+    now = [0.0]
+    w = TlogWriter(tmp_path / "d.tlog", clock=lambda: now[0])
+    fr = frames(3)
+    w.write(1, fr[0])
+    now[0] = 1.0
+    w.write(1, fr[1])  # the periodic flush
+    assert os.path.getsize(tmp_path / "d.tlog") == w.bytes
+    assert synced.wait(10.0)
+    assert calls == ["tlog-fsync"]
+    w.write(1, fr[2])
+    w.close()
+    assert calls[-1] == threading.current_thread().name and len(read_tlog(
+        tmp_path / "d.tlog")) == 3
+    assert not w._syncer.is_alive()
+
+
 def test_a_truncated_last_record_does_not_break_readers(tmp_path):
     """A crash mid-write leaves a partial last record: every cut inside it still reads
     back all complete records, with pymavlink and with mavlogdump.py."""
