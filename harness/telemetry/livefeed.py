@@ -221,11 +221,13 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
     import time
 
     try:
-        for chunk in make_chunks(stop):
+        for k, chunk in enumerate(make_chunks(stop)):
             if writer is not None:
                 writer.write(chunk)
             if not put(("chunk", chunk, time.process_time())):
                 break
+            if k == 0:
+                _yield_to_sender()
         else:
             put(("end",))
     except BaseException as exc:  # reported to the parent, which maps it to an exit code
@@ -240,6 +242,21 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
             q.put(("closed", written), timeout=30)
         except queue.Full:
             pass
+
+
+PRODUCER_NICE = 5  # the producer's niceness once its first chunk is out
+
+
+def _yield_to_sender() -> None:
+    """Lower this process's priority (once the first chunk, on the path to the first
+    position, is out): on a loaded machine the paced sender then wins the CPU over its
+    own producer, which races up to QUEUE_CHUNKS ahead at the start of a stream (the live
+    test's latest ATTITUDE was 192-269 ms late there, at 2.5-15.7 s of run time, with
+    the machine at load 10). An idle machine gives each process a core anyway."""
+    try:
+        os.nice(PRODUCER_NICE)
+    except OSError:
+        pass
 
 
 def _private_mb() -> float | None:
@@ -337,7 +354,9 @@ class LiveTimeline:
         exists now (the imports, the inputs) is frozen out of the garbage collector first:
         the child's collections would otherwise walk every inherited object and write to
         its header, copying each page the two processes share (copy on write) into the
-        child's private memory."""
+        child's private memory. The parent stays frozen too: its own collections (the
+        one after boot, harness.telemetry.cli) would copy the same pages from its side
+        (only cyclic garbage among what exists now is never collected: the inputs)."""
         import gc
 
         gc.freeze()

@@ -249,8 +249,15 @@ def test_tlog_onto_an_existing_file_exits_2_unless_force_or_append(run_dir, tmp_
     assert "not both" in capsys.readouterr().err
     assert main(base + ["--append"]) == 0
     assert old.read_bytes().startswith(precious)
-    n_appended = len(read_tlog(old)) - 2
+    # (the boot HEARTBEATs go out at 1 Hz of wall time while the folder loads: how many
+    # depends on the machine's load, so the two streams are compared without them)
+    n_appended = _played(read_tlog(old)) - 2
     assert n_appended > 0
     assert main(base + ["--force"]) == 0
     assert not old.read_bytes().startswith(precious)
-    assert len(read_tlog(old)) == n_appended  # the same 2 s stream, alone in the file
+    assert _played(read_tlog(old)) == n_appended  # the same 2 s stream, alone in the file
+
+
+def _played(msgs) -> int:
+    """Frames that are not boot HEARTBEATs (system_status MAV_STATE_BOOT)."""
+    return sum(not (m.get_type() == "HEARTBEAT" and m.system_status == 1) for m in msgs)
