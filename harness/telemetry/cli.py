@@ -252,6 +252,9 @@ def cmd_stream(args) -> int:
     status, why = "complete", ""
     try:
         with Beacon(vehicle):
+            from harness.telemetry.messages import prepare
+
+            prepare()  # the builders' lazy loads, while the run is being computed
             if live:
                 _producer_failed(timeline.wait_first)
                 first = _first_position_record(timeline)

@@ -58,6 +58,7 @@ def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStrea
             return
         poll(remaining_s)
 
+    m.prepare()  # (already done during boot by harness stream: then free)
     pacer.wait = wait
     if absorb is not None:  # waiting for the producer, the vehicle serves the station
         timeline.idle = poll
@@ -66,7 +67,8 @@ def play(timeline: Timeline | LiveTimeline, vehicle: Vehicle, streams: LinkStrea
         budget.start(vehicle.max_link_bytes())
     t_prev, events, wall_first, wall_last = t0, 0, None, None
     while True:
-        t = min(streams.next_due(), timeline.fix_delivery(k_fix))
+        t_due = streams.next_due()
+        t = min(t_due, timeline.fix_delivery_by(k_fix, t_due))
         if t > t_limit + EPS_S or t > timeline.end_at(t) + EPS_S:
             break
         pacer.wait_until(t)
@@ -97,7 +99,7 @@ def _send_event(t: float, timeline: Timeline, vehicle: Vehicle, streams: LinkStr
     streams.set_epoch(epoch)
     for name, links in streams.pop_due(t):
         vehicle.send(streams.of(links[0] if links else None).build(name, epoch), links=links)
-    while timeline.fix_delivery(k_fix) <= t + EPS_S:
+    while timeline.fix_delivery_by(k_fix, t) <= t + EPS_S:
         links = streams.gps_on_fix_links()
         if links:
             vehicle.send(m.gps_raw_int(timeline.fix(k_fix)), links=links)

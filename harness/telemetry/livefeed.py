@@ -221,13 +221,11 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
     import time
 
     try:
-        for k, chunk in enumerate(make_chunks(stop)):
+        for chunk in make_chunks(stop):
             if writer is not None:
                 writer.write(chunk)
             if not put(("chunk", chunk, time.process_time())):
                 break
-            if k == 0:
-                _yield_to_sender()
         else:
             put(("end",))
     except BaseException as exc:  # reported to the parent, which maps it to an exit code
@@ -242,21 +240,6 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
             q.put(("closed", written), timeout=30)
         except queue.Full:
             pass
-
-
-PRODUCER_NICE = 5  # the producer's niceness once its first chunk is out
-
-
-def _yield_to_sender() -> None:
-    """Lower this process's priority (once the first chunk, on the path to the first
-    position, is out): on a loaded machine the paced sender then wins the CPU over its
-    own producer, which races up to QUEUE_CHUNKS ahead at the start of a stream (the live
-    test's latest ATTITUDE was 192-269 ms late there, at 2.5-15.7 s of run time, with
-    the machine at load 10). An idle machine gives each process a core anyway."""
-    try:
-        os.nice(PRODUCER_NICE)
-    except OSError:
-        pass
 
 
 def _private_mb() -> float | None:
@@ -508,6 +491,16 @@ class LiveTimeline:
             while k >= self.t_deliver.size and not self.finished:
                 self._pull()
             self.waits.add(self.nav.t_last, _monotonic() - w0)
+        return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
+
+    def fix_delivery_by(self, k: int, t_s: float) -> float:
+        """The delivery time of the k-th fix if it has been produced, else inf; waits only
+        until the run is produced up to ``t_s`` (the driver's next event), not for the
+        fix itself: a fix not produced by then has its time of validity after the last
+        truth row produced, so it is delivered after ``t_s``. (Waiting for the next fix
+        itself, up to a second ahead, made the sender late at a stream's start, when the
+        first 0.5 s chunk is all there is.)"""
+        self._ensure(t_s)
         return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
 
     def fix(self, k: int) -> Row:

@@ -173,6 +173,14 @@ def attitude_quaternion(nav: Row) -> mav.MAVLink_message:
         nav["w_ib_b_x_rad_s"], nav["w_ib_b_y_rad_s"], nav["w_ib_b_z_rad_s"], [0.0] * 4)
 
 
+def prepare() -> None:
+    """Load now what the builders load at their first call (the EGM96 geoid grid of the
+    MSL altitudes, 8 MB read from the PROJ data): called while the vehicle boots, so the
+    first paced event does not wait for it (it made the live test's second event 0.3-0.46 s
+    late on a busy machine)."""
+    msl_altitude_m(0.0, 0.0, 0.0)
+
+
 def _msl(row: Row) -> float:
     """Height above mean sea level (EGM96 geoid) of a row with lat/lon/alt (ellipsoid)."""
     return float(msl_altitude_m(row["lat_rad"], row["lon_rad"], row["alt_m"]))

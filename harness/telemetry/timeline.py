@@ -205,6 +205,11 @@ class Timeline:
         """Delivery time of the k-th fix (inf: there is none)."""
         return float(self.t_deliver[k]) if k < self.t_deliver.size else math.inf
 
+    def fix_delivery_by(self, k: int, t_s: float) -> float:
+        """Delivery time of the k-th fix (inf: none); a live timeline answers it without
+        waiting for production beyond ``t_s``."""
+        return self.fix_delivery(k)
+
     def end_at(self, t_s: float) -> float:
         """The run's last navigation time (a live timeline: inf while it goes on)."""
         return self.t_end
