@@ -145,6 +145,13 @@ def test_live_stream_folder_equals_the_batch_run(run_dir, tmp_path):
     summary = json.loads((tmp_path / "s.json").read_text())
     assert summary["mode"] == "live"
     assert summary["sent"]["GLOBAL_POSITION_INT"] == 601  # 60 s at 10 Hz, both ends
+    # every fix delivered within the timeline went out once (GPS_RAW_INT at each fix),
+    # though the sender never waits for a fix to be produced, only for the run up to its
+    # next event
+    nav, fixes = (pd.read_parquet(run_dir / f"{k}.parquet") for k in ("nav", "gnss"))
+    t_del = fixes["t_deliver_s"].to_numpy()
+    due = (t_del >= nav.index[0] - 1e-9) & (t_del <= nav.index[-1] + 1e-9)
+    assert summary["sent"]["GPS_RAW_INT"] == int(due.sum()) > 50
     for name in ("truth", "imu", "gnss", "gnss_raw", "nav"):
         _assert_same(pd.read_parquet(out / f"{name}.parquet"),
                      pd.read_parquet(run_dir / f"{name}.parquet"), name)
