@@ -145,11 +145,21 @@ def test_live_stream_folder_equals_the_batch_run(run_dir, tmp_path):
     summary = json.loads((tmp_path / "s.json").read_text())
     assert summary["mode"] == "live"
     assert summary["sent"]["GLOBAL_POSITION_INT"] == 601  # 60 s at 10 Hz, both ends
+    # every fix delivered within the timeline went out once (GPS_RAW_INT at each fix),
+    # though the sender never waits for a fix to be produced, only for the run up to its
+    # next event
+    nav, fixes = (pd.read_parquet(run_dir / f"{k}.parquet") for k in ("nav", "gnss"))
+    t_del = fixes["t_deliver_s"].to_numpy()
+    due = (t_del >= nav.index[0] - 1e-9) & (t_del <= nav.index[-1] + 1e-9)
+    assert summary["sent"]["GPS_RAW_INT"] == int(due.sum()) > 50
     for name in ("truth", "imu", "gnss", "gnss_raw", "nav"):
         _assert_same(pd.read_parquet(out / f"{name}.parquet"),
                      pd.read_parquet(run_dir / f"{name}.parquet"), name)
     info = json.loads((out / "stream.json").read_text())
     assert info["status"] == "complete" and not (out / "failure.json").exists()
+    # the sender's waits for the pipeline: recorded in both (how many: machine speed)
+    assert info["producer_waits"] == summary["producer_waits"]
+    assert summary["producer_waits"]["longest_s"] <= summary["producer_waits"]["total_s"]
     from harness.telemetry.timeline import read_run_info
     ri = read_run_info(out)
     assert (ri.scheme, ri.imu_rate_hz, ri.truth_rate_hz) == ("free", 200.0, 200.0)
@@ -218,3 +228,20 @@ def test_out_is_checked_before_anything_flies(tmp_path, run_dir, capsys):
     assert not list(tmp_path.glob(".o.*"))  # no staging folder left behind
     assert main(["stream", "--from", str(run_dir), "--out", str(tmp_path / "r"), *to]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_producer_waits_record_the_stalls():
+    """The sender's waits for the pipeline: count, total, the longest and when, and every
+    wait of STALL_S or more (at most MAX_LISTED of them) as [run time, seconds]."""
+    from harness.telemetry.livefeed import ProducerWaits
+
+    w = ProducerWaits()
+    for t, s in [(0.5, 0.05), (12.0, 1.5), (14.0, 0.2), (30.0, 52.0)]:
+        w.add(t, s)
+    d = w.as_dict()
+    assert (d["count"], d["total_s"], d["longest_s"], d["longest_at_run_s"]) == (
+        4, 53.75, 52.0, 30.0)
+    assert d["stalls_over_1_s"] == [[12.0, 1.5], [30.0, 52.0]]
+    for k in range(3 * w.MAX_LISTED):
+        w.add(40.0 + k, 2.0)
+    assert len(w.as_dict()["stalls_over_1_s"]) == w.MAX_LISTED
