@@ -104,15 +104,7 @@ class _Recorder:
     def write(self, x: np.ndarray, maneuver_index: int) -> None:
         """Append rows ``x`` (n, n_cols; JSBSim units; a control tick's samples), crossing
         into new blocks exactly where :meth:`row` would."""
-        pos = 0
-        while pos < len(x):
-            if self.k == self.chunk:
-                self.new_block()
-            n = min(self.chunk - self.k, len(x) - pos)
-            self.blocks[-1][self.k:self.k + n] = x[pos:pos + n]
-            self.man[-1][self.k:self.k + n] = maneuver_index
-            self.k += n
-            pos += n
+        self.write_rows(x, np.broadcast_to(maneuver_index, (len(x),)))
 
     def write_rows(self, x: np.ndarray, maneuver: np.ndarray) -> None:
         """:meth:`write` with a maneuver index per row (a batch of ticks)."""
