@@ -91,6 +91,11 @@ class FilterOptions:
     heading_reset_mode: str = "course"
     heading_match_window_s: float = 4.0
     heading_match_max_sigma_rad: float = math.radians(5.0)
+    #: the tilt covariance the heading reset leaves: "residual" (the levelling relation
+    #: tilt = -b_a / g plus what the filter did not know beside it: the tilt's covariance
+    #: conditioned on the accelerometer bias) or "levelling" (the relation alone, as
+    #: before: claims the cross-track specific-force error known to 1e-4 rad g)
+    heading_reset_tilt: str = "residual"
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
     unmodelled: str = "spec"         # process noise for the unmodelled IMU errors: "spec"
@@ -556,10 +561,23 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     # the tilt learned while standing used the wrong heading (Earth rate removed in the
     # wrong direction): re-open it to the levelling accuracy, -b_h / g
     A = _levelling_tilt(C_en.T @ C)
+    # what the filter knew of the tilt beside the bias relation (its covariance
+    # conditioned on the accelerometer bias): the levelling's residual. Without it the
+    # reset claims the cross-track specific-force error g psi_h + b_h known to ~1e-3 m/s^2;
+    # on a take-off roll that error is confounded with the heading through the
+    # along-track acceleration a (cross-track error rate: residual - a psi_D), and after
+    # lift-off a falls to ~0.3 m/s^2, so an unclaimed residual maps into the heading with
+    # gain 1/a (tests/nav/test_fine_alignment.py, tactical 3.7 -> 2.8 sigma)
+    P_tt, P_tb, Pb = Pn[np.ix_(tilt, tilt)], Pn[tilt, lay.BA], Pn[lay.BA, lay.BA]
+    resid = P_tt - P_tb @ np.linalg.solve(Pb, P_tb.T)
+    if opts.heading_reset_tilt == "levelling":
+        resid = np.zeros((2, 2))
+    elif opts.heading_reset_tilt != "residual":
+        raise ValueError(f"FilterOptions.heading_reset_tilt = {opts.heading_reset_tilt!r}; "
+                         "choose 'residual' or 'levelling'")
     for i in tilt:
         Pn[i, :] = Pn[:, i] = 0.0
-    Pb = Pn[lay.BA, lay.BA]
-    Pn[np.ix_(tilt, tilt)] = (A @ Pb @ A.T)[:2, :2] + np.eye(2) * 1e-8
+    Pn[np.ix_(tilt, tilt)] = (A @ Pb @ A.T)[:2, :2] + 0.5 * (resid + resid.T) + np.eye(2) * 1e-8
     Pn[tilt, lay.BA] = (A @ Pb)[:2]
     Pn[lay.BA, tilt] = Pn[tilt, lay.BA].T
     kf.P = M.T @ Pn @ M

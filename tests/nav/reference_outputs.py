@@ -74,7 +74,8 @@ duration_s = 10
 
 #: the integrity of b5cff46 (hard chi-square gate, inflation after 10 rejected epochs) and
 #: its ground alignment (fixed ZUPT noise, no rocking term in the coarse heading sigma)
-B5 = {"robust": "none", "max_rejected_run": 10, "align_model": "rigid"}
+B5 = {"robust": "none", "max_rejected_run": 10, "align_model": "rigid",
+      "heading_reset_tilt": "levelling"}
 
 #: (name, profile, imu, scheme, init, FilterOptions kwargs)
 CASES = (

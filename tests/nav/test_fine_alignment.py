@@ -60,27 +60,18 @@ def test_aircraft_class_gyrocompasses_on_the_runway(seed):
     assert not res.info["divergence"]["diverged"]
 
 
-#: Tactical, with the spec-derived unmodelled margins (the default since issue 12), fails the
-#: consistency check; measured (loose, heading error / sigma in deg at 360 s and at the
-#: end), seed 2: -0.44 / 0.12 (3.7 sigma) and -0.48 / 0.16; with the legacy gain7 noise
-#: -0.30 / 0.10 (3.0 sigma). Not the GNSS world (the known world gives -0.50 / 0.13), not
-#: the gyro biases (the east gyro bias holds the Earth rate the 300 s alignment removed in
-#: the wrong direction, -2.7 deg/h where Omega_N sin(-19 deg) is -3.5 deg/h, but the reset
-#: re-opens it and it stays within its sigma); the error forms between 320 and 360 s,
-#: while the roll's acceleration separates the along-track accelerometer bias from the
-#: pitch (b_x error 0.046 -> 0.009 m/s^2). Ablation (the same seed and streams, the sensor
-#: emulated without one error, the filter's spec unchanged): without the gyro
-#: g-sensitivity -0.19 / 0.10 (1.9 sigma), without misalignment and scale factors
-#: -0.36 / 0.12 (3.1 sigma); without the g-sensitivity and the turn-on gyro bias -0.19 /
-#: 0.10. The g-sensitivity is most of it, but not directly: sigma_G g is ~1 deg/h, which
-#: turns the heading by ~0.014 deg in the 40 s where the error grows 0.3 deg (that needs
-#: ~22 deg/h), so the path is through the filter's estimates on the roll. Open, issue 12.
-#: Re-measured with the g-sensitivity as a coherent attitude margin (error_model,
-#: branch gsens; it vanishes at rest and on the roll's nearly constant f): unchanged,
-#: -0.437 / 0.118 deg (3.70 sigma), so not the margin's bias walk either.
-_HEADING_GAP = pytest.mark.xfail(strict=True, reason="heading after the GNSS-track reset on "
-                                 "the take-off roll: tactical 3.7 sigma (seed 2, 360 s); "
-                                 "open, issue 12")
+#: Tactical used to fail the consistency check (seed 2, 360 s: -0.44 / 0.12 deg, 3.7 sigma),
+#: open through two investigations (ablation: mostly the gyro g-sensitivity, but not
+#: directly). The path: the heading reset re-opened the tilt as exactly -b_a / g (the
+#: levelling relation, plus 1e-8 rad^2), i.e. it claimed the cross-track specific-force
+#: error g psi_h + b_a_h was known to 0.001 m/s^2. It was not (the bias and tilt the
+#: standing filter learned with its wrong heading, a 0.07 deg roll against 0.01 m/s^2 of
+#: bias). On the take-off roll that residual is confounded with the heading through the
+#: along-track acceleration (cross-track error rate = residual - a psi_D), and after
+#: lift-off a falls from 1.3 to 0.3 m/s^2, so the residual maps into the heading with
+#: gain 1/a while the sigma kept shrinking. The reset now keeps the levelling's residual
+#: (the tilt's covariance conditioned on the bias, filter._heading_reset): seed 2 at
+#: 360 s -0.39 / 0.137 deg (2.8 sigma).
 
 
 def no_information_heading_sigma(spec, sigma_reset_rad: float, T_s: float) -> float:
@@ -99,8 +90,7 @@ def no_information_heading_sigma(spec, sigma_reset_rad: float, T_s: float) -> fl
     return math.sqrt(sigma_reset_rad**2 + sb2 * T_s**2 + spec.arw_rad_s_rt_hz**2 * T_s)
 
 
-@pytest.mark.parametrize("imu, tol_deg", [pytest.param("tactical", 0.5, marks=_HEADING_GAP),
-                                          ("automotive", None)])
+@pytest.mark.parametrize("imu, tol_deg", [("tactical", 0.5), ("automotive", None)])
 def test_other_classes_take_the_heading_from_the_gnss_track(imu, tol_deg):
     """Consistent: the heading error within 3.5 of the filter's own sigma (4 checks per
     class at a family-wise false alarm of 2e-3). Accurate: tactical's sigma within 0.5 deg
