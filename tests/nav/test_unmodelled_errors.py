@@ -5,7 +5,7 @@ Profile: a coordinated 30 deg turn at 60 m/s for 240 s (closed form, harness.fli
 analytic): 3.6 turns, so the gyro scale factor and misalignment act coherently all along
 (what a per-interval white term misses). The emulated sensors are drawn from a tactical
 spec that quotes temperature coefficients (filter and emulator agree on those) while the
-emulated misalignment is twice the spec's (the filter believes the spec); the sensor warms
+emulated misalignment is four times the spec's (the filter believes the spec); the sensor warms
 up and the air cools along a ramp (0.03 degC/s, inside the excursion the filter's margin
 assumes, error_model.FILTER_DYNAMICS).
 
@@ -15,6 +15,12 @@ point bounds the Monte Carlo mean at each epoch; we require it at 95 % of the ep
 two-sided test's usual acceptance) and the time average under the 99.5 % point as well.
 The lower side is not asserted: a margin that bounds an error is allowed to exceed it.
 With the margins switched off the same check fails (the test can fail).
+
+Why four times: at twice the spec's misalignment the filter without its margins stayed
+inside the bound as well (Monte Carlo mean NEES 7.07 against the 9.62 bound, 98 % of the
+epochs inside; with the margins 5.12), so the scenario did not show what the margins are
+for. At four times: without the margins 10.47 and 45 % of the epochs inside (fails), with
+them 5.20 and every epoch inside (measured, session 7).
 """
 from __future__ import annotations
 
@@ -50,8 +56,8 @@ def setup():
                                gyro_bias_temp_coeff_rad_s_per_degc=0.2 * DEG_H,
                                accel_bias_temp_coeff_m_s2_per_degc=50.0 * UG,
                                temp_warmup_rise_degc=10.0, temp_warmup_time_s=300.0)
-    emu = dataclasses.replace(spec, gyro_misalignment_rad=2 * spec.gyro_misalignment_rad,
-                              accel_misalignment_rad=2 * spec.accel_misalignment_rad)
+    emu = dataclasses.replace(spec, gyro_misalignment_rad=4 * spec.gyro_misalignment_rad,
+                              accel_misalignment_rad=4 * spec.accel_misalignment_rad)
     return truth, spec, emu
 
 
