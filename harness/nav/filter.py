@@ -56,6 +56,10 @@ class InitialUncertainty:
     #: after a stationary levelling the tilt error is -(horizontal accelerometer bias) / g:
     #: fully correlated with the bias states (the body-to-NED attitude of the moment)
     levelled_C_nb: tuple | None = None
+    #: W_ie cos L (rad/s) when the heading came from a stationary gyrocompass (0: not):
+    #: its error is then -(east gyro bias) / (W_ie cos L) plus the window's noise, so it is
+    #: correlated with the gyro-bias states, as the levelled tilt is with the accelerometer's
+    gyrocompass_w_h_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -153,10 +157,35 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
             unc.heading_rad**2]) @ C_en.T
         P[lay.ATT, lay.BA] = A @ Pb
         P[lay.BA, lay.ATT] = (A @ Pb).T
+        if unc.gyrocompass_w_h_rad_s > 0.0:
+            _gyrocompass_correlation(P, lay, C_en, unc)
     if lay.scale_factors:
         P[lay.SA, lay.SA] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
         P[lay.SG, lay.SG] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
     return P
+
+
+def _gyrocompass_correlation(P, lay: StateLayout, C_en, unc: InitialUncertainty) -> None:
+    """A stationary gyrocompass reads the heading from the horizontal Earth rate its gyros
+    see, so it takes the east gyro bias for Earth rate: psi_D = G x_bg + n with
+    G = -C_nb[E, :] / (W_ie cos L) (x_bg = b - b_hat, b_hat = 0 at the start) and n the
+    window's noise (ARW, in-run drift, rocking). Without this term the fine alignment that
+    follows combines the coarse heading with its own gyrocompassing as two independent
+    measurements of the same bias, and claims a heading sigma below the bias limit
+    (intermediate, 20 seeds: errors 1.4x the claimed sigma). The heading's variance stays
+    the coarse one (G P_bg G^T + var n, var n >= 0: G is scaled down if the coarse sigma is
+    the smaller); the cross-covariance psi_e x_bg^T = d_e (G P_bg), d_e the ECEF down."""
+    C_nb = np.asarray(unc.levelled_C_nb)
+    G = -C_nb[1, :] / unc.gyrocompass_w_h_rad_s
+    Pbg = P[lay.BG, lay.BG]
+    var_b = float(G @ Pbg @ G)
+    cap = 0.99 * unc.heading_rad**2
+    if var_b > cap:
+        G = G * math.sqrt(cap / var_b)
+    d_e = C_en[:, 2]
+    cross = np.outer(d_e, G @ Pbg)
+    P[lay.ATT, lay.BG] = cross
+    P[lay.BG, lay.ATT] = cross.T
 
 
 class NumericalFailure(RuntimeError):

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from harness import conventions as c
-from harness import frames
+from harness import earth, frames
 from harness.nav import coupling as couplings
 from harness.nav import smoother
 from harness.nav.error_model import StateLayout
@@ -145,9 +145,11 @@ def _start(init, truth, sensors, aircraft, errors, opts: FilterOptions):
     C = C_en @ frames.euler_to_dcm(al.roll_rad, al.pitch_rad, al.yaw_rad)
     lev_ant = np.asarray(aircraft.gnss_antenna_b_m, float) - lever
     r = frames.lla_to_ecef(fx.lat_rad, fx.lon_rad, fx.alt_m) - C @ lev_ant
+    w_h = earth.OMEGA_IE_RAD_S * math.cos(fx.lat_rad) if heading_known else 0.0
     u = InitialUncertainty(float(fx.sigma_n_m), 0.05, max(al.tilt_sigma_rad, 1e-4),
                            al.yaw_sigma_rad,
-                           levelled_C_nb=tuple(map(tuple, C_en.T @ C)))
+                           levelled_C_nb=tuple(map(tuple, C_en.T @ C)),
+                           gyrocompass_w_h_rad_s=w_h)
     rec = {"mode": "ground", "gyrocompassed": bool(heading_known), "note": al.note,
            "coarse_roll_deg": math.degrees(al.roll_rad), "coarse_pitch_deg": math.degrees(al.pitch_rad),
            "coarse_yaw_deg": math.degrees(al.yaw_rad),

@@ -77,3 +77,54 @@ def test_low_grades_cannot_gyrocompass(static, cls):
     assert "cannot gyrocompass" in a.note
     # levelling still works: tilt within 4 sigma of accel bias / g
     assert abs(a.roll_rad) < 4 * a.tilt_sigma_rad + 1e-3
+
+
+# -------------------------------------------------- the gyrocompass heading's bias term
+def _gc_p0(heading_deg: float, yaw_deg: float = 90.0):
+    import math as m
+
+    from harness import earth, frames
+    from harness.nav.error_model import StateLayout
+    from harness.nav.filter import InitialUncertainty, _p0
+    from harness.sensors.presets import load_imu_spec
+
+    lat = m.radians(45.0)
+    C_en = frames.C_en(lat, m.radians(6.0))
+    C_nb = frames.euler_to_dcm(m.radians(0.3), m.radians(0.4), m.radians(yaw_deg))
+    w_h = earth.OMEGA_IE_RAD_S * m.cos(lat)
+    unc = InitialUncertainty(3.0, 0.05, 1e-4, m.radians(heading_deg),
+                             levelled_C_nb=tuple(map(tuple, C_nb)), gyrocompass_w_h_rad_s=w_h)
+    lay = StateLayout(15, False, -1, -1)
+    return _p0(lay, C_en, unc, load_imu_spec("intermediate")), lay, C_en, C_nb, w_h
+
+
+def test_gyrocompass_heading_is_correlated_with_the_east_gyro_bias():
+    """psi_D = -b_E / (W_ie cos L) + noise (a gyrocompass takes the east gyro bias for
+    Earth rate): cov(psi_D, x_bg) = -C_nb[E, :] P_bg / w_h exactly when the coarse sigma
+    covers the bias part, the heading's variance unchanged, P positive definite; the
+    heading's variance given the bias is the coarse noise part."""
+    import math as m
+
+    P, lay, C_en, C_nb, w_h = _gc_p0(1.3)
+    d = C_en[:, 2]  # psi_D = d . psi_e
+    P_db = d @ P[lay.ATT, lay.BG]
+    Pbg = P[lay.BG, lay.BG]
+    assert np.allclose(P_db, -C_nb[1, :] @ Pbg / w_h, rtol=1e-12, atol=0.0)
+    assert d @ P[lay.ATT, lay.ATT] @ d == pytest.approx(m.radians(1.3) ** 2, rel=1e-12)
+    np.linalg.cholesky(P)
+    bias_part = float(C_nb[1, :] @ Pbg @ C_nb[1, :]) / w_h**2
+    cond = d @ P[lay.ATT, lay.ATT] @ d - P_db @ np.linalg.solve(Pbg, P_db)
+    assert cond == pytest.approx(m.radians(1.3) ** 2 - bias_part, rel=1e-9)
+
+
+def test_gyrocompass_correlation_is_capped_by_the_coarse_sigma():
+    """A coarse sigma below the bias part (a window shorter than the bias allows): the
+    correlation is scaled so that 1 % of the heading variance stays independent."""
+    import math as m
+
+    P, lay, C_en, C_nb, w_h = _gc_p0(0.1)
+    d = C_en[:, 2]
+    P_db = d @ P[lay.ATT, lay.BG]
+    cond = d @ P[lay.ATT, lay.ATT] @ d - P_db @ np.linalg.solve(P[lay.BG, lay.BG], P_db)
+    assert cond == pytest.approx(0.01 * m.radians(0.1) ** 2, rel=1e-9)
+    np.linalg.cholesky(P)
