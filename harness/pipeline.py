@@ -26,8 +26,9 @@ class SensorOutputs:
     seed: int
     #: per channel and epoch tracking log (GnssConfig.model == "tracking" only)
     tracking: pd.DataFrame | None = None
-    #: the tracking receiver before its scalar run (GnssConfig.model == "tracking" only):
-    #: the deep scheme runs its own copy of the channel bank on the same signal
+    #: the tracking receiver (tracking_stream.TrackingStream; GnssConfig.model ==
+    #: "tracking" only): the deep scheme runs its own clone of the channel bank on the
+    #: same signal (live: a signal that grows with the flight)
     receiver: object | None = None
 
 
@@ -39,13 +40,11 @@ def emulate_sensors(truth: pd.DataFrame, aircraft: AircraftConfig, imu: str | Im
     rngs = sensor_rngs(seed)
     imu_df, inst = emulate_imu(truth, spec, rngs["imu"], rate_hz=imu_rate_hz)
     if gnss_cfg.model == "tracking":  # same streams as emulate_gnss, plus the tracking log
-        from harness.sensors.tracking import build_receiver
+        from harness.sensors.tracking import emulate_gnss_tracking
 
-        rx = build_receiver(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
-        pristine = dataclasses.replace(rx, bank=rx.bank.clone())
-        trk = rx.outputs(rx.bank.run(keep_every=rx.keep_every, with_final=True))
+        trk = emulate_gnss_tracking(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
         return SensorOutputs(imu_df, trk.fixes, trk.raw, spec, inst, gnss_cfg, seed, trk.frame,
-                             pristine)
+                             trk.receiver)
     fixes, raw = emulate_gnss(truth, gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"])
     return SensorOutputs(imu_df, fixes, raw, spec, inst, gnss_cfg, seed)
 

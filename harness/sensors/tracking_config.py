@@ -127,6 +127,9 @@ class SignalTruth:
     phase_m: np.ndarray = field(repr=False)
     cn0_db_hz: np.ndarray = field(repr=False)
     bits: np.ndarray = field(repr=False)
+    #: (N, C) bool, True at the first epoch of a channel on a newly assigned satellite
+    #: (the loops restart their search there); None: no hand-over
+    handover: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
         n, c = self.cn0_db_hz.shape

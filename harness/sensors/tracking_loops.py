@@ -106,11 +106,16 @@ from harness.sensors.tracking_signal import (
 
 # ---------------------------------------------------------------- numba kernel
 @numba.njit(cache=True)
-def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u):
-    """Start tracking channel c at grid boundary j2 with search-cell errors from u (3,)."""
+def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u, fresh):
+    """Start tracking channel c at grid boundary j2 with search-cell errors from u (3,).
+    ``fresh``: the epoch ending at j2 is the channel's first on a new satellite (its
+    start boundary still holds the old satellite's value): the rate from its second half."""
     t = par[P_T]
     j0 = j2 - 2 if j2 >= 2 else 0
-    rate = (phase_m[j0 + 2, c] - phase_m[j0, c]) / t
+    if fresh:
+        rate = (phase_m[j0 + 2, c] - phase_m[j0 + 1, c]) / (0.5 * t)
+    else:
+        rate = (phase_m[j0 + 2, c] - phase_m[j0, c]) / t
     f = rate + (2.0 * u[1] - 1.0) * par[P_ACQ_FREQ] * L1_WAVELENGTH_M
     st[c, S_CODE] = code_m[j2, c] + (2.0 * u[0] - 1.0) * par[P_ACQ_CODE] * CHIP_M
     st[c, S_PHASE] = phase_m[j2, c] + u[2] * L1_WAVELENGTH_M
@@ -126,7 +131,7 @@ def _acquire(st, c, j2, code_m, phase_m, cn0_lin, par, u):
 
 
 @numba.njit(cache=True)
-def _search(st, c, k, kk, cn0_db, cn0_lin, code_m, phase_m, par, u, log):
+def _search(st, c, k, kk, cn0_db, cn0_lin, code_m, phase_m, par, u, log, fresh):
     """One epoch of a channel that is not tracking: wait for the search to find the signal."""
     t = par[P_T]
     st[c, S_ACQ_TIMER] = st[c, S_ACQ_TIMER] + t if cn0_db >= par[P_ACQ] else 0.0
@@ -138,7 +143,7 @@ def _search(st, c, k, kk, cn0_db, cn0_lin, code_m, phase_m, par, u, log):
     st[c, S_CODE] += st[c, S_CODE_RATE] * t
     st[c, S_PHASE] += st[c, S_FREQ] * t
     if st[c, S_ACQ_TIMER] >= par[P_DELAY] - 1e-9:
-        _acquire(st, c, 2 * k + 2, code_m, phase_m, cn0_lin, par, u[kk, c])
+        _acquire(st, c, 2 * k + 2, code_m, phase_m, cn0_lin, par, u[kk, c], fresh)
 
 
 @numba.njit(cache=True)
@@ -238,15 +243,19 @@ def _track(st, c, k, kk, cn0_lin, bit, code_m, phase_m, par, chol, z, gam, cmd_c
 
 
 @numba.njit(cache=True)
-def _run(k0, k1, code_m, phase_m, cn0_db, bits, st, par, chol, z, gam, u, cmd_code, cmd_carr,
-         log):
-    """Epochs k0..k1-1 of every channel; noise / commands / log rows indexed from k0."""
+def _run(k0, k1, code_m, phase_m, cn0_db, bits, handover, st, par, chol, z, gam, u, cmd_code,
+         cmd_carr, log):
+    """Epochs k0..k1-1 of every channel; noise / commands / log rows indexed from k0.
+    ``handover[k, c]``: channel c is handed to a new satellite at epoch k (it restarts its
+    search there: state cleared)."""
     out = np.empty(6)
     zc = np.empty(6)
     ln10 = np.log(10.0) / 10.0
     for k in range(k0, k1):
         kk = k - k0
         for c in range(st.shape[0]):
+            if handover[k, c]:
+                st[c, :] = 0.0
             log[kk, c, L_CODE_M], log[kk, c, L_CODE_RATE] = st[c, S_CODE], st[c, S_CODE_RATE]
             log[kk, c, L_PHASE_M], log[kk, c, L_FREQ_M_S] = st[c, S_PHASE], st[c, S_FREQ]
             # the loop filter's rate state is the epoch's mean rate: back to its start with
@@ -256,7 +265,8 @@ def _run(k0, k1, code_m, phase_m, cn0_db, bits, st, par, chol, z, gam, u, cmd_co
             log[kk, c, L_CN0_TRUE] = cn0
             cn0_lin = np.exp(cn0 * ln10) if cn0 > -300.0 else 0.0
             if st[c, S_TRACKING] == 0.0:
-                _search(st, c, k, kk, cn0, cn0_lin, code_m, phase_m, par, u, log)
+                _search(st, c, k, kk, cn0, cn0_lin, code_m, phase_m, par, u, log,
+                        handover[k, c])
             else:
                 _track(st, c, k, kk, cn0_lin, bits[k, c], code_m, phase_m, par, chol, z, gam,
                        cmd_code[kk, c], cmd_carr[kk, c], out, zc, log)
@@ -278,35 +288,64 @@ class TrackingLog:
 
 
 class ChannelBank:
-    """The receiver's channels on one :class:`SignalTruth`.
+    """The receiver's channels on one :class:`SignalTruth` (or a growing signal with the
+    same attributes, harness.sensors.tracking_stream.SignalBuffer).
 
-    ``run()`` tracks the whole signal with the scalar loops (numba, chunked); ``step()``
+    ``run()`` tracks the signal with the scalar loops (numba, chunked); ``step()``
     advances one epoch and accepts external NCO rate commands (the deep scheme's hook).
-    Both draw the same noise, chunk by chunk, so a ``step()`` loop with NaN commands
+    The loop noise comes from independent child generators of ``rng`` (correlator
+    normals, wide-band power gammas, acquisition uniforms, re-acquisition phases), each
+    drawn in fixed blocks of CHUNK_EPOCHS epochs in epoch order, so the values do not
+    depend on how the epochs are advanced (``run()``, ``step()`` loops, a signal that grows
+    chunk by chunk) nor on the signal's length; a ``step()`` loop with NaN commands
     reproduces ``run()`` exactly.
+
+    The loops' state at the first epoch (``start_locked``: they ran before the record)
+    is fitted to the signal's first FIT_S seconds, so it is computed when first needed
+    (a growing signal must hold them by then).
     """
 
-    def __init__(self, signal: SignalTruth, cfg: TrackingConfig, rng: np.random.Generator):
+    FIT_S = 0.2
+
+    def __init__(self, signal, cfg: TrackingConfig, rng: np.random.Generator):
         if abs(signal.t_int_s - cfg.t_int_s) > 1e-12:
             raise ValueError(f"SignalTruth.t_int_s {signal.t_int_s} != TrackingConfig.t_int_s "
                              f"{cfg.t_int_s}")
-        self.signal, self.cfg, self._rng = signal, cfg, rng
+        self.signal, self.cfg = signal, cfg
         self._rng_start = copy.deepcopy(rng)  # for clone(): the same noise from the start
+        self._z_rng, self._gam_rng, self._u_rng, self._reacq_rng = rng.spawn(4)
         self.par, self.chol = cfg.params(), epl_cholesky(cfg.spacing_chips)
-        self.state = self._initial_state()
+        self._state = None
         self.k = 0
         self._chunk_id, self._noise = -1, None
+
+    @property
+    def state(self) -> np.ndarray:
+        """(C, N_STATE) loop state at boundary k (the first access fits the start)."""
+        if self._state is None:
+            self._state = self._initial_state()
+        return self._state
+
+    def _fit_points(self) -> int:
+        t = self.cfg.t_int_s
+        return max(5, int(round(2.0 * self.FIT_S / t)) + 1)
 
     def _initial_state(self) -> np.ndarray:
         s, t = self.signal, self.cfg.t_int_s
         st = np.zeros((s.n_channels, N_STATE))
         st[:, S_CN0_EST] = 0.0
-        if not self.cfg.start_locked or s.n_epochs < 2:
+        if not self.cfg.start_locked:
+            return st
+        m = self._fit_points()
+        if s.phase_m.shape[0] < m and not getattr(s, "complete", True):
+            raise RuntimeError("ChannelBank: the start needs the signal's first "
+                               f"{self.FIT_S} s ({m} half epochs), {s.phase_m.shape[0]} so far")
+        if s.n_epochs < 2:
             return st
         on = s.cn0_db_hz[0] >= self.cfg.acq_cn0_db_hz
         # the loops ran before the record: rate and acceleration of a quadratic fit over the
         # first 0.2 s (robust to the oscillator's short-term phase noise)
-        m = min(s.phase_m.shape[0], max(5, int(round(0.4 / t)) + 1))
+        m = min(s.phase_m.shape[0], m)
         tg = np.arange(m) * 0.5 * t
         coef = np.polyfit(tg, s.phase_m[:m] - s.phase_m[0], 2)
         rate, acc = coef[1], 2.0 * coef[0]
@@ -323,21 +362,32 @@ class ChannelBank:
         if q != self._chunk_id:
             if q != self._chunk_id + 1:
                 raise RuntimeError("ChannelBank: chunks must be visited in order")
-            n = min(CHUNK_EPOCHS, self.signal.n_epochs - q * CHUNK_EPOCHS)
-            c, r = self.signal.n_channels, self._rng
-            self._noise = (r.standard_normal((n, c, 6), dtype=np.float32),  # ample for noise
-                           r.gamma(self.cfg.m_sub - 1, 1.0, (n, c)), r.random((n, c, 3)))
+            n, c = CHUNK_EPOCHS, self.signal.n_channels  # whole blocks: length-independent
+            self._noise = (self._z_rng.standard_normal((n, c, 6), dtype=np.float32),
+                           self._gam_rng.gamma(self.cfg.m_sub - 1, 1.0, (n, c)),
+                           self._u_rng.random((n, c, 3)))
             self._chunk_id = q
         return self._noise
 
+    def _handover(self):
+        h = getattr(self.signal, "handover", None)
+        if h is None:
+            s = self.signal
+            if getattr(self, "_no_handover", None) is None or \
+                    self._no_handover.shape[0] < s.n_epochs:
+                self._no_handover = np.zeros((s.n_epochs, s.n_channels), dtype=np.bool_)
+            return self._no_handover
+        return h
+
     def _advance(self, k0: int, k1: int, cmd_code, cmd_carr) -> np.ndarray:
         s = self.signal
+        st = self.state
         z, gam, u = self._chunk(k0 // CHUNK_EPOCHS)
         off = k0 - self._chunk_id * CHUNK_EPOCHS
         sl = slice(off, off + (k1 - k0))
         log = np.empty((k1 - k0, s.n_channels, N_LOG))
-        _run(k0, k1, s.code_m, s.phase_m, s.cn0_db_hz, s.bits, self.state, self.par, self.chol,
-             z[sl], gam[sl], u[sl], cmd_code, cmd_carr, log)
+        _run(k0, k1, s.code_m, s.phase_m, s.cn0_db_hz, s.bits, self._handover(), st,
+             self.par, self.chol, z[sl], gam[sl], u[sl], cmd_code, cmd_carr, log)
         self.k = k1
         return log
 
@@ -390,7 +440,7 @@ class ChannelBank:
         rate = np.broadcast_to(np.asarray(rate_m_s, dtype=float), ch.shape)
         j2 = 2 * min(self.k, s.n_epochs - 1)
         if phase_m is None:
-            phase = s.phase_m[j2, ch] + self._rng.random(ch.shape) * L1_WAVELENGTH_M
+            phase = s.phase_m[j2, ch] + self._reacq_rng.random(ch.shape) * L1_WAVELENGTH_M
         else:
             phase = np.broadcast_to(np.asarray(phase_m, dtype=float), ch.shape)
         st[ch] = 0.0

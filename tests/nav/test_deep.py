@@ -50,8 +50,8 @@ def test_bank_clone_and_advance_reproduce_the_scalar_run():
     truth = _turn(12.0)
     rx = build_receiver(truth, GnssConfig(model="tracking"), [0.5, 0.0, -1.0],
                         np.random.default_rng(3))
-    twin = rx.bank.clone()
-    ref = rx.bank.run().log
+    twin = rx.bank.clone()  # (build_receiver's bank has run: clones start afresh)
+    ref = rx.bank.clone().run().log
     n, c = twin.signal.n_epochs, twin.signal.n_channels
     nan = np.full((n, c), np.nan)
     np.testing.assert_array_equal(twin.advance(nan, nan), ref)

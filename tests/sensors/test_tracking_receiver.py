@@ -38,8 +38,8 @@ def test_observables_come_from_the_loops(turn):
     # the code the DLL tracks: the measurement model's noise-free pseudorange (Receiver.full)
     rx = build_receiver(turn, GnssConfig(model="tracking"), LEVER, np.random.default_rng(1))
     k = np.rint((raw.t_s - turn.index[0]) * 1.0).astype(int).to_numpy()
-    s = np.searchsorted(rx.sky.alm.prn, raw.prn.to_numpy())
-    true_pr = rx.full["pseudorange_m"][k, s]
+    s = np.searchsorted(rx.alm.prn, raw.prn.to_numpy())
+    true_pr = rx.sky.col("pseudorange_m")[k, s]
     # the pseudorange error is the DLL's: its spread matches the reported sigma (the DLL
     # theory at the estimated C/N0, checked against Monte Carlo in test_tracking_loops);
     # ~500 samples 1 s apart with 0.5 s loop time constant: 10 % covers the sampling error
@@ -225,21 +225,16 @@ def test_g_sensitivity_shifts_the_tracked_clock_drift():
 
 
 def test_receiver_stepped_epoch_by_epoch_gives_the_same_outputs(turn):
-    # the deep scheme's path: step the bank (here with NaN commands = the scalar loops) and
-    # hand the kept rows to Receiver.outputs; identical to emulate_gnss_tracking
-    from harness.sensors.tracking import build_receiver
-    from harness.sensors.tracking_loops import TrackingLog
-
+    # the deep scheme's path: a clone of the bank stepped epoch by epoch (here with NaN
+    # commands = the scalar loops) logs what the scalar run logged (tracking.parquet)
     cfg = GnssConfig(model="tracking")
     ref = emulate_gnss_tracking(turn, cfg, LEVER, np.random.default_rng(3))
-    rx = build_receiver(turn, cfg, LEVER, np.random.default_rng(3))
-    n, keep = rx.bank.signal.n_epochs, rx.keep_every
-    nan = np.full(len(rx.prn), np.nan)
-    rows = [row for k in range(n) for row in [rx.bank.step(nan, nan)] if k % keep == 0]
-    epoch = np.append(np.arange(0, n, keep), n)
-    log = TrackingLog(epoch, rx.bank.signal.t0_s + epoch * rx.tcfg.t_int_s,
-                      np.array(rows + [rx.bank.boundary_row()]))
-    out = rx.outputs(log)
-    pd.testing.assert_frame_equal(out.raw, ref.raw)
-    pd.testing.assert_frame_equal(out.fixes, ref.fixes)
-    np.testing.assert_array_equal(out.prn, ref.prn)
+    rx = ref.receiver
+    bank = rx.bank.clone()
+    n = bank.signal.n_epochs
+    nan = np.full(bank.signal.n_channels, np.nan)
+    rows = np.array([bank.step(nan, nan) for _ in range(n)])
+    epochs = np.arange(0, n, rx.log_every)
+    got = rx._frame_rows(epochs, rows[epochs])
+    pd.testing.assert_frame_equal(got, ref.frame.iloc[:len(got)])
+    assert len(ref.frame) - len(got) in (0, bank.signal.n_channels)  # + the final boundary

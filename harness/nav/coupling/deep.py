@@ -103,7 +103,7 @@ class DeepCoupling(CouplingBase):
         self.rx = rx
         tcfg = dataclasses.replace(rx.tcfg, cn0_lost_db_hz=self.cfg.cn0_min_db_hz)
         self.bank = rx.bank.clone(tcfg)
-        self.sats = SatTable(rx.sky.ant.t_s, rx.full, rx.sat)
+        self.sats = SatTable.of(rx.sky)  # (live: the receiver's sky as it grows)
         n = self.bank.signal.n_channels
         self.block = int(round(tcfg.cn0_block_s / tcfg.t_int_s))
         # epochs tracked since (re)acquisition; channels tracking at the first epoch ran
@@ -217,8 +217,8 @@ class DeepCoupling(CouplingBase):
                 "sat_clock": e["sat_clock_m"][u], "sat_clock_drift": e["sat_clock_drift_m_s"][u],
                 "iono": e["iono_m"][u], "tropo": e["tropo_m"][u], "sigma_pr": s_pr[u],
                 "sigma_rr": s_rr[u], "elevation": e["elevation_rad"][u],
-                "prn": self.rx.prn[u].astype(float),
-                "channels": [f"G{int(p):02d}" for p in self.rx.prn[u]]}
+                "prn": self.sats.prn(o, self.rx.alm.prn)[u].astype(float),
+                "channels": [f"G{int(p):02d}" for p in self.sats.prn(o, self.rx.alm.prn)[u]]}
 
     def after_epoch(self, filt, j: int) -> None:
         """Keep the posterior clock for the next interval's predictions; switch to vector
@@ -233,7 +233,7 @@ class DeepCoupling(CouplingBase):
             return
         lost = self.bank.state[:, S_TRACKING] == 0.0
         o = int(np.clip(np.searchsorted(self.sats.t, t - 1e-6), 0, len(self.sats.t) - 1))
-        up = self.sats.v["elevation_rad"][o] >= filt.sensors.gnss_config.elevation_mask_rad
+        up = self.sats.elevation(o) >= filt.sensors.gnss_config.elevation_mask_rad
         due = lost & up & (t - self.last_try >= self.cfg.reacq_interval_s - 1e-9)
         if not due.any():
             return
@@ -259,7 +259,9 @@ class DeepCoupling(CouplingBase):
         log[:, :, L_TRACKING] = np.where(used, 1.0, 0.0)
         s = self.bank.signal
         tl = TrackingLog(epoch, s.t0_s + epoch * s.t_int_s, log)
-        return _frame(tl, self.rx.sat, self.rx.sky.alm.prn, self.rx.log_every)
+        sky = self.rx.sky
+        prn = sky.prn(sky.sat[np.minimum(epoch // self.rx.M, sky.n_out - 1)])
+        return _frame(tl, prn, self.rx.log_every)
 
     def extra_info(self) -> dict:
         from harness.sensors.tracking import lock_events

@@ -69,38 +69,99 @@ class DeepConfig:
 
 
 class SatTable:
-    """Broadcast satellite quantities of the channels at the output epochs (the receiver's
-    ephemeris and atmosphere models), interpolated to any time."""
+    """Broadcast satellite quantities at the output epochs (the receiver's ephemeris and
+    atmosphere models) for the satellite each channel tracks, interpolated to any time.
+
+    ``SatTable(t_out, full, sat_cols)``: fixed arrays, ``sat_cols`` (C,) satellite columns
+    of ``full``'s (N, S) arrays or (N, C) per output epoch (-1: an empty channel);
+    :meth:`of` reads a growing receiver's sky (tracking_stream.SkyStore) instead, so a live
+    run sees the epochs as they come. A channel tracks at time t the satellite assigned
+    at the last output epoch at or before t; quantities between output epochs o - 1 and o
+    (t in (t_(o-1), t_o]) come from those two epochs, so a time needs no later epoch."""
 
     def __init__(self, t_out: np.ndarray, full: dict, sat_cols: np.ndarray):
-        self.t = np.asarray(t_out, dtype=float)
-        self.v = {k: np.ascontiguousarray(np.asarray(full[k], float)[:, sat_cols])
-                  for k in SAT_COLS}
-        self.pos = np.stack([self.v[k] for k in SAT_COLS[:3]], -1)
-        self.vel = np.stack([self.v[k] for k in SAT_COLS[3:6]], -1)
+        t = np.asarray(t_out, dtype=float)
+        sat = np.asarray(sat_cols, dtype=np.int64)
+        self._fixed = {"t": t, "v": {k: np.asarray(full[k], float) for k in SAT_COLS},
+                       "sat": np.broadcast_to(sat, (len(t),) + sat.shape[-1:])}
+        self._fixed["pos"] = np.stack([self._fixed["v"][k] for k in SAT_COLS[:3]], -1)
+        self._fixed["vel"] = np.stack([self._fixed["v"][k] for k in SAT_COLS[3:6]], -1)
+        self._sky = None
+
+    @classmethod
+    def of(cls, sky) -> "SatTable":
+        out = cls.__new__(cls)
+        out._fixed, out._sky = None, sky
+        return out
+
+    @property
+    def t(self) -> np.ndarray:
+        return self._fixed["t"] if self._sky is None else self._sky.t_s
+
+    @property
+    def sat(self) -> np.ndarray:
+        return self._fixed["sat"] if self._sky is None else self._sky.sat
+
+    def _col(self, k: str) -> np.ndarray:
+        return self._fixed["v"][k] if self._sky is None else self._sky.col(k)
+
+    def _pv(self):
+        if self._sky is None:
+            return self._fixed["pos"], self._fixed["vel"]
+        return self._sky.broadcast_pos, self._sky.broadcast_vel
+
+    def sat_at(self, times) -> np.ndarray:
+        """(n, C) satellite columns the channels track at ``times`` (-1: none)."""
+        o = np.searchsorted(self.t, np.asarray(times, float) + 1e-9, side="right") - 1
+        return self.sat[np.clip(o, 0, len(self.t) - 1)]
 
     def at(self, times: np.ndarray):
-        """(pos (n, C, 3), vel (n, C, 3), corr_pr (n, C), corr_rr (n, C)) at times."""
+        """(pos (n, C, 3), vel (n, C, 3), corr_pr (n, C), corr_rr (n, C)) at times; NaN on
+        an empty channel."""
         t = self.t
-        j = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
-        h = (t[j + 1] - t[j])[:, None, None]
-        s = ((times - t[j]) / (t[j + 1] - t[j]))[:, None, None]
-        p0, p1, v0, v1 = self.pos[j], self.pos[j + 1], self.vel[j], self.vel[j + 1]
+        times = np.asarray(times, dtype=float)
+        j = np.clip(np.searchsorted(t, times, side="left") - 1, 0, len(t) - 2)[:, None]
+        sat = self.sat_at(times)
+        sc = np.maximum(sat, 0)
+        h = (t[j + 1] - t[j])[..., None]
+        s = ((times[:, None] - t[j]) / (t[j + 1] - t[j]))[..., None]
+        P, V = self._pv()
+        p0, p1, v0, v1 = P[j, sc], P[j + 1, sc], V[j, sc], V[j + 1, sc]
         pos = ((2 * s**3 - 3 * s**2 + 1) * p0 + (s**3 - 2 * s**2 + s) * h * v0
                + (-2 * s**3 + 3 * s**2) * p1 + (s**3 - s**2) * h * v1)
         vel = v0 + (v1 - v0) * s
         s2 = s[..., 0]
 
         def lin(k):
-            a = self.v[k]
-            return a[j] + (a[j + 1] - a[j]) * s2
+            a = self._col(k)
+            return a[j, sc] + (a[j + 1, sc] - a[j, sc]) * s2
 
         corr_pr = lin("iono_m") + lin("tropo_m") - lin("sat_clock_m")
-        return pos, vel, corr_pr, -lin("sat_clock_drift_m_s")
+        empty = sat < 0
+        pos[empty], vel[empty] = np.nan, np.nan
+        return pos, vel, np.where(empty, np.nan, corr_pr), np.where(
+            empty, np.nan, -lin("sat_clock_drift_m_s"))
 
     def epoch(self, o: int) -> dict:
-        """The exact values at output epoch o (for the tight rows)."""
-        return {k: self.v[k][o] for k in SAT_COLS} | {"pos": self.pos[o], "vel": self.vel[o]}
+        """The exact values at output epoch o for the channels' satellites then (for the
+        tight rows; NaN on an empty channel)."""
+        sat = self.sat[o]
+        sc, empty = np.maximum(sat, 0), sat < 0
+        P, V = self._pv()
+        out = {k: np.where(empty, np.nan, self._col(k)[o, sc]) for k in SAT_COLS}
+        pos, vel = P[o, sc].copy(), V[o, sc].copy()
+        pos[empty], vel[empty] = np.nan, np.nan
+        return out | {"pos": pos, "vel": vel}
+
+    def elevation(self, o: int) -> np.ndarray:
+        """(C,) elevation of the channels' satellites at output epoch o (-inf: empty)."""
+        sat = self.sat[o]
+        return np.where(sat >= 0, self._col("elevation_rad")[o, np.maximum(sat, 0)], -np.inf)
+
+    def prn(self, o: int, prn_of_sat: np.ndarray) -> np.ndarray:
+        """(C,) PRN the channels track at output epoch o (0: empty)."""
+        sat = self.sat[o]
+        return np.where(sat >= 0, np.asarray(prn_of_sat)[np.maximum(sat, 0)], 0)
 
 
 def predict(ins, kmax: int, lever_b, sats: SatTable, times, clock) -> tuple:
