@@ -7,12 +7,13 @@ last state (:class:`FreeNavStream`, the same strapdown kernel as the batch
 :func:`harness.nav.free.run_free`). Every row equals the batch run's row for the same
 profile and seed (tests/telemetry/test_telemetry_live_pipeline.py); memory is one chunk.
 
-What runs live: the free, loose and tight schemes (the filter's forward pass through
+What runs live: the free, loose, tight and deep schemes (the filter's forward pass through
 :class:`FilterNavStream`, harness/nav/forward_stream.py, from any start: truth, gnss or
 ground alignment, with or without adaptive noise; the smoother is a post-run step and is
-not run live), the "integrated" truth, the PVT receiver model in either GNSS world.
-Deep and the tracking receiver are computed in batch before a stream starts
-(:func:`live_supported` says why: TRACKING_BATCH_ONLY).
+not run live), the "integrated" truth, the PVT receiver model in either GNSS world and the
+tracking receiver (``--gnss-model tracking``, the deep scheme's):
+:class:`harness.sensors.tracking_stream.TrackingStream`, causal, chunk by chunk
+(TRACKING_LIVE says what it knows when).
 """
 from __future__ import annotations
 
@@ -42,25 +43,26 @@ class LiveChunk:
     sigma: pd.DataFrame | None = None
     innovations: pd.DataFrame | None = None
     states: pd.DataFrame | None = None
+    #: --gnss-model tracking: the tracking.parquet rows of this chunk (scalar receiver)
+    tracking: pd.DataFrame | None = None
 
 
-LIVE_SCHEMES = ("free", "loose", "tight")
+LIVE_SCHEMES = ("free", "loose", "tight", "deep")
 
 
-#: why the tracking receiver (the deep scheme's, or --gnss-model tracking) is batch only
-TRACKING_BATCH_ONLY = (
-    "the tracking receiver is built over the whole flight before its loops run (its "
-    "channels go to the satellites highest over the whole record, its clock and signal "
-    "are drawn for every correlator epoch at once: harness.sensors.tracking."
-    "build_receiver), so it and the deep scheme it feeds are computed before the stream "
-    "starts")
+#: how the tracking receiver (the deep scheme's, or --gnss-model tracking) goes live
+TRACKING_LIVE = (
+    "the tracking receiver runs with the flight (harness.sensors.tracking_stream): at each "
+    "output epoch it knows the sky then (channels go to the highest satellites above the "
+    "mask, a setting satellite's channel to the highest free one), the signal of the "
+    "interval just ended and its loops up to that epoch; the first output waits for the "
+    "first interval (the loops' start is fitted to its first 0.2 s)")
 
 
 def live_supported(scheme: str, gnss_cfg) -> str | None:
     """None when the run can go live, else why it cannot (one line). Every init mode and
-    --adaptive go live with loose and tight (FilterNavStream)."""
-    if scheme == "deep" or gnss_cfg.model == "tracking":
-        return f"scheme {scheme!r}: {TRACKING_BATCH_ONLY}"
+    --adaptive go live with loose, tight and deep (FilterNavStream), either GNSS model
+    (TRACKING_LIVE)."""
     if scheme not in LIVE_SCHEMES:
         return (f"scheme {scheme!r} is not run live (live: {', '.join(LIVE_SCHEMES)}); it "
                 "is computed before the stream starts")
@@ -243,7 +245,7 @@ class FilterNavStream:
     START_WAIT_S = 10.0
 
     def __init__(self, scheme: str, imu, gnss_cfg, seed: int, aircraft, options=None,
-                 init: str = "truth"):
+                 init: str = "truth", receiver=None):
         from harness.nav.filter import FilterOptions
         from harness.nav.navigate import INIT_MODES
         from harness.sensors.presets import load_imu_spec
@@ -252,6 +254,7 @@ class FilterNavStream:
             raise ValueError(f"init {init!r} unknown; choose one of {', '.join(INIT_MODES)}")
         self.scheme, self.gnss_cfg, self.seed, self.aircraft = scheme, gnss_cfg, seed, aircraft
         self.init = init
+        self.receiver = receiver  # the tracking receiver (TrackingStream) the deep scheme steps
         self.spec = load_imu_spec(imu)
         self.instance = imu_instance_of(self.spec, seed)
         self.opts = options or FilterOptions()
@@ -296,7 +299,8 @@ class FilterNavStream:
         from harness.pipeline import SensorOutputs
 
         sensors = SensorOutputs(imu_all, fixes_all, pd.concat(parts[3], ignore_index=True),
-                                self.spec, self.instance, self.gnss_cfg, self.seed)
+                                self.spec, self.instance, self.gnss_cfg, self.seed,
+                                receiver=self.receiver)
         start, self.align = _start(self.init, pd.concat(parts[0]), sensors, self.aircraft,
                                    None, self.opts)
         opts = self.opts
@@ -348,10 +352,11 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
     raises (TrimError, FlightFailure with ``partial`` None after the rows flown were
     yielded, ValueError)."""
     from harness.flight.fly import fly_chunks
-    from harness.sensors.gnss import GnssStream
+    from harness.pipeline import receiver_config
     from harness.sensors.imu import ImuStream
     from harness.sensors.streams import sensor_rngs
 
+    gnss_cfg = receiver_config(scheme, gnss_cfg)  # deep: the tracking receiver
     why = live_supported(scheme, gnss_cfg)
     if why:
         raise ValueError(f"live pipeline: {why}")
@@ -361,22 +366,60 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
     dt_truth = 1.0 / float(truth_rate_hz)
     rngs = sensor_rngs(seed)
     imu_stream = ImuStream(imu, rngs["imu"], imu_rate_hz, dt_truth)
-    gnss_stream = GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rngs["gnss"], dt_truth)
+    gnss_stream = _gnss_stream(gnss_cfg, aircraft, rngs["gnss"], dt_truth)
     nav = (_FreeNav(aircraft.imu_lever_arm_b_m) if scheme == "free" else
-           FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft, options, init))
+           FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft, options, init,
+                           receiver=gnss_stream if scheme == "deep" else None))
     flight = fly_chunks(profile, aircraft, chunk_s, truth_rate_hz=truth_rate_hz, seed=seed,
                         first_chunk_s=first_chunk_s)
     truth = None
     for truth in flight:
         imu_rows = imu_stream.push(truth)
         fixes, raw = gnss_stream.push(truth)
-        yield LiveChunk(truth, imu_rows, fixes, raw, *nav.push(truth, imu_rows, fixes, raw))
+        yield LiveChunk(truth, imu_rows, fixes, raw, *nav.push(truth, imu_rows, fixes, raw),
+                        tracking=_frame_rows(gnss_stream))
         if stop is not None and stop():
             flight.close()
             break
     if truth is not None:
-        yield LiveChunk(truth.iloc[:0], imu_rows.iloc[:0], fixes.iloc[:0], raw.iloc[:0],
-                        *nav.finish())
+        yield _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav)
+
+
+def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float):
+    """The receiver fed truth chunks: the PVT model's GnssStream or the tracking receiver."""
+    if gnss_cfg.model == "tracking":
+        from harness.sensors.tracking_stream import TrackingStream
+
+        return TrackingStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)
+    from harness.sensors.gnss import GnssStream
+
+    return GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)
+
+
+def _frame_rows(gnss_stream):
+    return gnss_stream.pop_frame() if hasattr(gnss_stream, "pop_frame") else None
+
+
+def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav) -> LiveChunk:
+    """The end of the record: the receiver's last outputs (the tracking receiver's, when
+    the record was shorter than its start window) go to the navigation, then its end."""
+    end_f, end_r = (gnss_stream.finish() if hasattr(gnss_stream, "finish") else
+                    (fixes.iloc[:0], raw.iloc[:0]))
+    if len(end_f):
+        parts = [nav.push(truth.iloc[:0], imu_rows.iloc[:0], end_f, end_r), nav.finish()]
+        out = [_joined([p[i] for p in parts]) for i in range(4)]
+    else:
+        end_f, end_r, out = fixes.iloc[:0], raw.iloc[:0], list(nav.finish())
+    return LiveChunk(truth.iloc[:0], imu_rows.iloc[:0], end_f, end_r, *out,
+                     tracking=_frame_rows(gnss_stream))
+
+
+def _joined(frames):
+    frames = [f for f in frames if f is not None]
+    if not frames:
+        return None
+    non_empty = [f for f in frames if len(f)]
+    return pd.concat(non_empty) if non_empty else frames[0]
 
 
 def imu_instance_of(imu, seed: int):

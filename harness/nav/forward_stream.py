@@ -137,7 +137,8 @@ class ForwardStream:
         p.fx = table[list(c.POSITION_COLS + c.VELOCITY_COLS)].to_numpy(dtype=float)
         p.fix_ok = (table["fix_type"].to_numpy() >= 3) & np.all(np.isfinite(p.fx), axis=1)
         p.tv_all = table.index.to_numpy(dtype=float)
-        self.td_all = table["t_deliver_s"].to_numpy(dtype=float)
+        # the scheme's epoch table (deep: measured at the time of validity, no latency)
+        self.td_all = p.coupling.epochs(p.sensors)["t_deliver_s"].to_numpy(dtype=float)
         cols = ["sigma_vn_m_s", "sigma_ve_m_s", "sigma_vd_m_s"]
         p.cons.vel_var = (table[cols].to_numpy(dtype=float) ** 2
                           if all(k in table for k in cols) else None)

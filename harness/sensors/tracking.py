@@ -103,14 +103,16 @@ def _half_cycle(cyc):
 
 def _frame(log: TrackingLog, prn: np.ndarray, every: int) -> pd.DataFrame:
     """tracking.parquet: one row per channel and logged epoch (every ``every`` epochs);
-    ``prn`` (n, C): the satellite each channel tracks at each log row (0: none).
-    Errors are true minus NCO: code (m), carrier (cycles, modulo half a cycle), frequency."""
+    ``prn`` (n, C): the satellite each channel tracks at each log row (0: none; an empty
+    channel has no row). Errors are true minus NCO: code (m), carrier (cycles, modulo half
+    a cycle), frequency."""
     sel = log.epoch % every == 0
     lg = log.log[sel]
     n, c = lg.shape[:2]
+    prn = np.asarray(prn)[sel]
     cn0_true = lg[..., L_CN0_TRUE]
     cols = {"t_s": np.repeat(log.t_s[sel], c), "channel": np.tile(np.arange(c), n),
-            "prn": np.asarray(prn)[sel].ravel(),
+            "prn": prn.ravel(),
             "cn0_true_db_hz": np.where(np.isfinite(cn0_true), cn0_true, np.nan).ravel(),
             "cn0_est_db_hz": lg[..., L_CN0_EST].ravel(),
             "code_lock": (lg[..., L_TRACKING] == 1.0).ravel(),
@@ -118,7 +120,8 @@ def _frame(log: TrackingLog, prn: np.ndarray, every: int) -> pd.DataFrame:
             "code_err_m": (lg[..., L_TAU_CHIPS] * CHIP_M).ravel(),
             "carrier_err_cyc": _half_cycle(lg[..., L_PHI_RAD] / (2.0 * np.pi)).ravel(),
             "freq_err_hz": lg[..., L_DF_HZ].ravel()}
-    return pd.DataFrame(cols)[list(TRACKING_COLS)]
+    keep = prn.ravel() != 0
+    return pd.DataFrame({k: v[keep] for k, v in cols.items()})[list(TRACKING_COLS)]
 
 
 def _truth_dt(truth: pd.DataFrame) -> float:

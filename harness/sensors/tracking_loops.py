@@ -438,7 +438,7 @@ class ChannelBank:
         ch = np.atleast_1d(np.asarray(channels, dtype=int))
         code = np.broadcast_to(np.asarray(code_m, dtype=float), ch.shape)
         rate = np.broadcast_to(np.asarray(rate_m_s, dtype=float), ch.shape)
-        j2 = 2 * min(self.k, s.n_epochs - 1)
+        j2 = 2 * min(self.k, s.n_epochs)  # the boundary (a growing signal ends at it)
         if phase_m is None:
             phase = s.phase_m[j2, ch] + self._reacq_rng.random(ch.shape) * L1_WAVELENGTH_M
         else:
@@ -447,7 +447,8 @@ class ChannelBank:
         st[ch, S_CODE], st[ch, S_PHASE] = code, phase
         st[ch, S_CODE_RATE] = st[ch, S_FREQ] = st[ch, S_X2] = rate
         if cn0_db_hz is None:
-            st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
+            # the last epoch before the boundary (what the signal was; causal)
+            st[ch, S_CN0_EST] = s.cn0_db_hz[max(min(self.k, s.n_epochs) - 1, 0), ch]
         else:
             st[ch, S_CN0_EST] = np.broadcast_to(np.asarray(cn0_db_hz, dtype=float), ch.shape)
         st[ch, S_TRACKING] = 1.0
@@ -462,10 +463,11 @@ class ChannelBank:
         row[:, L_RATE_FILT_M_S] = st[:, S_X2] - 0.5 * t * st[:, S_X1]
         row[:, L_TRACKING], row[:, L_PLOCK] = st[:, S_TRACKING], st[:, S_PLOCK]
         row[:, L_CN0_EST] = np.where(st[:, S_TRACKING] == 1.0, st[:, S_CN0_EST], np.nan)
-        if self.k < self.signal.n_epochs:
-            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[self.k]
-        else:
-            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[-1]
+        # the true C/N0 of the last epoch before the boundary (causal: the next epoch's
+        # signal need not exist yet)
+        n = self.signal.n_epochs
+        if n:
+            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[max(min(self.k, n) - 1, 0)]
         return row
 
     def run(self, keep_every: int = 1, with_final: bool = False) -> TrackingLog:

@@ -237,4 +237,5 @@ def test_receiver_stepped_epoch_by_epoch_gives_the_same_outputs(turn):
     epochs = np.arange(0, n, rx.log_every)
     got = rx._frame_rows(epochs, rows[epochs])
     pd.testing.assert_frame_equal(got, ref.frame.iloc[:len(got)])
-    assert len(ref.frame) - len(got) in (0, bank.signal.n_channels)  # + the final boundary
+    extra = ref.frame.iloc[len(got):]  # the final boundary's row, if it is a logged epoch
+    assert (extra.t_s == bank.signal.t0_s + n * rx.tcfg.t_int_s).all()

@@ -76,8 +76,16 @@ class SatTable:
     of ``full``'s (N, S) arrays or (N, C) per output epoch (-1: an empty channel);
     :meth:`of` reads a growing receiver's sky (tracking_stream.SkyStore) instead, so a live
     run sees the epochs as they come. A channel tracks at time t the satellite assigned
-    at the last output epoch at or before t; quantities between output epochs o - 1 and o
-    (t in (t_(o-1), t_o]) come from those two epochs, so a time needs no later epoch."""
+    at the last output epoch at or before t; quantities at t in (t_(o-1) + LEAD_S,
+    t_o + LEAD_S] come from epochs o - 1 and o (the cubic extrapolated by up to LEAD_S past
+    t_o: the NCO commands of the epoch after a filter epoch need the prediction one
+    correlator epoch ahead, which a receiver that has seen the sky up to t_o must take from
+    what it has; satellite motion over 50 ms is a cubic to far below a millimetre), so a
+    time needs no later epoch than the receiver has seen and live equals batch."""
+
+    #: how far past an output epoch its interval's cubic is extrapolated (s; above the
+    #: longest coherent integration, 20 ms)
+    LEAD_S = 0.05
 
     def __init__(self, t_out: np.ndarray, full: dict, sat_cols: np.ndarray):
         t = np.asarray(t_out, dtype=float)
@@ -120,7 +128,8 @@ class SatTable:
         an empty channel."""
         t = self.t
         times = np.asarray(times, dtype=float)
-        j = np.clip(np.searchsorted(t, times, side="left") - 1, 0, len(t) - 2)[:, None]
+        j = np.clip(np.searchsorted(t, times - self.LEAD_S, side="left") - 1, 0,
+                    len(t) - 2)[:, None]
         sat = self.sat_at(times)
         sc = np.maximum(sat, 0)
         h = (t[j + 1] - t[j])[..., None]
