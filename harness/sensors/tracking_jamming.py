@@ -30,10 +30,15 @@ def apply_js(cn0_db_hz: np.ndarray, t_s: np.ndarray, windows, q: float = DEFAULT
     js_lin = np.zeros(np.shape(t_s))
     for start, dur, js in windows:
         js_lin = js_lin + 10.0 ** (js / 10.0) * ((t_s >= start) & (t_s < start + dur))
-    if not np.any(js_lin):
+    on = js_lin > 0.0
+    if not np.any(on):
         return cn0_db_hz
-    inv = 10.0 ** (-cn0_db_hz / 10.0) + (js_lin / (q * CHIP_RATE_HZ))[:, None]
-    return -10.0 * np.log10(inv)
+    # only the jammed rows go through the formula (a row without a jammer keeps its value
+    # exactly, not the dB round trip: the same whichever rows are computed together)
+    out = np.array(cn0_db_hz, dtype=float, copy=True)
+    inv = 10.0 ** (-out[on] / 10.0) + (js_lin[on] / (q * CHIP_RATE_HZ))[:, None]
+    out[on] = -10.0 * np.log10(inv)
+    return out
 
 
 def check_js_windows(windows) -> tuple[tuple[float, float, float], ...]:
