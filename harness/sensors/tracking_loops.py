@@ -447,8 +447,9 @@ class ChannelBank:
         st[ch, S_CODE], st[ch, S_PHASE] = code, phase
         st[ch, S_CODE_RATE] = st[ch, S_FREQ] = st[ch, S_X2] = rate
         if cn0_db_hz is None:
-            # the last epoch before the boundary (what the signal was; causal)
-            st[ch, S_CN0_EST] = s.cn0_db_hz[max(min(self.k, s.n_epochs) - 1, 0), ch]
+            # the next epoch's (a growing signal at its end: the last epoch's; the deep
+            # scheme passes its assumed cn0_db_hz, so its runs never read this)
+            st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
         else:
             st[ch, S_CN0_EST] = np.broadcast_to(np.asarray(cn0_db_hz, dtype=float), ch.shape)
         st[ch, S_TRACKING] = 1.0

@@ -1,9 +1,12 @@
 """`harness stream --scheme deep` (issue 13: deep is available in `stream` like the others),
 driven through the CLI: it builds the tracking receiver itself, streams, and what it sends
 is the deep solution, the same numbers `harness fly --scheme deep` writes to nav.parquet
-(same profile, same seed: deterministic)."""
+(same profile, same seed: deterministic). Issue 15: it streams live (the causal tracking
+receiver and the deep filter in lock step with the flight, harness/sensors/
+tracking_stream.py), not from a run computed before streaming."""
 from __future__ import annotations
 
+import json
 import math
 import socket
 import subprocess
@@ -53,7 +56,7 @@ def deep_stream(tmp_path_factory):
                  IMU_RATE_HZ,
                  "--to", f"udpout:127.0.0.1:{rx.getsockname()[1]}", "--speed", "max",
                  "--unthrottled", "--duration-s", DURATION_S, "--tlog", tmp / "deep.tlog",
-                 "--quiet")
+                 "--summary", tmp / "summary.json", "--quiet")
     finally:
         rx.close()
     return r, pd.read_parquet(tmp / "run" / "nav.parquet"), tmp / "deep.tlog"
@@ -62,6 +65,8 @@ def deep_stream(tmp_path_factory):
 def test_stream_scheme_deep_sends_the_deep_solution(deep_stream):
     r, nav, tlog = deep_stream
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "computing the run before streaming" not in r.stderr
+    assert json.loads((tlog.parent / "summary.json").read_text())["mode"] == "live"
     gpi = _tlog_messages(tlog, "GLOBAL_POSITION_INT")
     # 10 Hz over the first 20 s (inclusive of both ends, a frame or two of slack for the
     # stream's start and end scheduling)
