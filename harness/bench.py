@@ -443,11 +443,12 @@ def _stage_tracking(ctx: _Ctx, repeat: int) -> dict:
     cpu0 = time.process_time()
     wall = _timed(once, repeat)
     cpu = (time.process_time() - cpu0) / repeat  # less sensitive than wall to a shared CPU
-    sig_epochs = int(out["o"].log.epoch[-1])
+    sig_epochs = int(out["o"].receiver.signal.n_epochs)
+    channels = int((out["o"].prn != 0).any(axis=0).sum())  # channels that had a satellite
     return {"sim_s": float(truth.index[-1]), "wall_s": wall, "profile": name,
-            "channels": len(out["o"].prn), "t_int_s": 0.02, "cpu_s": round(cpu, 4),
+            "channels": channels, "t_int_s": 0.02, "cpu_s": round(cpu, 4),
             "x_real_time_cpu": round(float(truth.index[-1]) / cpu, 1),
-            "channel_epochs_per_s": round(sig_epochs * len(out["o"].prn) / wall)}
+            "channel_epochs_per_s": round(sig_epochs * channels / wall)}
 
 
 _STAGE_FUNCS = {"fly": _stage_fly, "sensors": _stage_sensors, "free": _nav_stage("free"),
