@@ -309,7 +309,8 @@ class GnssStream:
     def __init__(self, cfg: GnssConfig, lever_arm_b_m, rng: np.random.Generator,
                  truth_dt_s: float, n: int | None = None):
         if cfg.model == "tracking":
-            raise ValueError("GnssStream: the tracking receiver model runs in batch only")
+            raise ValueError("GnssStream: the tracking receiver model streams through "
+                             "harness.sensors.tracking_stream.TrackingStream")
         if n is None:
             ratio = 1.0 / (truth_dt_s * cfg.rate_hz)
             n = int(round(ratio))
