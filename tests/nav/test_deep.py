@@ -166,8 +166,9 @@ def test_discriminator_noise_follows_theory():
 
 
 @pytest.mark.parametrize("world", [pytest.param("honest", marks=pytest.mark.xfail(
-    strict=True, reason="in the honest world deep's vertical error is twice tight's (1.20 vs "
-    "0.57 m, seeds 1-2, budget 'multipath' for both): deep does not model the slow "
+    strict=True, reason="in the honest world deep's vertical error is above tight's by more "
+    "than 25 % (seeds 1-2, budget 'multipath' for both: 0.98 vs 0.77 m with the causal "
+    "receiver of issue 15, 1.19 vs 0.57 m before): deep does not model the slow "
     "signal-in-space / ionosphere errors as tight's budget states do (issue 13 note)")),
     "known"])
 def test_deep_on_a_benign_sky_is_as_accurate_as_tight(world):
