@@ -147,7 +147,7 @@ class DeepCoupling(CouplingBase):
     def _keep(self, k0, rows) -> None:
         every = self.rx.log_every
         for i in np.flatnonzero((k0 + np.arange(len(rows))) % every == 0):
-            self.kept.append([k0 + i, rows[i], None])
+            self.kept.append([k0 + i, rows[i].copy(), None])  # (a view keeps all rows)
 
     # ------------------------------------------------------------------ hooks
     def measurements(self, filt, ep: EpochState) -> list:
