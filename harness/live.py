@@ -224,6 +224,9 @@ class FilterNavStream:
     :class:`harness.nav.forward_stream.ForwardStream` steps the filter as the IMU rows
     and fixes arrive. :meth:`push` / :meth:`finish` return (nav, sigma, innovations,
     states); no row goes out before the start (the batch navigation starts there too).
+    ``receiver``: the deep scheme's tracking receiver (the TrackingStream the pipeline
+    pushes the truth through; the filter steps its own clone of the channel bank on the
+    receiver's growing signal).
 
     When the start is known (:meth:`_start_due`), as :func:`harness.nav.navigate._start`
     computes it from the record:
