@@ -369,7 +369,7 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
     dt_truth = 1.0 / float(truth_rate_hz)
     rngs = sensor_rngs(seed)
     imu_stream = ImuStream(imu, rngs["imu"], imu_rate_hz, dt_truth)
-    gnss_stream = _gnss_stream(gnss_cfg, aircraft, rngs["gnss"], dt_truth)
+    gnss_stream = _gnss_stream(gnss_cfg, aircraft, rngs["gnss"], dt_truth, scheme)
     nav = (_FreeNav(aircraft.imu_lever_arm_b_m) if scheme == "free" else
            FilterNavStream(scheme, imu, gnss_cfg, seed, aircraft, options, init,
                            receiver=gnss_stream if scheme == "deep" else None))
@@ -388,12 +388,14 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
         yield _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav)
 
 
-def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float):
-    """The receiver fed truth chunks: the PVT model's GnssStream or the tracking receiver."""
+def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float, scheme: str):
+    """The receiver fed truth chunks: the PVT model's GnssStream or the tracking receiver
+    (its signal kept as a window behind its channel banks: the scalar one, and deep's)."""
     if gnss_cfg.model == "tracking":
         from harness.sensors.tracking_stream import TrackingStream
 
-        return TrackingStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)
+        return TrackingStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth,
+                              window_banks=2 if scheme == "deep" else 1)
     from harness.sensors.gnss import GnssStream
 
     return GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)

@@ -318,6 +318,8 @@ class ChannelBank:
         self._state = None
         self.k = 0
         self._chunk_id, self._noise = -1, None
+        if hasattr(signal, "register"):  # a growing signal drops what no bank needs
+            signal.register(self)
 
     @property
     def state(self) -> np.ndarray:
@@ -337,6 +339,9 @@ class ChannelBank:
         if not self.cfg.start_locked:
             return st
         m = self._fit_points()
+        if getattr(s, "base", 0) > 0:
+            raise RuntimeError("ChannelBank: the signal's start was dropped before this "
+                               "bank fitted its initial state")
         if s.phase_m.shape[0] < m and not getattr(s, "complete", True):
             raise RuntimeError("ChannelBank: the start needs the signal's first "
                                f"{self.FIT_S} s ({m} half epochs), {s.phase_m.shape[0]} so far")
@@ -386,7 +391,8 @@ class ChannelBank:
         off = k0 - self._chunk_id * CHUNK_EPOCHS
         sl = slice(off, off + (k1 - k0))
         log = np.empty((k1 - k0, s.n_channels, N_LOG))
-        _run(k0, k1, s.code_m, s.phase_m, s.cn0_db_hz, s.bits, self._handover(), st,
+        b = getattr(s, "base", 0)  # a growing signal's first kept epoch (arrays from it)
+        _run(k0 - b, k1 - b, s.code_m, s.phase_m, s.cn0_db_hz, s.bits, self._handover(), st,
              self.par, self.chol, z[sl], gam[sl], u[sl], cmd_code, cmd_carr, log)
         self.k = k1
         return log
@@ -438,7 +444,8 @@ class ChannelBank:
         ch = np.atleast_1d(np.asarray(channels, dtype=int))
         code = np.broadcast_to(np.asarray(code_m, dtype=float), ch.shape)
         rate = np.broadcast_to(np.asarray(rate_m_s, dtype=float), ch.shape)
-        j2 = 2 * min(self.k, s.n_epochs)  # the boundary (a growing signal ends at it)
+        b = getattr(s, "base", 0)
+        j2 = 2 * (min(self.k, s.n_epochs) - b)  # the boundary (a growing signal ends at it)
         if phase_m is None:
             phase = s.phase_m[j2, ch] + self._reacq_rng.random(ch.shape) * L1_WAVELENGTH_M
         else:
@@ -449,7 +456,7 @@ class ChannelBank:
         if cn0_db_hz is None:
             # the next epoch's (a growing signal at its end: the last epoch's; the deep
             # scheme passes its assumed cn0_db_hz, so its runs never read this)
-            st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1), ch]
+            st[ch, S_CN0_EST] = s.cn0_db_hz[min(self.k, s.n_epochs - 1) - b, ch]
         else:
             st[ch, S_CN0_EST] = np.broadcast_to(np.asarray(cn0_db_hz, dtype=float), ch.shape)
         st[ch, S_TRACKING] = 1.0
@@ -466,9 +473,9 @@ class ChannelBank:
         row[:, L_CN0_EST] = np.where(st[:, S_TRACKING] == 1.0, st[:, S_CN0_EST], np.nan)
         # the true C/N0 of the last epoch before the boundary (causal: the next epoch's
         # signal need not exist yet)
-        n = self.signal.n_epochs
+        n, b = self.signal.n_epochs, getattr(self.signal, "base", 0)
         if n:
-            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[max(min(self.k, n) - 1, 0)]
+            row[:, L_CN0_TRUE] = self.signal.cn0_db_hz[max(min(self.k, n) - 1, 0) - b]
         return row
 
     def run(self, keep_every: int = 1, with_final: bool = False) -> TrackingLog:

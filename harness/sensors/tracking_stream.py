@@ -101,10 +101,23 @@ class _Rows:
     def view(self) -> np.ndarray:
         return self._a[:self.n]
 
+    def drop_front(self, m: int) -> None:
+        """Forget the first m rows (the rest moves to the front)."""
+        self._a[:self.n - m] = self._a[m:self.n].copy()
+        self.n -= m
+
+
+#: a windowed signal drops its old epochs in steps of at least this many (amortised copy)
+TRIM_EPOCHS = 4096
+
 
 class SignalBuffer:
-    """A SignalTruth that grows (the attributes ChannelBank reads, as views of the rows so
-    far); ``complete`` once the record has ended."""
+    """A SignalTruth that grows (the attributes ChannelBank reads, as views of the rows
+    kept); ``complete`` once the record has ended. ``base``: the first epoch kept (the
+    arrays start there: epoch k is row k - base, grid point j is row j - 2 base);
+    ``n_epochs`` counts from the start. :meth:`trim` drops the epochs every registered
+    bank is past (the live pipeline's window; a batch run keeps everything: a bank cloned
+    later starts at epoch 0)."""
 
     def __init__(self, t0_s: float, t_int_s: float, n_channels: int):
         self.t0_s, self.t_int_s = float(t0_s), float(t_int_s)
@@ -112,13 +125,35 @@ class SignalBuffer:
         self._cn0, self._bits = _Rows((n_channels,)), _Rows((n_channels,))
         self._hand = _Rows((n_channels,), dtype=np.bool_)
         self.complete = False
+        self.base = 0
+        self._banks: list = []
+
+    def register(self, bank) -> None:
+        import weakref
+
+        self._banks.append(weakref.ref(bank))
+
+    def banks(self) -> list:
+        return [b for b in (r() for r in self._banks) if b is not None]
+
+    def trim(self, k: int) -> None:
+        """Drop the epochs before k (and their grid points; the boundary at k stays), in
+        steps of TRIM_EPOCHS."""
+        drop = min(k, self.n_epochs) - self.base
+        if drop < TRIM_EPOCHS:
+            return
+        for rows in (self._cn0, self._bits, self._hand):
+            rows.drop_front(drop)
+        for rows in (self._code, self._phase):
+            rows.drop_front(2 * drop)
+        self.base += drop
 
     code_m = property(lambda self: self._code.view)
     phase_m = property(lambda self: self._phase.view)
     cn0_db_hz = property(lambda self: self._cn0.view)
     bits = property(lambda self: self._bits.view)
     handover = property(lambda self: self._hand.view)
-    n_epochs = property(lambda self: self._cn0.n)
+    n_epochs = property(lambda self: self.base + self._cn0.n)
     n_channels = property(lambda self: self._cn0.view.shape[1])
 
     def add_points(self, code, phase) -> None:
@@ -209,8 +244,13 @@ class TrackingStream:
     scheme runs its own clone (``bank.clone``) on the same signal and reads ``sky``."""
 
     def __init__(self, cfg: gnss.GnssConfig, lever_arm_b_m, rng: np.random.Generator,
-                 truth_dt_s: float, tcfg: TrackingConfig | None = None):
+                 truth_dt_s: float, tcfg: TrackingConfig | None = None,
+                 window_banks: int | None = None):
+        """``window_banks``: keep only the signal the channel banks still need, once that
+        many banks run on it (the scalar one and, live deep, the filter's clone: none may be
+        cloned after the start is dropped); None keeps the whole signal (batch)."""
         self.cfg, self.tcfg = cfg, tcfg or TrackingConfig()
+        self.window_banks = window_banks
         self.lever = np.asarray(lever_arm_b_m, dtype=float).reshape(3)
         t_int = self.tcfg.t_int_s
         ratio = 0.5 * t_int / truth_dt_s
@@ -272,7 +312,19 @@ class TrackingStream:
         else:
             self._tail = buf
         self._run_bank()
+        self._trim()
         return self._emit()
+
+    def _trim(self) -> None:
+        """The live window: drop the epochs every bank on the signal is past (one output
+        interval kept behind the slowest), once all ``window_banks`` banks run and have
+        fitted their start."""
+        if self.window_banks is None or self.signal is None:
+            return
+        banks = self.signal.banks()
+        if len(banks) < self.window_banks or any(b._state is None for b in banks):
+            return
+        self.signal.trim(min(b.k for b in banks) - self.M)
 
     def finish(self) -> tuple[pd.DataFrame, pd.DataFrame]:
         """The record has ended: the loops start if they were waiting for the first 0.2 s;

@@ -34,9 +34,10 @@ def turn():
                                1.0 / DT)
 
 
-def _streamed(truth, cfg, seed: int, chunk_seed: int, tcfg=None, most: int = 700):
+def _streamed(truth, cfg, seed: int, chunk_seed: int, tcfg=None, most: int = 700,
+              window_banks=None):
     """The receiver fed random truth chunks (1..most rows): (fixes, raw, frame, stream)."""
-    rx = TrackingStream(cfg, LEVER, np.random.default_rng(seed), DT, tcfg)
+    rx = TrackingStream(cfg, LEVER, np.random.default_rng(seed), DT, tcfg, window_banks)
     fixes, raws = [], []
     for part in _random_chunks(truth, chunk_seed, most):
         f, r = rx.push(part)
@@ -77,19 +78,24 @@ def test_assignment_keeps_channels_and_hands_over_setting_satellites():
                                   [0, 1, -1])
 
 
-@pytest.mark.parametrize("chunk_seed", [3, 11])
-def test_tracking_stream_in_random_chunks_equals_the_batch_receiver(turn, chunk_seed):
+@pytest.mark.parametrize("chunk_seed,window", [(3, None), (11, 1)])
+def test_tracking_stream_in_random_chunks_equals_the_batch_receiver(turn, chunk_seed, window,
+                                                                    monkeypatch):
     """Random chunk sizes (1..700 truth rows: output epochs, half-epoch grid points and
     20 ms bits straddle chunks) give emulate_gnss_tracking's fixes, raw observables and
     tracking frame bit for bit, through a jammer (losses, searches, reacquisitions) and a
     satellite setting below the mask (a hand-over): the results do not depend on the
-    chunk size."""
+    chunk size; nor on the live window (old epochs dropped every 50 here)."""
+    from harness.sensors import tracking_stream
+
+    monkeypatch.setattr(tracking_stream, "TRIM_EPOCHS", 50)
     base = GnssConfig(model="tracking", jamming_js=((10.0, 6.0, 48.0),))
     mask, _ = _crossing_mask(turn, base, 2)
     cfg = dataclasses.replace(base, elevation_mask_rad=mask)
     tcfg = TrackingConfig(n_channels=6)
     ref = emulate_gnss_tracking(turn, cfg, LEVER, np.random.default_rng(2), tcfg)
-    fixes, raw, frame, rx = _streamed(turn, cfg, 2, chunk_seed, tcfg)
+    fixes, raw, frame, rx = _streamed(turn, cfg, 2, chunk_seed, tcfg, window_banks=window)
+    assert (rx.signal.base > 0) == (window is not None)
     _assert_same(fixes, ref.fixes, "fixes")
     _assert_same(raw, ref.raw, "raw")
     _assert_same(frame, ref.frame, "tracking frame")
@@ -158,7 +164,8 @@ def _live_nav(truth, scheme: str, chunk_seed: int):
     cfg = receiver_config(scheme, GnssConfig(model="tracking"))
     rngs = sensor_rngs(1)
     imu = ImuStream("tactical", rngs["imu"], 100.0, DT)
-    rx = TrackingStream(cfg, AC.gnss_antenna_b_m, rngs["gnss"], DT)
+    rx = TrackingStream(cfg, AC.gnss_antenna_b_m, rngs["gnss"], DT,
+                        window_banks=2 if scheme == "deep" else 1)  # (as live_chunks)
     nav = FilterNavStream(scheme, "tactical", cfg, 1, AC,
                           receiver=rx if scheme == "deep" else None)
     out, fixes = [], []
@@ -170,6 +177,7 @@ def _live_nav(truth, scheme: str, chunk_seed: int):
     f, _ = rx.finish()
     assert len(f) == 0  # (only a record shorter than the first interval ends with outputs)
     out.append(nav.finish())
+    assert rx.signal.base > 0  # the window dropped the epochs every bank was past
     tables = {}
     for i, name in enumerate(("nav", "sigma", "innovations", "states")):
         tables[name] = pd.concat([o[i] for o in out if o[i] is not None and len(o[i])])
@@ -177,13 +185,18 @@ def _live_nav(truth, scheme: str, chunk_seed: int):
 
 
 @pytest.mark.parametrize("scheme,chunk_seed", [("deep", 5), ("deep", 9), ("tight", 5)])
-def test_live_filter_on_the_tracking_receiver_equals_the_batch_run(turn, scheme, chunk_seed):
+def test_live_filter_on_the_tracking_receiver_equals_the_batch_run(turn, scheme, chunk_seed,
+                                                                   monkeypatch):
     """deep (its vector loops driven by the filter, epoch by epoch, on the signal as it
     grows) and tight on the tracking receiver's observables: the live forward pass's
     navigation, sigma, innovations and states rows equal the batch run's bit for bit, for
-    two different chunkings (deep)."""
+    two different chunkings (deep), with the live window dropping old signal epochs every
+    50 (instead of 4096: the 30 s record has 1500)."""
     from harness.nav.navigate import navigate
     from harness.pipeline import emulate_sensors, receiver_config
+    from harness.sensors import tracking_stream
+
+    monkeypatch.setattr(tracking_stream, "TRIM_EPOCHS", 50)
 
     cfg = receiver_config(scheme, GnssConfig(model="tracking"))
     s = emulate_sensors(turn, AC, "tactical", cfg, 1, imu_rate_hz=100.0)
