@@ -5,7 +5,7 @@ import signal
 import sys
 from pathlib import Path
 
-from harness.campaign.executors import DEFAULT_TIMEOUT_S
+from harness.run_limits import DEFAULT_TIMEOUT_S
 from harness.cliargs import AT_LEAST_ONE, number
 from harness.config import PROFILE_DIR
 

@@ -519,6 +519,10 @@ def main(argv: list[str] | None = None) -> int:
     documented exit code, never a traceback (earlier files are left as they were)."""
     import sqlite3
 
+    if argv is None:  # the command line: a live stream forks its pipeline at once
+        from harness.telemetry.producer import prefork_stream
+
+        prefork_stream(sys.argv[1:])
     from harness.history import HistoryError
 
     args = build_parser().parse_args(argv)

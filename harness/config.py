@@ -180,7 +180,7 @@ def load_aircraft(name_or_path: str) -> AircraftConfig:
     _check_top(data, {"name", "description", "jsbsim_model", "sensors", "envelope", "start",
                       "autopilot", "vibration"}, where)
     _require_strings(data, ("name", "description", "jsbsim_model"), where)
-    from harness.flight.jsbsim_model import available_models
+    from harness.flight.jsbsim_models import available_models  # (no jsbsim import)
 
     if data["jsbsim_model"] not in available_models():
         raise ValueError(

@@ -32,7 +32,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 
 import numpy as np
-import pandas as pd
 
 # --------------------------------------------------------------------------------------
 # Unit conversions (exact by definition where a definition exists)
@@ -120,6 +119,8 @@ def validate(df: pd.DataFrame, required: Sequence[str], name: str = "dataset") -
     column in ``required`` is present, and that numeric columns hold finite values.
     Raises ValueError naming the dataset, the column and what is wrong.
     """
+    import pandas as pd  # (here: the module is imported by light callers, e.g. the stream's sender)
+
     if not isinstance(df, pd.DataFrame):
         raise ValueError(f"{name}: expected a pandas DataFrame, got {type(df).__name__}")
     if df.index.name != INDEX:

@@ -14,7 +14,9 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+from harness.lazy_module import LazyModule
+
+pd = LazyModule("pandas")  # imported at first use (the parser imports this module)
 
 from harness import conventions as c
 

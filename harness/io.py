@@ -8,7 +8,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
 
 
 def _atomic(path: Path, write) -> Path:

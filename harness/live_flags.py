@@ -21,9 +21,11 @@ def add_filter_flags(parser) -> None:
                         help="ZUPT + ZARU whenever the vehicle is at rest (docs/constraints.md)")
 
 
-def nav_options(args) -> dict:
+def nav_options(args, build: bool = True) -> dict | None:
     """{"init": ..., "options": FilterOptions | None} from :func:`add_filter_flags`'s flags
-    (checked before anything flies; {} for the defaults), for navigate() and live_chunks()."""
+    (checked before anything flies; {} for the defaults), for navigate() and live_chunks().
+    ``build=False``: the checks only (None after them), without importing the filter: the
+    live stream's sender checks the flags, its pipeline process builds the options."""
     import math
 
     init = getattr(args, "init", "truth")
@@ -35,9 +37,9 @@ def nav_options(args) -> dict:
     if getattr(args, "from_dir", None):
         raise ValueError("--init / --align-s / --adaptive / --stationary-updates: a replay "
                          "(--from) streams the run folder as it was computed")
-    from harness.nav.coupling import coupling_class
+    from harness.nav.scheme_names import UNFILTERED_SCHEMES, check_scheme_name
 
-    if not coupling_class(args.scheme).filtered:
+    if check_scheme_name(args.scheme) in UNFILTERED_SCHEMES:
         raise ValueError(f"--init {init} / --align-s / --adaptive / --stationary-updates: "
                          f"scheme {args.scheme!r} has no filter; use loose or tight")
     if init == "ground" and align_s is None:
@@ -45,6 +47,8 @@ def nav_options(args) -> dict:
                          "from the start, e.g. 300 for ground_align_takeoff)")
     if align_s is not None and not (math.isfinite(align_s) and align_s > 0):
         raise ValueError(f"--align-s {align_s!r}: expected a number of seconds > 0")
+    if not build:
+        return None
     from harness.cliargs import adaptive_options
     from harness.nav.constraints import ConstraintOptions
     from harness.nav.filter import FilterOptions

@@ -15,7 +15,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
+from harness.lazy_module import LazyModule
+
+pd = LazyModule("pandas")  # imported at first use (the parser imports this module)
 
 #: the GNSS-track heading reset needs a speed whose track is meaningful for the vehicle
 #: (5 m/s in the filter's default is an aircraft taxiing); a walker moves at ~1.3 m/s

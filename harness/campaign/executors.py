@@ -13,10 +13,8 @@ import os
 import uuid
 
 from harness.campaign import work
+from harness.run_limits import DEFAULT_TIMEOUT_S  # the local pool's per-run limit, s
 
-
-#: the default per-run (and per-flight) wall-clock limit of the local pool, seconds
-DEFAULT_TIMEOUT_S = 3600.0
 _MAX_REQUEUES = 3  # a task whose pool broke this often without being the culprit fails
 _MAX_QUEUED_REQUEUES = 100  # ... or this often before it even started (workers cannot start)
 

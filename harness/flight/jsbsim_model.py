@@ -26,17 +26,13 @@ from harness.conventions import FT_TO_M, PSF_TO_PA, SLUG_TO_KG, LBF_TO_N, KT_TO_
 import jsbsim  # noqa: E402  (the only import of jsbsim in the harness)
 
 JSBSIM_ROOT = Path(jsbsim.__file__).parent
+from harness.flight.jsbsim_models import available_models  # noqa: E402,F401  (re-exported)
+
 _STRIPPED_TAGS = ("output", "input")
 
 
 class TrimError(RuntimeError):
     """JSBSim could not trim the aircraft at the requested condition."""
-
-
-def available_models() -> list[str]:
-    """Names of the aircraft models shipped with the installed JSBSim."""
-    root = JSBSIM_ROOT / "aircraft"
-    return sorted(p.name for p in root.iterdir() if (p / f"{p.name}.xml").is_file())
 
 
 def _sanitise(xml_path: Path) -> None:

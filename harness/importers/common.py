@@ -11,7 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pandas as pd
+from harness.lazy_module import LazyModule
+
+pd = LazyModule("pandas")  # imported at first use (the parser imports this module)
 
 from harness import conventions as c
 from harness.sensors.columns import GNSS_FIX_COLS, GNSS_RAW_COLS, IMU_COLS

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import pandas as pd
-
 from harness.nav.coupling import COUPLINGS, coupling_class
 
 #: the registered coupling schemes (harness.nav.coupling.COUPLINGS)

@@ -47,7 +47,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from harness.sensors.imu import gauss_markov
 from harness.sensors.propagation import (
     isa_pressure_hpa,
     pierce_point_sc,
@@ -97,6 +96,9 @@ def marini_mapping(el_rad, coeffs) -> np.ndarray:
 
 def _gm(xi, sigma, tau, dt, carry, key):
     """gauss_markov continued from ``carry[key]`` (a live run's chunks equal one call)."""
+    from harness.sensors.imu import gauss_markov  # (here: GnssConfig's checks import this
+    # module, and the stream's sender checks a GnssConfig without the IMU's numba kernels)
+
     x = gauss_markov(xi, sigma, tau, dt, None if carry is None else carry.get(key))
     if carry is not None and len(x):
         carry[key] = x[-1].copy()
@@ -196,6 +198,8 @@ def multipath_m(cfg, el_rad, shape, dt: float, rng, carry: dict | None = None) -
     xi = rng.standard_normal(shape)
     env = MULTIPATH_ENVIRONMENTS["airborne" if cfg.world == "known" else cfg.environment]
     tau = cfg.multipath_corr_time_s if cfg.world == "known" else env.tau_s
+    from harness.sensors.imu import gauss_markov  # (see _gm)
+
     unit = gauss_markov(xi, 1.0, tau, dt, None if carry is None else carry.get("mp"))
     if carry is not None and len(unit):
         carry["mp"] = unit[-1].copy()

@@ -104,7 +104,9 @@ def _plan(args) -> _Plan:
     links = tuple(parse_link(t) for t in (args.to or [DEFAULT_TO]))
     key = load_signing_key(args.signing_key_file) if args.signing_key_file else None
     tlog_mode = _tlog_mode(args)
-    _nav_options(args)  # the filter flags, checked before anything flies
+    from harness.live_flags import nav_options
+
+    nav_options(args, build=False)  # the filter flags, checked before anything flies
     return _Plan(links, speed, args.duration_s, parse_rates(args.rate), key, tlog_mode,
                  _budget(args))
 
@@ -140,7 +142,7 @@ def _profile_inputs(args):
     from dataclasses import replace
 
     from harness.config import load_aircraft, load_profile
-    from harness.nav.schemes import check_scheme
+    from harness.nav.scheme_names import check_scheme_name as check_scheme
     from harness.sensors.gnss_config import gnss_config_from_table
     from harness.sensors.presets import load_imu_spec
     from harness.telemetry.timeline import RunInfo
@@ -231,24 +233,57 @@ def _open_vehicle(args, plan: _Plan, info):
 
 
 def cmd_stream(args) -> int:
+    """A PROFILE that may go live: the pipeline process is forked first, at once (before
+    any heavy import, socket or thread: harness.telemetry.producer), and warms up while
+    this process checks the inputs and opens the links; it then says whether the run goes
+    live (else the run is computed here, before the stream, as with --batch)."""
+    early = _early_pipeline(args)
+    try:
+        plan = _plan(args)
+        if args.out and not args.profile:
+            raise ValueError("--out: a replay (--from) writes no run folder; give a PROFILE")
+        inputs = _profile_inputs(args) if args.profile else None
+    except BaseException:
+        if early is not None:
+            early.cancel()
+        raise
+    return _stream(args, plan, inputs, early)
+
+
+def _early_pipeline(args):
+    """The live pipeline's process if this run may go live (a PROFILE, not --batch): the
+    one forked at launch (harness.cli.main, before the parser was built) or one forked
+    now; None otherwise."""
+    from harness.telemetry.producer import EarlyPipeline, claim
+
+    early = claim()
+    if not args.profile or args.batch:
+        if early is not None:
+            early.cancel()
+        return None
+    return early if early is not None else EarlyPipeline()
+
+
+def _stream(args, plan, inputs, early) -> int:
     from harness.telemetry.timeline import load_run_folder, read_run_info
     from harness.telemetry.vehicle import Beacon
 
-    plan = _plan(args)
-    if args.out and not args.profile:
-        raise ValueError("--out: a replay (--from) writes no run folder; give a PROFILE")
-    inputs = _profile_inputs(args) if args.profile else None
-    live = inputs is not None and _goes_live(args, inputs)
+    live = early is not None  # until the pipeline process says otherwise
     info = inputs[3] if inputs else read_run_info(args.from_dir)
-    writer = _run_writer(args, inputs) if args.out else None
     timeline = None
-    try:  # the producer is forked first: before the vehicle's sockets and threads exist
+    writer = None
+    try:
+        if args.out:  # live: the pipeline process writes config.toml (it has the stages)
+            writer = _run_writer(args, inputs, config=not live)
         if live:
-            timeline = _live_timeline(inputs, writer, args.imu, _nav_options(args)).start()
+            early.submit({"inputs": inputs, "imu": args.imu, "args": args, "writer": writer})
+            from harness.telemetry.livefeed import LiveTimeline
+
+            timeline = LiveTimeline(info, early, writer)
         vehicle, streams, params = _open_vehicle(args, plan, info)
     except BaseException:
-        if timeline is not None:
-            timeline.stop()
+        if early is not None:
+            early.cancel()
         if writer is not None:
             writer.discard()
         raise
@@ -259,6 +294,9 @@ def cmd_stream(args) -> int:
             from harness.telemetry.messages import prepare
 
             prepare()  # the builders' lazy loads, while the run is being computed
+            if live:
+                live = _producer_failed(lambda: _decide(timeline, early, writer, args,
+                                                        inputs))
             if live:
                 _producer_failed(timeline.wait_first)
                 first = _first_position_record(timeline)
@@ -301,6 +339,19 @@ def cmd_stream(args) -> int:
     return code
 
 
+def _decide(timeline, early, writer, args, inputs) -> bool:
+    """Whether the run goes live (the pipeline process's first word); if not, it is said
+    on stderr, the process ends and the run is computed here (config.toml written)."""
+    why = timeline.decision()
+    if why is None:
+        return True
+    print(f"harness stream: computing the run before streaming: {why}", file=sys.stderr)
+    early.cancel()
+    if writer is not None:
+        writer.write_config(_run_config(args, inputs))
+    return False
+
+
 def _first_position_record(timeline) -> dict:
     """When the first navigation row is in (the first position goes out at once): seconds
     since this process started (Linux /proc; None elsewhere) and the CPU seconds the sender
@@ -318,8 +369,11 @@ def _first_position_record(timeline) -> dict:
         since = round(uptime - start_ticks / os.sysconf("SC_CLK_TCK"), 3)
     except (OSError, ValueError, IndexError):
         pass
+    from harness.telemetry.producer import heavy_modules_loaded
+
     return {"after_launch_s": since, "sender_cpu_s": round(ru.ru_utime + ru.ru_stime, 3),
-            "pipeline_cpu_s": timeline.first_chunk_cpu_s}
+            "pipeline_cpu_s": timeline.first_chunk_cpu_s,
+            "sender_heavy_modules": heavy_modules_loaded()}
 
 
 def _raise(exc):
@@ -358,20 +412,6 @@ def _nav_options(args) -> dict:
     return nav_options(args)
 
 
-def _goes_live(args, inputs) -> bool:
-    """Live unless --batch or a run the live pipeline cannot do (said on stderr)."""
-    from harness.live import live_supported
-    from harness.pipeline import receiver_config
-
-    if args.batch:
-        return False
-    _, _, gnss, info = inputs
-    why = live_supported(info.scheme, receiver_config(info.scheme, gnss))
-    if why:
-        print(f"harness stream: computing the run before streaming: {why}", file=sys.stderr)
-    return why is None
-
-
 def _run_config(args, inputs) -> dict:
     """config.toml of the run folder: the resolved inputs, as `harness fly` writes them."""
     from dataclasses import asdict
@@ -395,29 +435,17 @@ def _run_config(args, inputs) -> dict:
     return config
 
 
-def _run_writer(args, inputs):
+def _run_writer(args, inputs, config: bool = True):
+    """The --out folder (refused now if non-empty without --force); ``config``: with its
+    config.toml (else the live pipeline process writes it)."""
     from harness.telemetry.livefeed import LiveRunWriter
 
-    return LiveRunWriter(args.out, _run_config(args, inputs), force=args.force)
+    return LiveRunWriter(args.out, _run_config(args, inputs) if config else None,
+                         force=args.force)
 
 
-def _live_timeline(inputs, writer, imu: str, nav: dict | None = None):
-    from functools import partial
-
-    from harness.flight.fly import build_maneuvers
-    from harness.live import live_chunks
-    from harness.telemetry.livefeed import LiveTimeline
-
-    profile, aircraft, gnss, info = inputs
-    expected = sum(m.expected_duration_s() for m in build_maneuvers(profile, aircraft))
-    make = partial(_chunks, partial(live_chunks, **(nav or {})), profile, aircraft, imu, gnss,
-                   info)
-    return LiveTimeline(info, make, writer, expected_s=expected)
 
 
-def _chunks(live_chunks, profile, aircraft, imu, gnss, info, stop):
-    return live_chunks(profile, aircraft, imu, gnss, info.seed, info.imu_rate_hz,
-                       info.truth_rate_hz, stop=stop, scheme=info.scheme)
 
 
 def _play(timeline, vehicle, streams, plan, bar):

@@ -29,7 +29,7 @@ import numpy as np
 
 from harness.telemetry.messages import FilterSnapshot
 from harness.telemetry.timeline import (AIDING_TIMEOUT_S, EPS_S, IMU_NEEDS, NAV_NEEDS,
-                                        SIGMA_NEEDS, TRUTH_NEEDS, Epoch, Row, Table)
+                                        SIGMA_NEEDS, TRUTH_NEEDS, Epoch, Row, Table, n_rows)
 
 QUEUE_CHUNKS = 8  # chunks the producer may be ahead of the stream (8 x 2 s by default)
 KEEP_S = 2.0  # played chunks kept this long behind the stream's time (requests)
@@ -60,8 +60,10 @@ class LiveRunWriter:
     #: chunks before, flat after)
     COMPACT_PARTS = 50
 
-    def __init__(self, target, config: dict, force: bool = False):
-        from harness.io import RunFolder, write_toml
+    def __init__(self, target, config: dict | None, force: bool = False):
+        """``config``: config.toml's content; None: written later (:meth:`write_config`,
+        by the live pipeline's process, which has the stages that resolve it)."""
+        from harness.io import RunFolder
 
         self.folder = RunFolder(target, force=force, flag="--out")
         self.path = self.folder.path
@@ -71,6 +73,12 @@ class LiveRunWriter:
         self._buffered_b: dict = {}  # bytes (numeric columns and index)
         self.rows = {k: 0 for k in self.TABLES[:5]}
         self.t_last_s = 0.0
+        if config is not None:
+            self.write_config(config)
+
+    def write_config(self, config: dict) -> None:
+        from harness.io import write_toml
+
         write_toml(config, self.path / "config.toml")
 
     def write(self, chunk) -> None:
@@ -167,7 +175,7 @@ class _Parts:
         self.t_last = -math.inf
 
     def add(self, df) -> None:
-        if len(df):
+        if n_rows(df):
             self.parts.append(Table(df, self.name, self.needs))
             self.t_last = float(self.parts[-1].t[-1])
 
@@ -220,11 +228,13 @@ def _produce(make_chunks, writer, q, stop_event, parent_pid: int) -> None:
 
     import time
 
+    from harness.telemetry.producer import plain_chunk
+
     try:
         for chunk in make_chunks(stop):
             if writer is not None:
                 writer.write(chunk)
-            if not put(("chunk", chunk, time.process_time())):
+            if not put(("chunk", plain_chunk(chunk), time.process_time())):
                 break
         else:
             put(("end",))
@@ -300,21 +310,14 @@ class ProducerError(Exception):
 class LiveTimeline:
     """The Timeline interface of the driver over the live pipeline (see the module)."""
 
-    def __init__(self, info, make_chunks, writer: LiveRunWriter | None = None,
-                 expected_s: float = 0.0):
-        """``make_chunks(stop)``: the chunk iterator (harness.live.live_chunks with its
-        arguments bound; run in the producer process). ``expected_s``: the run's expected
-        length (progress bar only)."""
-        import multiprocessing as mp
-
+    def __init__(self, info, producer, writer: LiveRunWriter | None = None):
+        """``producer``: the pipeline process forked at launch
+        (:class:`harness.telemetry.producer.EarlyPipeline`), its job submitted."""
         self.info = info
         self.writer = writer
-        self.expected_s = float(expected_s)
-        ctx = mp.get_context("fork")  # the inputs are already loaded; no re-import
-        self._q = ctx.Queue(maxsize=QUEUE_CHUNKS)
-        self._stop = ctx.Event()
-        self._proc = ctx.Process(target=_produce, name="live-pipeline", daemon=True,
-                                 args=(make_chunks, writer, self._q, self._stop, os.getpid()))
+        self.expected_s = 0.0  # the run's expected length (progress bar only): the child's
+        self.producer = producer
+        self._q, self._stop, self._proc = producer.q, producer.stop_event, producer.proc
         self.nav, self.truth = _Parts("nav", NAV_NEEDS), _Parts("truth", TRUTH_NEEDS)
         self.imu = _Parts("imu", IMU_NEEDS)
         self.sigma = _Parts("sigma", SIGMA_NEEDS)
@@ -332,19 +335,25 @@ class LiveTimeline:
         self.waits = ProducerWaits()  # the sender waiting for the producer while playing
 
     # ----------------------------------------------------------------- producer process
-    def start(self) -> "LiveTimeline":
-        """Fork the producer: before any socket or thread of the vehicle exists. What
-        exists now (the imports, the inputs) is frozen out of the garbage collector first:
-        the child's collections would otherwise walk every inherited object and write to
-        its header, copying each page the two processes share (copy on write) into the
-        child's private memory. The parent stays frozen too: its own collections (the
-        one after boot, harness.telemetry.cli) would copy the same pages from its side
-        (only cyclic garbage among what exists now is never collected: the inputs)."""
-        import gc
-
-        gc.freeze()
-        self._proc.start()
-        return self
+    def decision(self) -> str | None:
+        """Wait for the producer's first word: None when the run goes live, else why not
+        (harness.live.live_supported); raises its error (bad input, a bug) as
+        ProducerError."""
+        while True:
+            try:
+                item = self._q.get(timeout=0.05)
+            except queue.Empty:
+                if not self._proc.is_alive() and self._q.empty():
+                    raise ProducerError("bug", f"the live pipeline process ended (exit code "
+                                               f"{self._proc.exitcode}) without a word")
+                self.idle(0.0)
+                continue
+            if item[0] == "live":
+                self.expected_s = float(item[2])
+                return item[1]
+            if item[0] == "error":
+                self.finished = True
+                raise ProducerError(item[1], item[2])
 
     def stop(self, timeout_s: float = 60.0) -> None:
         """Stop the producer (between two chunks), take its last word, wait for it."""
@@ -394,18 +403,19 @@ class LiveTimeline:
             if item[0] == "error":
                 self.error = ProducerError(item[1], item[2])
 
-    def _add(self, chunk) -> None:
+    def _add(self, chunk: dict) -> None:
+        """One chunk as :func:`harness.telemetry.producer.plain_chunk` hands it over."""
         self.chunks += 1
-        self.nav.add(chunk.nav)
-        self.truth.add(chunk.truth)
-        self.imu.add(chunk.imu)
+        self.nav.add(chunk["nav"])
+        self.truth.add(chunk["truth"])
+        self.imu.add(chunk["imu"])
         self._add_filter(chunk)
         if self.home is None:
             self.home = self.nav.first()
-        if len(chunk.gnss):
-            fx = chunk.gnss.sort_values("t_deliver_s", kind="stable")
-            cols = {c: fx[c].to_numpy() for c in fx.columns}
-            cols["t_s"] = np.asarray(fx.index, dtype=float)
+        gnss = chunk["gnss"]
+        if n_rows(gnss):
+            order = np.argsort(np.asarray(gnss["t_deliver_s"], dtype=float), kind="stable")
+            cols = {c: np.asarray(v)[order] for c, v in gnss.items()}
             # one array per column, extended (a list of per-chunk parts costs a few kB of
             # array headers per chunk: ~15 MB over an hour of 2 s chunks)
             self.fixes = ({c: np.concatenate([self.fixes[c], cols[c]]) for c in cols}
@@ -415,21 +425,20 @@ class LiveTimeline:
     def _add_filter(self, chunk) -> None:
         """A filter scheme's sigma rows and innovations (the recent ones: a snapshot needs
         the latest update and the latest accepted position-type update, AIDING_TIMEOUT_S)."""
-        if getattr(chunk, "sigma", None) is not None:
-            self.sigma.add(chunk.sigma)
-        innov = getattr(chunk, "innovations", None)
-        if innov is None or not len(innov):
+        if chunk.get("sigma") is not None:
+            self.sigma.add(chunk["sigma"])
+        innov = chunk.get("innovations")
+        if innov is None or not n_rows(innov):
             return
         from harness.telemetry.timeline import _Innovations
 
         self._innov_parts.append(innov)
-        t_new = float(innov["t_update_s"].max())
-        while (len(self._innov_parts) > 1 and float(self._innov_parts[0]["t_update_s"].max())
-               < t_new - INNOV_KEEP_S):
+        t_new = float(np.max(innov["t_update_s"]))
+        while (len(self._innov_parts) > 1
+               and float(np.max(self._innov_parts[0]["t_update_s"])) < t_new - INNOV_KEEP_S):
             self._innov_parts.popleft()
-        import pandas as pd
-
-        self._innov = _Innovations(pd.concat(self._innov_parts, ignore_index=True))
+        self._innov = _Innovations({c: np.concatenate([p[c] for p in self._innov_parts])
+                                    for c in innov})
 
     def _filter_at(self, t_s: float) -> FilterSnapshot:
         if not self.sigma.parts:

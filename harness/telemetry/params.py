@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from harness.nav.schemes import SCHEMES
+from harness.nav.scheme_names import SCHEME_NAMES as SCHEMES
 from harness.telemetry.streams import STREAMS, StreamSet
 from harness.telemetry.timeline import RunInfo
 

@@ -19,9 +19,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
+from harness.lazy_module import LazyModule
 from harness.telemetry.messages import FilterSnapshot
+
+#: the live stream's sender plays chunks handed over as plain column arrays and imports
+#: pandas only to read a run folder (--from) or a batch run
+pd = LazyModule("pandas")
 
 #: an accepted position-type update (GNSS position or pseudorange) this recent counts as
 #: "aided" (absolute-position flags set); beyond it the estimate is coasting.
@@ -65,22 +69,41 @@ class Row(Mapping):
         return len(self._cols)
 
 
-class Table:
-    """A DataFrame indexed by ``t_s`` as column arrays, for fast 'latest row at t' access."""
+def frame_columns(df, index: bool = True) -> dict:
+    """A DataFrame as plain column arrays (``df[c].to_numpy()``), its index as ``t_s``
+    (``index``): how the live pipeline hands its chunks to the stream's sender, which
+    then needs no pandas (categorical and string columns become object arrays)."""
+    cols = {c: df[c].to_numpy() for c in df.columns}
+    if index:
+        cols["t_s"] = np.asarray(df.index, dtype=float)
+    return cols
 
-    def __init__(self, df: pd.DataFrame, name: str, needs: tuple[str, ...] = ()):
-        missing = [c for c in needs if c not in df.columns]
+
+def n_rows(table) -> int:
+    """Rows of a DataFrame or of a :func:`frame_columns` mapping."""
+    if isinstance(table, Mapping):
+        return len(next(iter(table.values()))) if table else 0
+    return len(table)
+
+
+class Table:
+    """A DataFrame indexed by ``t_s`` (or its :func:`frame_columns`) as column arrays, for
+    fast 'latest row at t' access."""
+
+    def __init__(self, df, name: str, needs: tuple[str, ...] = ()):
+        cols = dict(df) if isinstance(df, Mapping) else frame_columns(df)
+        missing = [c for c in needs if c not in cols]
         if missing:
             raise ValueError(f"{name}: missing columns {missing} needed by the telemetry "
-                             f"stream (have {list(df.columns)[:8]}...)")
-        t = np.asarray(df.index, dtype=float)
+                             f"stream (have {list(cols)[:8]}...)")
+        t = np.asarray(cols["t_s"], dtype=float)
         if t.size == 0:
             raise ValueError(f"{name}: no rows to stream")
         if t.size > 1 and not np.all(np.diff(t) > 0):
             raise ValueError(f"{name}: index t_s must be strictly increasing")
         self.name, self.t = name, t
-        self.cols = {c: df[c].to_numpy() for c in df.columns}
-        self.cols["t_s"] = t
+        cols["t_s"] = t
+        self.cols = cols
 
     def __len__(self) -> int:
         return self.t.size
@@ -126,27 +149,38 @@ class Epoch:
 
 class _Innovations:
     """Per measurement update (t_update_s): largest |ratio| per group, any rejection; and
-    the times of accepted position-type updates (for the 'aided' flag)."""
+    the times of accepted position-type updates (for the 'aided' flag). From the
+    innovations table or its :func:`frame_columns` (numpy only: the live sender has no
+    pandas). A NaN ratio counts as absent (the largest of the others; NaN if all are),
+    updates without a time are left out (as pandas' groupby-max did before)."""
 
-    def __init__(self, df: pd.DataFrame):
-        missing = [c for c in INNOVATION_NEEDS if c not in df.columns]
+    def __init__(self, df):
+        cols = df if isinstance(df, Mapping) else frame_columns(df, index=False)
+        missing = [c for c in INNOVATION_NEEDS if c not in cols]
         if missing:
             raise ValueError(f"innovations: missing columns {missing}")
-        kind, chan = df["kind"].astype(str), df["channel"].astype(str)
-        r = df["ratio"].abs().astype(float)
-        groups = {"vel": kind.isin(["vel", "rr", "zupt"]),
-                  "pos_h": ((kind == "pos") & chan.isin(["n", "e"])) | (kind == "pr"),
-                  "pos_v": ((kind == "pos") & (chan == "d")) | (kind == "pr")}
-        key = df["t_update_s"].astype(float)
-        frame = pd.DataFrame({g: r.where(mask, 0.0) for g, mask in groups.items()})
-        frame["rejected"] = ~df["accepted"].astype(bool)
-        agg = frame.groupby(key.to_numpy()).max().sort_index()
-        self.t = agg.index.to_numpy(dtype=float)
-        self.vel, self.pos_h, self.pos_v = (agg[g].to_numpy(float) for g in ("vel", "pos_h",
-                                                                             "pos_v"))
-        self.rejected = agg["rejected"].to_numpy(bool)
-        aiding = (kind.isin(["pos", "pr"]) & df["accepted"].astype(bool)).to_numpy()
-        self.t_aided = np.sort(key.to_numpy()[aiding])
+        kind = np.asarray(cols["kind"]).astype(str)
+        chan = np.asarray(cols["channel"]).astype(str)
+        r = np.abs(np.asarray(cols["ratio"], dtype=float))
+        pr = kind == "pr"
+        groups = {"vel": np.isin(kind, ["vel", "rr", "zupt"]),
+                  "pos_h": ((kind == "pos") & np.isin(chan, ["n", "e"])) | pr,
+                  "pos_v": ((kind == "pos") & (chan == "d")) | pr}
+        key = np.asarray(cols["t_update_s"], dtype=float)
+        accepted = np.asarray(cols["accepted"]).astype(bool)
+        order = np.argsort(key, kind="stable")
+        order = order[~np.isnan(key[order])]
+        self.t, start = np.unique(key[order], return_index=True)
+        if order.size == 0:  # (reduceat needs a row)
+            self.vel = self.pos_h = self.pos_v = np.empty(0)
+            self.rejected = np.empty(0, dtype=bool)
+        else:  # fmax: the larger, NaN only if both are
+            self.vel, self.pos_h, self.pos_v = (
+                np.fmax.reduceat(np.where(groups[g], r, 0.0)[order], start)
+                for g in ("vel", "pos_h", "pos_v"))
+            self.rejected = np.logical_or.reduceat(~accepted[order], start)
+        aiding = np.isin(kind, ["pos", "pr"]) & accepted
+        self.t_aided = np.sort(key[aiding])
 
     def snapshot(self, t_s: float, sigma: Row | None) -> FilterSnapshot:
         i = int(np.searchsorted(self.t, t_s + EPS_S, side="right")) - 1
