@@ -47,9 +47,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from harness import earth, frames
+from harness.nav.chi2 import chi2_isf, chi2_ppf
 from harness.nav.error_model import StateLayout
 from harness.nav.measurements import Measurement
 from harness.vehicle import WHEELED_KINDS
@@ -100,7 +100,7 @@ def rest_statistic(f: np.ndarray, w: np.ndarray, s_f: float, s_w: float) -> floa
 
 def rest_threshold(n_samples: int, false_alarm_prob: float) -> float:
     """chi2.ppf(1 - p_fa, 6 (N - 1)): T's bound at rest."""
-    return float(chi2.isf(false_alarm_prob, 6 * (n_samples - 1)))
+    return float(chi2_isf(false_alarm_prob, 6 * (n_samples - 1)))
 
 
 def zaru(lay: StateLayout, C, w_bar_b, sigma_rad_s: float) -> Measurement:
@@ -144,7 +144,7 @@ class Constraints:
         self.n_win = max(2, int(round(opts.window_s / dt)))
         self.s_f, self.s_w = window_noise(spec, dt)
         self.threshold = rest_threshold(self.n_win, opts.false_alarm_prob)
-        self.rest_gate = float(chi2.ppf(opts.rest_gate_prob, 3))
+        self.rest_gate = float(chi2_ppf(opts.rest_gate_prob, 3))
         # ZARU noise: the mean of N rate samples, s_w / sqrt(N) (ARW / sqrt(T_w) + quantization)
         self.sigma_zaru = self.s_w / math.sqrt(self.n_win)
         self.kind = getattr(vehicle, "kind", "aircraft")

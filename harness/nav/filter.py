@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numba
 import numpy as np
 import pandas as pd
-from filterpy.kalman import KalmanFilter
 from scipy.linalg.lapack import dpotrf
 
 from harness import conventions as c
@@ -43,6 +42,22 @@ from harness.nav.integrity import InnovationLog
 from harness.nav.kernels import inv as _inv
 from harness.nav.strapdown import SegmentIntegrator
 from harness.sensors.presets import bias_model
+
+
+class FilterState:
+    """The error-state filter's x (n, 1) and P (n, n), and the rows of its last update
+    (``dim_z``): what the filter keeps of filterpy's KalmanFilter, whose predict and
+    Joseph-form update it runs as harness.nav.kernels' bit-identical kernels (filterpy's
+    own tests: tests/nav/test_kf_kernels.py). Not filterpy's object: importing filterpy.kalman
+    loads all of filterpy and scipy.stats (~0.5 s, on the live stream's path to its first
+    position). Starts as filterpy's does: x zero, P the identity."""
+
+    __slots__ = ("x", "P", "dim_z")
+
+    def __init__(self, dim_x: int, dim_z: int = 1):
+        self.x = np.zeros((dim_x, 1))
+        self.P = np.eye(dim_x)
+        self.dim_z = dim_z
 
 
 @dataclass(frozen=True)
@@ -238,7 +253,7 @@ class _Pass:
                        "accepted": 0, "rejected_by_kind": {}, "downweighted": 0,
                        "downweighted_by_kind": {}, "heading_resets": [],
                        "non_pd_events": 0, "rejected_runs": [], "clock_initialised_s": None}
-        self.kf = KalmanFilter(dim_x=lay.n, dim_z=1)
+        self.kf = FilterState(lay.n)
         cp.setup(self, P0)
         self.kf.x = np.zeros((lay.n, 1))
         self.kf.P = P0.copy()

@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from scipy.stats import chi2
 
 from harness.nav import kernels
+from harness.nav.chi2 import chi2_ppf
 from harness.nav import measurements as meas
 from harness.nav.error_model import StateLayout
 
@@ -52,8 +52,8 @@ class Gates:
         if not 0.0 < gate_prob < 1.0 or not gate_prob <= reject_prob < 1.0:
             raise ValueError(f"FilterOptions: gate_prob = {gate_prob} and reject_prob = "
                              f"{reject_prob} must satisfy 0 < gate_prob <= reject_prob < 1")
-        return cls(chi2.ppf(gate_prob, 1), chi2.ppf(gate_prob, 3), chi2.ppf(reject_prob, 1),
-                   chi2.ppf(reject_prob, 3), robust == "huber")
+        return cls(chi2_ppf(gate_prob, 1), chi2_ppf(gate_prob, 3), chi2_ppf(reject_prob, 1),
+                   chi2_ppf(reject_prob, 3), robust == "huber")
 
 
 @dataclass
