@@ -17,8 +17,11 @@ Stages (full / --quick):
                 first GLOBAL_POSITION_INT received, ``stream_peak_rss_mb`` = the stream
                 process's peak resident set; ``wall_s`` = launch to exit (2 s streamed);
                 ``stream_whole_*``: the whole profile streamed unthrottled (peak RSS of a
-                whole live run, its wall time); ``stream_loose_*``: the same 2 s stream
-                with the loose filter (live)
+                whole live run, its wall time); ``stream_loose_*``, ``stream_tight_*``:
+                the same 2 s stream with the filter (live); ``stream_acceptance_*``: the
+                10-minute acceptance profile's first position (free, loose); the
+                ``*_cpu`` entries: CPU s of the sender and of the pipeline process until
+                the first position (on a loaded machine, what an idle one would wait)
     tracking    tracking-model GNSS receiver (--gnss-model tracking: correlators + loops,
                 20 ms epochs, 8-12 channels, fixes) over the acceptance flight / the 60 s one
     deep        the deep scheme (vector tracking: the EKF driving the receiver's channel
@@ -360,15 +363,28 @@ def _stage_stream(ctx: _Ctx, repeat: int) -> dict:
         _stream_once(str(ctx.short.path))
     runs = [_stream_once(path) for _ in range(repeat)]
     cpu = _stream_once.last[3]  # the last run's CPU seconds until its first position
-    loose = _stream_once(path, ("--duration-s", str(STREAM_SECONDS), "--scheme", "loose"))
-    return {"sim_s": STREAM_SECONDS, "wall_s": statistics.median(r[1] for r in runs),
-            "profile": ctx.profile.name,
-            "stream_first_position_s": round(statistics.median(r[0] for r in runs), 3),
-            "stream_first_position_cpu": cpu,
-            "stream_peak_rss_mb": round(max(r[2] for r in runs), 1),
-            "stream_loose_first_position_s": round(loose[0], 3),
-            "stream_loose_peak_rss_mb": round(loose[2], 1),
-            **_stream_whole(path)}
+    out = {"sim_s": STREAM_SECONDS, "wall_s": statistics.median(r[1] for r in runs),
+           "profile": ctx.profile.name,
+           "stream_first_position_s": round(statistics.median(r[0] for r in runs), 3),
+           "stream_first_position_cpu": cpu,
+           "stream_peak_rss_mb": round(max(r[2] for r in runs), 1)}
+    for scheme in ("loose", "tight"):
+        out.update(_stream_scheme(path, scheme, f"stream_{scheme}"))
+    if not ctx.quick:  # the 10-minute profile too (the issue: any profile length)
+        acc = str(Path(__file__).parents[1] / "trajectories" / "acceptance.toml")
+        out.update(_stream_scheme(acc, "free", "stream_acceptance", repeat))
+        out.update(_stream_scheme(acc, "loose", "stream_acceptance_loose"))
+    return {**out, **_stream_whole(path)}
+
+
+def _stream_scheme(path: str, scheme: str, key: str, repeat: int = 1) -> dict:
+    """``key``_first_position_s (median of ``repeat``), _peak_rss_mb (both processes' peaks
+    added), _first_position_cpu (the last run's) of a 2 s live stream with ``scheme``."""
+    runs = [_stream_once(path, ("--duration-s", str(STREAM_SECONDS), "--scheme", scheme))
+            for _ in range(repeat)]
+    return {f"{key}_first_position_s": round(statistics.median(r[0] for r in runs), 3),
+            f"{key}_peak_rss_mb": round(max(r[2] for r in runs), 1),
+            f"{key}_first_position_cpu": _stream_once.last[3]}
 
 
 
@@ -383,10 +399,12 @@ def _stream_whole(path: str) -> dict:
             "stream_whole_sender_rss_mb": round(own, 1),
             "stream_whole_pipeline_rss_mb": round(pipe or 0.0, 1),
             "stream_whole_pipeline_private_mb": round(private or 0.0, 1),
-            # the whole stream's memory counted once: the sender's peak plus the pages only
-            # the pipeline holds (its private pages at its end; the rest it shares with the
-            # sender since the fork)
-            "stream_whole_once_mb": round(own + (private or 0.0), 1),
+            # the whole stream's memory counted once: the two peaks added. The pipeline is
+            # forked at launch, before the heavy imports, so the two share only the
+            # sender's start-up pages (counted twice here: an upper bound); its private
+            # pages alone would leave out the library pages it shares with any other
+            # process on the machine that maps the same files
+            "stream_whole_once_mb": round(own + (pipe or 0.0), 1),
             "stream_first_position_cpu_s": fp}
 
 

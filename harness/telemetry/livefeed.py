@@ -265,6 +265,26 @@ def _private_mb() -> float | None:
         return None
 
 
+def _get_whole(q, timeout_s: float | None):
+    """``q.get(timeout=timeout_s)`` (None: without waiting) that a Ctrl-C cannot cut in the
+    middle of a message: a SIGINT meanwhile is raised again once the item is read, to the
+    handler that was there (KeyboardInterrupt, by default). (Cut, the
+    pipe would be left in the middle of a pickled chunk, the next read would fail and the
+    producer, whose queue thread can then never finish writing, would be waited for until
+    the stop's deadline: seen as a 60 s hang after Ctrl-C on a loaded machine.) Off the
+    main thread (where Python runs signal handlers) a plain get."""
+    if threading.current_thread() is not threading.main_thread():
+        return q.get(timeout=timeout_s) if timeout_s is not None else q.get_nowait()
+    pending = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: pending.append(signum))
+    try:
+        return q.get(timeout=timeout_s) if timeout_s is not None else q.get_nowait()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if pending:
+            signal.raise_signal(signal.SIGINT)
+
+
 def _monotonic() -> float:
     import time
 
@@ -341,7 +361,7 @@ class LiveTimeline:
         ProducerError."""
         while True:
             try:
-                item = self._q.get(timeout=0.05)
+                item = _get_whole(self._q, 0.05)
             except queue.Empty:
                 if not self._proc.is_alive() and self._q.empty():
                     raise ProducerError("bug", f"the live pipeline process ended (exit code "
@@ -363,7 +383,7 @@ class LiveTimeline:
         deadline = time.monotonic() + timeout_s
         while self.written is None and time.monotonic() < deadline:
             try:
-                item = self._q.get(timeout=0.2)
+                item = _get_whole(self._q, 0.2)
             except queue.Empty:
                 if not self._proc.is_alive():
                     break
@@ -382,7 +402,7 @@ class LiveTimeline:
     def _pull(self) -> None:
         """Take one item from the producer, or idle a little (serving the station)."""
         try:
-            item = self._q.get_nowait()
+            item = _get_whole(self._q, None)
         except queue.Empty:
             if not self._proc.is_alive() and self._q.empty():
                 self.finished = True

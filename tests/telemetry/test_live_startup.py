@@ -128,3 +128,32 @@ def test_table_from_plain_columns_equals_the_table_from_the_frame():
             assert [type(v) for v in ra.values()] == [type(v) for v in rb.values()]
     with pytest.raises(ValueError, match="missing columns"):
         Table(cols, "x", ("nope",))
+
+
+def test_a_ctrl_c_during_a_queue_read_is_raised_after_the_item_is_read():
+    """The sender's reads of the pipeline's queue are whole: a SIGINT that arrives while an
+    item is being read is raised (KeyboardInterrupt) only once it is read, and the next
+    read gets the next item intact."""
+    import multiprocessing as mp
+    import signal
+    import threading
+
+    from harness.telemetry.livefeed import _get_whole
+
+    q = mp.get_context("fork").Queue()
+    q.put(("first", np.arange(200_000)))
+    q.put(("second", 2))
+    real_get = q.get
+
+    def get_with_signal(*a, **k):  # the signal lands in the middle of the read
+        signal.raise_signal(signal.SIGINT)
+        return real_get(*a, **k)
+
+    q.get = get_with_signal
+    got = []
+    with pytest.raises(KeyboardInterrupt):
+        got.append(_get_whole(q, 5.0))
+    q.get = real_get
+    assert _get_whole(q, 5.0) == ("second", 2)  # the stream is not left mid-message
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert threading.current_thread() is threading.main_thread()
