@@ -1,8 +1,9 @@
 """A timeline that grows while it is played: the live pipeline in a producer process.
 
 :class:`LiveTimeline` runs :func:`harness.live.live_chunks` (flight, sensors, free-inertial
-navigation, chunk by chunk) in a child process (forked before the vehicle opens its sockets
-or threads) that hands each chunk over through a bounded queue, so the producer is never
+navigation, chunk by chunk) in a child process (forked at launch, before the heavy imports
+and the vehicle's sockets or threads: harness.telemetry.producer) that hands each chunk
+over, as plain column arrays, through a bounded queue, so the producer is never
 more than ``QUEUE_CHUNKS`` chunks ahead of the stream (memory stays bounded whatever the
 profile length). A process, not a thread: a thread computing the flight holds the GIL in
 bursts, and on a loaded machine the sender then waits for it (measured: 324 ms late at

@@ -5,17 +5,18 @@ imports only what it sends.
 Before: the sender imported everything the pipeline needs (numpy, pandas, numba, JSBSim,
 the harness's stages) and then forked it, so the two processes' start-up work came one
 after the other. Now ``harness stream PROFILE`` forks :class:`EarlyPipeline` as its first
-step (after parsing the command line; nothing heavy is imported yet, no socket or thread
-exists): the child imports the stages for the scheme and loads numba's registries (the
-first dispatch of a cached kernel, ~0.3 s) on one core while the sender, on the other,
-loads the profile, checks every input (bad input: exit 2, the child is cancelled before
-it flies anything), creates the run folder and opens the vehicle. The sender then hands
-over the job (the checked inputs and the run folder writer, :meth:`EarlyPipeline.submit`);
-the child answers first whether the run can go live (``("live", why, expected_s)``:
-:func:`harness.live.live_supported`, which the sender cannot ask without the stages),
-then runs :func:`harness.telemetry.livefeed._produce` as before. Chunks cross as plain
-column arrays (:func:`plain_chunk`): the sender never imports pandas, numba, JSBSim or
-pyarrow before its first position (tests/telemetry/test_live_startup.py).
+step (:func:`prefork_stream`, from harness.cli.main before the parser is built; nothing
+heavy is imported yet, no socket or thread exists): the child imports the stages and
+loads numba's registries (the first dispatch of a cached kernel, ~0.3 s) on one core
+while the sender, on the other, loads the profile, checks every input (bad input: exit 2,
+the child is cancelled before it flies anything), creates the run folder and opens the
+vehicle. The sender then hands over the job (the checked inputs and the run folder
+writer, :meth:`EarlyPipeline.submit`); the child answers first whether the run can go
+live (``("live", why, expected_s)``: :func:`harness.live.live_supported`, which the
+sender cannot ask without the stages), then runs
+:func:`harness.telemetry.livefeed._produce` as before. Chunks cross as plain column
+arrays (:func:`plain_chunk`): the sender never imports pandas, numba, JSBSim or pyarrow
+before its first position (tests/telemetry/test_live_startup.py).
 """
 from __future__ import annotations
 

@@ -157,3 +157,19 @@ def test_a_ctrl_c_during_a_queue_read_is_raised_after_the_item_is_read():
     assert _get_whole(q, 5.0) == ("second", 2)  # the stream is not left mid-message
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert threading.current_thread() is threading.main_thread()
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["stream", "acceptance"], True),
+    (["--profile-dir", "stream", "fly", "x"], False),  # an option's value is not the command
+    (["--aircraft-dir", "d", "--profile-dir", "p", "stream", "x", "--scheme", "loose"], True),
+    (["stream", "--from", "runs/x"], False), (["stream", "--from=runs/x"], False),
+    (["stream", "x", "--batch"], False), (["stream", "--help"], False),
+    (["fly", "stream"], False), ([], False), (["--version"], False)])
+def test_the_pipeline_is_forked_at_launch_only_for_a_stream_that_may_go_live(argv, expected):
+    """harness.cli.main forks before its parser exists, from the raw command line: a
+    `stream` sub-command (after harness's own options and their values) that is not a
+    replay, --batch or --help."""
+    from harness.telemetry.producer import _may_go_live
+
+    assert _may_go_live(argv) is expected
