@@ -94,12 +94,11 @@ class EarlyPipeline:
         self.submitted = True
 
     def cancel(self) -> None:
-        """No job (bad input, or the run is computed in batch): the child ends."""
-        try:
-            if not self.submitted:
-                self._jobs_w.send(None)
-        except OSError:
-            pass
+        """No job (bad input, or the run is computed in batch): the child ends. Without a
+        job it holds nothing (no file, no socket): it is terminated at once, not waited
+        for through its warm-up; with one (it said the run is not live) it ends itself."""
+        if not self.submitted:
+            self.proc.terminate()
         self.stop_event.set()
         self.proc.join(5.0)
         if self.proc.is_alive():
