@@ -298,6 +298,8 @@ def _stream(args, plan, inputs, early) -> int:
                 live = _producer_failed(lambda: _decide(timeline, early, writer, args,
                                                         inputs))
             if live:
+                if not args.quiet:  # the progress bar's import, while the pipeline works
+                    import tqdm  # noqa: F401
                 _producer_failed(timeline.wait_first)
                 first = _first_position_record(timeline)
             else:

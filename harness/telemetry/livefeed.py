@@ -400,17 +400,20 @@ class LiveTimeline:
             self._proc.join(5.0)
 
     # ----------------------------------------------------------------- consumer side
-    def _pull(self) -> None:
-        """Take one item from the producer, or idle a little (serving the station)."""
+    def _pull(self, block_s: float = 0.0) -> None:
+        """Take one item from the producer, or idle a little (serving the station);
+        ``block_s`` > 0: wait that long for one instead (the vehicle's beacon thread serves
+        the station meanwhile: before the stream plays), taking it as soon as it is there."""
         try:
-            item = _get_whole(self._q, None)
+            item = _get_whole(self._q, block_s if block_s > 0 else None)
         except queue.Empty:
             if not self._proc.is_alive() and self._q.empty():
                 self.finished = True
                 self.error = self.error or ProducerError(
                     "bug", f"the live pipeline process ended (exit code "
                            f"{self._proc.exitcode}) without a word")
-            self.idle(0.02)
+            if block_s <= 0:
+                self.idle(0.02)
             return
         if item[0] == "chunk":
             if self.chunks == 0:
@@ -480,7 +483,7 @@ class LiveTimeline:
     def wait_first(self) -> None:
         """Wait for the first navigation row (or the end: a trim failure, say)."""
         while self.home is None and not self.finished:
-            self._pull()
+            self._pull(block_s=0.05)
         if self.home is None:
             raise self.error if self.error is not None else ProducerError(
                 "bug", "live stream: the run produced no navigation row")
