@@ -244,6 +244,11 @@ class Beacon:
     background thread while the run is being computed, so a ground station connects at
     once. Use as a context manager; the vehicle is the thread's alone until it stops."""
 
+    #: longest wait for ground-station traffic in one go: the stop (the live stream's first
+    #: position is waiting for it) is noticed within this (0.1 s before: 50 ms on average
+    #: between the first navigation row and the first position)
+    POLL_S = 0.01
+
     def __init__(self, vehicle: Vehicle, period_s: float = 1.0):
         self.vehicle, self.period_s = vehicle, period_s
         self._stop = threading.Event()
@@ -258,7 +263,7 @@ class Beacon:
                 self.vehicle.send(m.heartbeat(False))
                 self.beats += 1
                 next_beat += self.period_s * max(1, int((now - next_beat) / self.period_s) + 1)
-            self.vehicle.poll(min(0.1, max(next_beat - time.monotonic(), 0.0)))
+            self.vehicle.poll(min(self.POLL_S, max(next_beat - time.monotonic(), 0.0)))
 
     def __enter__(self):
         self._thread.start()
