@@ -380,7 +380,7 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
         imu_rows = imu_stream.push(truth)
         fixes, raw = gnss_stream.push(truth)
         yield LiveChunk(truth, imu_rows, fixes, raw, *nav.push(truth, imu_rows, fixes, raw),
-                        tracking=_frame_rows(gnss_stream))
+                        tracking=_frame_rows(gnss_stream, scheme))
         if stop is not None and stop():
             flight.close()
             break
@@ -401,8 +401,13 @@ def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float, scheme: str):
     return GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)
 
 
-def _frame_rows(gnss_stream):
-    return gnss_stream.pop_frame() if hasattr(gnss_stream, "pop_frame") else None
+def _frame_rows(gnss_stream, scheme: str = ""):
+    """The scalar tracking receiver's log rows of the chunk (popped, so it does not grow),
+    or None: a deep run's tracking.parquet is its own receiver's log (the deep channel
+    bank, aided by the filter), which the batch run writes over the scalar one and which
+    the deep coupling builds at the end of the run, so a live deep folder has none."""
+    rows = gnss_stream.pop_frame() if hasattr(gnss_stream, "pop_frame") else None
+    return None if scheme == "deep" else rows
 
 
 def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav) -> LiveChunk:
@@ -416,7 +421,7 @@ def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav) -> LiveChunk:
     else:
         end_f, end_r, out = fixes.iloc[:0], raw.iloc[:0], list(nav.finish())
     return LiveChunk(truth.iloc[:0], imu_rows.iloc[:0], end_f, end_r, *out,
-                     tracking=_frame_rows(gnss_stream))
+                     tracking=_frame_rows(gnss_stream, getattr(nav, "scheme", "")))
 
 
 def _joined(frames):

@@ -47,8 +47,10 @@ class LiveRunWriter:
 
     #: filter schemes add sigma, innovations and states (the forward pass; the smoothed
     #: tables need the whole run and are not written live)
-    TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav", "sigma", "innovations", "states")
-    NO_INDEX = ("gnss_raw", "innovations")  # tables without a time index
+    #: the tracking receiver (--gnss-model tracking, deep) adds its per-channel log
+    TABLES = ("truth", "imu", "gnss", "gnss_raw", "nav", "sigma", "innovations", "states",
+              "tracking")
+    NO_INDEX = ("gnss_raw", "innovations", "tracking")  # tables without a time index
     ROW_GROUP_ROWS = 20_000  # 100 s of 200 Hz truth per row group at most
     #: ... and at most this many bytes buffered per table (truth: ~450 B a row, so a row
     #: group of ~23 s): the buffers and their copies while a row group is converted and

@@ -56,7 +56,7 @@ def deep_stream(tmp_path_factory):
                  IMU_RATE_HZ,
                  "--to", f"udpout:127.0.0.1:{rx.getsockname()[1]}", "--speed", "max",
                  "--unthrottled", "--duration-s", DURATION_S, "--tlog", tmp / "deep.tlog",
-                 "--summary", tmp / "summary.json", "--quiet")
+                 "--summary", tmp / "summary.json", "--quiet", "--out", tmp / "live")
     finally:
         rx.close()
     return r, pd.read_parquet(tmp / "run" / "nav.parquet"), tmp / "deep.tlog"
@@ -90,3 +90,45 @@ def test_stream_rejects_an_unknown_scheme_with_exit_2(tmp_path):
     assert r.returncode == 2
     assert "deeep" in r.stderr and "deep" in r.stderr
     assert not (tmp_path / "x.tlog").exists()
+
+
+
+def test_live_deep_folder_has_no_scalar_tracking_log(deep_stream):
+    """A deep run's tracking.parquet is its own (filter-aided) receiver's log, which the
+    batch run writes and the deep coupling builds at the end: the live folder does not
+    pass the scalar receiver's log off as it (harness.live._frame_rows)."""
+    r, _, tlog = deep_stream
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert (tlog.parent / "live" / "nav.parquet").is_file()
+    assert not (tlog.parent / "live" / "tracking.parquet").exists()
+    assert (tlog.parent / "run" / "tracking.parquet").is_file()
+
+
+def test_live_tracking_model_folder_has_the_batch_runs_tracking_log(tmp_path):
+    """`[gnss] model = "tracking"` (the scalar tracking receiver feeding the free scheme's
+    stream): the live folder's tracking.parquet, written as the run goes, is the batch
+    run's log up to where the stream stopped, row for row (the receiver is causal, so a
+    stopped run's log is a prefix of the whole run's)."""
+    prof = tmp_path / "level_tracking.toml"
+    prof.write_text(PROFILE.read_text() + '\n[gnss]\nmodel = "tracking"\n')
+    fly = _cli("fly", prof, "--scheme", "free", "--imu", "tactical", "--imu-rate-hz",
+               IMU_RATE_HZ, "--quiet",
+               "--out", tmp_path / "run")
+    assert fly.returncode == 0, fly.stderr[-3000:]
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    try:
+        r = _cli("stream", prof, "--imu", "tactical", "--imu-rate-hz", IMU_RATE_HZ,
+                 "--to", f"udpout:127.0.0.1:{rx.getsockname()[1]}", "--speed", "max",
+                 "--unthrottled", "--duration-s", DURATION_S, "--quiet",
+                 "--out", tmp_path / "live")
+    finally:
+        rx.close()
+    assert r.returncode == 0, r.stderr[-3000:]
+    live = pd.read_parquet(tmp_path / "live" / "tracking.parquet")
+    batch = pd.read_parquet(tmp_path / "run" / "tracking.parquet")
+    # the pipeline runs a few chunks ahead of the stream it feeds: the log reaches at
+    # least the streamed 20 s and stops well before the batch run's end (60 s)
+    assert DURATION_S <= live["t_s"].max() < batch["t_s"].max() - 10.0
+    head = batch[batch["t_s"] <= live["t_s"].max()].reset_index(drop=True)
+    pd.testing.assert_frame_equal(live.reset_index(drop=True), head, check_exact=True)
