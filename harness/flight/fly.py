@@ -80,21 +80,29 @@ def build_maneuvers(profile: Profile, aircraft: AircraftConfig) -> list[Maneuver
 
 
 class _Recorder:
-    """Preallocated chunks of recorded rows; never grows a DataFrame per step."""
+    """Preallocated chunks of recorded rows; never grows a DataFrame per step.
 
-    def __init__(self, n_cols: int, chunk: int = 60_000):
+    ``first_chunk``: the rows of the first block (default ``chunk``). A batch flight sizes
+    it for the whole expected flight, so that :meth:`arrays` (``final``) hands that block
+    out as it is instead of concatenating: on this VM every fresh page costs CPU (about
+    5 ms per MB touched for the first time), and a copy of an hour's rows is 250 MB. Rows
+    never written are never touched, so an over-estimate costs address space only."""
+
+    def __init__(self, n_cols: int, chunk: int = 60_000, first_chunk: int | None = None):
         self.n_cols, self.chunk = n_cols, chunk
+        self.first_chunk = int(first_chunk or chunk)
         self.blocks: list[np.ndarray] = []
         self.man: list[np.ndarray] = []
-        self.k = chunk
+        self.k = self.cap = 0
 
     def new_block(self) -> None:
-        self.blocks.append(np.empty((self.chunk, self.n_cols)))
-        self.man.append(np.empty(self.chunk, dtype=np.int32))
-        self.k = 0
+        n = self.chunk if self.blocks else self.first_chunk
+        self.blocks.append(np.empty((n, self.n_cols)))
+        self.man.append(np.empty(n, dtype=np.int32))
+        self.k, self.cap = 0, n
 
     def row(self, maneuver_index: int) -> np.ndarray:
-        if self.k == self.chunk:
+        if self.k == self.cap:
             self.new_block()
         self.man[-1][self.k] = maneuver_index
         r = self.blocks[-1][self.k]
@@ -110,9 +118,9 @@ class _Recorder:
         """:meth:`write` with a maneuver index per row (a batch of ticks)."""
         pos = 0
         while pos < len(x):
-            if self.k == self.chunk:
+            if self.k == self.cap:
                 self.new_block()
-            n = min(self.chunk - self.k, len(x) - pos)
+            n = min(self.cap - self.k, len(x) - pos)
             self.blocks[-1][self.k:self.k + n] = x[pos:pos + n]
             self.man[-1][self.k:self.k + n] = maneuver[pos:pos + n]
             self.k += n
@@ -131,12 +139,17 @@ class _Recorder:
         self.man[-1][0] = last_man
         self.k = 1
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+    def arrays(self, final: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(rows in SI, maneuver index per row). ``final`` (no row is written after it):
+        a single block is scaled in place and handed out without a copy."""
         if not self.blocks:
             return np.empty((0, self.n_cols)), np.empty(0, dtype=np.int32)
-        raw = np.concatenate(self.blocks[:-1] + [self.blocks[-1][: self.k]])
+        if final and len(self.blocks) == 1:
+            raw, man = self.blocks[0][: self.k], self.man[0][: self.k]
+        else:
+            raw = np.concatenate(self.blocks[:-1] + [self.blocks[-1][: self.k]])
+            man = np.concatenate(self.man[:-1] + [self.man[-1][: self.k]])
         raw *= RECORD_SCALE
-        man = np.concatenate(self.man[:-1] + [self.man[-1][: self.k]])
         return raw, man
 
 
@@ -286,6 +299,12 @@ def fly_chunks(profile: Profile, aircraft: AircraftConfig, chunk_s: float,
                                 vibration, chunk_s, first_chunk_s))
 
 
+def _expected_rows(maneuvers, rate: float) -> int:
+    """Truth rows to reserve for a batch flight: 1.5 times the maneuvers' expected
+    duration plus two minutes (a longer flight continues in 60,000-row blocks)."""
+    return int(rate * (1.5 * sum(m.expected_duration_s() for m in maneuvers) + 120.0)) + 1
+
+
 def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments, vibration,
              chunk_s, first_chunk_s=None):
     """The flight loop of :func:`fly` / :func:`fly_chunks` (``chunk_s`` None: batch)."""
@@ -347,7 +366,9 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
     if truth_increments == "integrated":
         vib = _mount_vibration(aircraft, seed, ac.dt_s, vibration)
         hri = HighRateIntegrator(sub, ac.dt_s, aircraft.imu_lever_arm_b_m, vibration=vib,
-                                 shaft_hz=_shaft_hz(aircraft, rpm_log))
+                                 shaft_hz=_shaft_hz(aircraft, rpm_log),
+                                 expected_intervals=0 if chunk_s else _expected_rows(
+                                     maneuvers, rate))
         hri.mass_kg = buf[REC["inertia/mass-slugs"]] * RECORD_SCALE[REC["inertia/mass-slugs"]]
         hri.row()[:] = [g() for g in ac.high_rate_getters]
     plan = TickPlan(ac.fdm.run, ctrl_every // sub, sub,
@@ -358,7 +379,8 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
     log = TickLog(plan, 1 if hri is not None and hri.vibration is not None else 100)
     # live: a chunk's rows (plus a tick) per block instead of 60,000 (bounded memory)
     rec = (_Recorder(len(RECORD_PROPS), int(round(chunk_s * rate)) + ctrl_every // sub + 2)
-           if chunk_s else _Recorder(len(RECORD_PROPS)))
+           if chunk_s else _Recorder(len(RECORD_PROPS), first_chunk=_expected_rows(
+               maneuvers, rate)))
     names = [f"{i:02d}:{m.NAME}" for i, m in enumerate(maneuvers)]
     segments: list[dict] = []
     k = 0  # truth sample counter; t_s = k * dt_truth
@@ -393,7 +415,7 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
 
     def result() -> FlightResult:
         log.flush(hri, rec)
-        raw, man = rec.arrays()
+        raw, man = rec.arrays(final=True)
         t = np.arange(len(raw)) * dt_truth
         integ = hri.finish() if hri is not None else None
         truth = build_truth(t, raw, man, names, aircraft.imu_lever_arm_b_m, integ)

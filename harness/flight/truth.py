@@ -57,6 +57,46 @@ def _cross_rows(a, b, out):
         out[k, 2] = a[k, 0] * b[k, 1] - a[k, 1] * b[k, 0]
 
 
+@numba.njit(cache=True)
+def _reduce_rows(buf, n_rows, scale, lever, sub, h, dth, dvf, dvl, o):
+    """HighRateIntegrator._reduce without mount vibration, one pass and no temporaries:
+    the intervals of the JSBSim rows ``buf[:n_rows]`` (raw units, times ``scale``) into
+    rows ``o``.. of ``dth``, ``dvf`` (force impulse) and ``dvl`` (lever-arm dv). The same
+    operations in the same order as the numpy form (``trapezoid_intervals``: the body
+    summed step after step as numpy's sum over that axis does, then the half ends), so
+    the same bytes."""
+    lx, ly, lz = lever[0], lever[1], lever[2]
+    m = (n_rows - 1) // sub
+    sw, sf, sl = np.empty(3), np.empty(3), np.empty(3)
+    wa, fa, la = np.empty(3), np.empty(3), np.empty(3)
+    w, f, lr = np.empty(3), np.empty(3), np.empty(3)
+    for i in range(m):
+        for j in range(sub + 1):
+            r = i * sub + j
+            for c in range(3):
+                w[c] = buf[r, c] * scale[c]
+                f[c] = buf[r, 3 + c] * scale[3 + c]
+            t0, t1, t2 = w[1] * lz - w[2] * ly, w[2] * lx - w[0] * lz, w[0] * ly - w[1] * lx
+            lr[0], lr[1], lr[2] = w[1] * t2 - w[2] * t1, w[2] * t0 - w[0] * t2, w[0] * t1 - w[1] * t0
+            if j == 0:
+                for c in range(3):
+                    sw[c], sf[c], sl[c] = w[c], f[c], lr[c]
+                    wa[c], fa[c], la[c] = w[c], f[c], lr[c]
+            elif j < sub:
+                for c in range(3):
+                    sw[c] += w[c]
+                    sf[c] += f[c]
+                    sl[c] += lr[c]
+        # w, f, lr now hold the interval's end row
+        d0, d1, d2 = w[0] - wa[0], w[1] - wa[1], w[2] - wa[2]
+        dl = (d1 * lz - d2 * ly, d2 * lx - d0 * lz, d0 * ly - d1 * lx)
+        for c in range(3):
+            dth[o + i, c] = h * (sw[c] + 0.5 * (w[c] - wa[c]))
+            dvf[o + i, c] = h * (sf[c] + 0.5 * (f[c] - fa[c]))
+            dvl[o + i, c] = h * (sl[c] + 0.5 * (lr[c] - la[c])) + dl[c]
+    return m
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (N,3) arrays (np.cross is several times slower)."""
     shape = np.broadcast_shapes(np.shape(a), np.shape(b))
@@ -144,7 +184,7 @@ class HighRateIntegrator:
     """
 
     def __init__(self, sub: int, h_s: float, lever_b_m, block: int = 2000, vibration=None,
-                 shaft_hz=None):
+                 shaft_hz=None, expected_intervals: int = 0):
         self.sub, self.h, self.block = int(sub), float(h_s), int(block)
         self.lever = np.asarray(lever_b_m, dtype=float)
         self.buf = np.empty((self.sub * self.block + 1, len(HIGH_RATE_SCALE)))
@@ -154,6 +194,16 @@ class HighRateIntegrator:
         self.out_th: list[np.ndarray] = []
         self.out_f: list[np.ndarray] = []
         self.out_lev: list[np.ndarray] = []
+        # a batch flight without vibration: the intervals go straight into arrays sized
+        # for the expected flight (row 0 the zero of finish(); untouched rows cost no
+        # memory), so finish() hands them out without concatenating (a longer flight
+        # continues in the lists)
+        self._whole = None
+        if expected_intervals > 0 and vibration is None:
+            self._whole = tuple(np.empty((int(expected_intervals) + 1, 3)) for _ in range(3))
+            for a in self._whole:
+                a[0] = 0.0
+            self._n_whole = 1  # rows filled, row 0 included
 
     def row(self) -> np.ndarray:
         if self.j == self.buf.shape[0]:
@@ -181,6 +231,21 @@ class HighRateIntegrator:
             pos += n
 
     def _reduce(self, n_rows: int) -> None:
+        m = (n_rows - 1) // self.sub
+        if self._whole is not None and not self.out_th and \
+                self._n_whole + m <= len(self._whole[0]):
+            _reduce_rows(self.buf, n_rows, HIGH_RATE_SCALE, self.lever, self.sub, self.h,
+                         *self._whole, self._n_whole)
+            self._n_whole += m
+            return
+        if self.vibration is None:
+            out = tuple(np.empty((m, 3)) for _ in range(3))
+            _reduce_rows(self.buf, n_rows, HIGH_RATE_SCALE, self.lever, self.sub, self.h,
+                         *out, 0)
+            self.out_th.append(out[0])
+            self.out_f.append(out[1])
+            self.out_lev.append(out[2])
+            return
         x = self.buf[:n_rows] * HIGH_RATE_SCALE
         w, force = x[:, :3], x[:, 3:]
         lev_rate = _cross(w, _cross(w, np.broadcast_to(self.lever, w.shape)))
@@ -225,6 +290,12 @@ class HighRateIntegrator:
                 raise RuntimeError("the flight ended between two truth samples")
             self._reduce(self.j)
             self.j = 0
+        if self._whole is not None:
+            head = [a[:self._n_whole] for a in self._whole]
+            if not self.out_th:
+                return tuple(head)
+            return tuple(np.concatenate([h] + parts) for h, parts in zip(
+                head, (self.out_th, self.out_f, self.out_lev)))
         z = [np.zeros((1, 3))]
         return tuple(np.concatenate(z + parts) for parts in (self.out_th, self.out_f,
                                                                self.out_lev))
@@ -274,8 +345,11 @@ def build_truth(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
     raw = np.ascontiguousarray(raw, dtype=np.float64)
     n = len(t_s)
     out = np.empty((len(_FLOAT_COLS), n))
-    C_eb, r_imu, v_imu, grad_b = np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((n, 3)), \
-        np.empty((n, 3))
+    # the per-row attitude and IMU point only the inverted increments need: else one
+    # scratch row (every fresh MB costs CPU on this VM: docs/physics.md, "Third pass")
+    n_keep = n if integrated is None else 1
+    C_eb, r_imu, v_imu = np.empty((n_keep, 3, 3)), np.empty((n_keep, 3)), np.empty((n_keep, 3))
+    grad_b = np.empty((n, 3))
     lev = np.ascontiguousarray(imu_lever_arm_b_m, dtype=np.float64).reshape(3)
     tr.truth_rows(raw, _IX, lev, tr._WGS, tr._JSB_GRAV, earth.OMEGA_IE_RAD_S, c.G0_M_S2,
                   out, C_eb, r_imu, v_imu, grad_b)
@@ -284,16 +358,16 @@ def build_truth(t_s: np.ndarray, raw: np.ndarray, maneuver: np.ndarray,
         if n >= 2:
             tr.inverted_increments(t_s, r_imu, v_imu, C_eb, tr._JSB_GRAV,
                                    earth.OMEGA_IE_RAD_S, dth, dv)
+        out[_DV0:_DV0 + 3] = dv.T
     else:
         dth, imp, dv_lev = integrated
         if dth.shape != (n, 3):
             raise RuntimeError(f"{len(dth)} integrated increments for {n} samples")
-        m = raw[:, REC["inertia/mass-slugs"]]
-        m_mid = np.r_[m[0], 0.5 * (m[1:] + m[:-1])][:, None]  # mass changes slowly (fuel)
-        dv = imp / m_mid + dv_lev
-        dv[1:] += 0.5 * (grad_b[1:] + grad_b[:-1]) * np.diff(t_s)[:, None]  # slowly varying
+        # dv = impulse / mid-interval mass (fuel: slow) + lever dv + gradient trapezoid
+        tr.integrated_dv(np.ascontiguousarray(imp), np.ascontiguousarray(dv_lev),
+                         np.ascontiguousarray(raw[:, REC["inertia/mass-slugs"]]), grad_b, t_s,
+                         out[_DV0:_DV0 + 3])
     out[_DTH0:_DTH0 + 3] = dth.T
-    out[_DV0:_DV0 + 3] = dv.T
     # one float block wrapped without a copy (out is (columns, rows), pandas' own layout)
     df = pd.DataFrame(out.T, index=pd.Index(t_s, name=c.INDEX), columns=list(_FLOAT_COLS),
                       copy=False)

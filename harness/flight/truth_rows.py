@@ -50,7 +50,9 @@ def truth_rows(raw, ix, lever, wgs, grav, omega, g0, out, C_eb, r_imu, v_imu, gr
     ep2 = e2 / (1.0 - e2)
     lx, ly, lz = lever[0], lever[1], lever[2]
     n = raw.shape[0]
+    keep = C_eb.shape[0] == n
     for k in range(n):
+        kc = k if keep else 0
         x, y, z = raw[k, ix[0]], raw[k, ix[1]], raw[k, ix[2]]
         vx, vy, vz = raw[k, ix[3]], raw[k, ix[4]], raw[k, ix[5]]
         # ecef_to_lla: Bowring's iteration on the reduced latitude (frames.ecef_to_lla)
@@ -89,7 +91,7 @@ def truth_rows(raw, ix, lever, wgs, grav, omega, g0, out, C_eb, r_imu, v_imu, gr
         # C_eb = C_ne^T C_nb
         for i in range(3):
             for j in range(3):
-                C_eb[k, i, j] = ne[0][i] * nb[0][j] + ne[1][i] * nb[1][j] + ne[2][i] * nb[2][j]
+                C_eb[kc, i, j] = ne[0][i] * nb[0][j] + ne[1][i] * nb[1][j] + ne[2][i] * nb[2][j]
         wx, wy, wz = raw[k, ix[9]], raw[k, ix[10]], raw[k, ix[11]]
         ax, ay, az = raw[k, ix[12]], raw[k, ix[13]], raw[k, ix[14]]
         m = raw[k, ix[18]]
@@ -100,20 +102,20 @@ def truth_rows(raw, ix, lever, wgs, grav, omega, g0, out, C_eb, r_imu, v_imu, gr
         fiy = fy + (az * lx - ax * lz) + (wz * wlx - wx * wlz)
         fiz = fz + (ax * ly - ay * lx) + (wx * wly - wy * wlx)
         # lever_arm_point: r = r_e + C_eb l, v = v_e + C_eb (w_eb x l), w_eb = w - C_be w_ie
-        ex, ey, ez = (wx - omega * C_eb[k, 2, 0], wy - omega * C_eb[k, 2, 1],
-                      wz - omega * C_eb[k, 2, 2])
+        ex, ey, ez = (wx - omega * C_eb[kc, 2, 0], wy - omega * C_eb[kc, 2, 1],
+                      wz - omega * C_eb[kc, 2, 2])
         xl = (ey * lz - ez * ly, ez * lx - ex * lz, ex * ly - ey * lx)
         for i in range(3):
-            r_imu[k, i] = (x, y, z)[i] + (C_eb[k, i, 0] * lx + C_eb[k, i, 1] * ly
-                                          + C_eb[k, i, 2] * lz)
-            v_imu[k, i] = (vx, vy, vz)[i] + (C_eb[k, i, 0] * xl[0] + C_eb[k, i, 1] * xl[1]
-                                             + C_eb[k, i, 2] * xl[2])
+            r_imu[kc, i] = (x, y, z)[i] + (C_eb[kc, i, 0] * lx + C_eb[kc, i, 1] * ly
+                                          + C_eb[kc, i, 2] * lz)
+            v_imu[kc, i] = (vx, vy, vz)[i] + (C_eb[kc, i, 0] * xl[0] + C_eb[kc, i, 1] * xl[1]
+                                             + C_eb[kc, i, 2] * xl[2])
         # gravity gradient over the lever arm, resolved in b: C_be (gamma(r_cg) - gamma(r_imu))
         g1 = _gravitation(x, y, z, grav[0], grav[1], grav[2])
-        g2 = _gravitation(r_imu[k, 0], r_imu[k, 1], r_imu[k, 2], grav[0], grav[1], grav[2])
+        g2 = _gravitation(r_imu[kc, 0], r_imu[kc, 1], r_imu[kc, 2], grav[0], grav[1], grav[2])
         dg = (g1[0] - g2[0], g1[1] - g2[1], g1[2] - g2[2])
         for i in range(3):
-            grad_b[k, i] = C_eb[k, 0, i] * dg[0] + C_eb[k, 1, i] * dg[1] + C_eb[k, 2, i] * dg[2]
+            grad_b[k, i] = C_eb[kc, 0, i] * dg[0] + C_eb[kc, 1, i] * dg[1] + C_eb[kc, 2, i] * dg[2]
         yaw = yw
         if not (-math.pi < yw <= math.pi):  # frames.wrap_pi
             yaw = math.pi - ((math.pi - yw) % (2.0 * math.pi))
@@ -168,6 +170,21 @@ def _rotvec(R):
     else:
         ratio = 2.0 * math.atan2(s, w) / s
     return ratio * q[1], ratio * q[2], ratio * q[3]
+
+
+@numba.njit(cache=True)
+def integrated_dv(imp, dv_lev, mass, grad_b, t_s, out):
+    """The integrated truth's dv rows into ``out`` (3, N): the force impulse over the
+    interval's mid mass, plus the lever-arm (and vibration) dv, plus the gravity gradient
+    by the trapezoid (build_truth_numpy's expressions, operation for operation)."""
+    n = t_s.shape[0]
+    for k in range(n):
+        m_mid = mass[0] if k == 0 else 0.5 * (mass[k] + mass[k - 1])  # fuel: slow
+        for i in range(3):
+            d = imp[k, i] / m_mid + dv_lev[k, i]
+            if k > 0:
+                d += 0.5 * (grad_b[k, i] + grad_b[k - 1, i]) * (t_s[k] - t_s[k - 1])
+            out[i, k] = d
 
 
 @numba.njit(cache=True)
