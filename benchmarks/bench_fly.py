@@ -15,6 +15,23 @@ from harness.flight.fly import fly
 from harness.flight.speed import fly_speed
 
 
+def warm_up(ac) -> None:
+    """One minute of level flight in both modes before the timed runs: imports and every
+    numba kernel either mode uses loaded from the cache (about a second per mode in a
+    fresh process), so that neither timed flight pays them."""
+    import tempfile
+    from pathlib import Path
+
+    from harness.bench import QUICK_PROFILE
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench_quick.toml"
+        path.write_text(QUICK_PROFILE)
+        short = load_profile(str(path))
+    for mode in ("integrated", "inverted"):
+        fly(short, ac, truth_increments=mode)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--profile", default="cruise_1h")
@@ -23,7 +40,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
     prof, ac = load_profile(args.profile), load_aircraft(args.aircraft)
-    fly(load_profile("acceptance"), ac, truth_increments="inverted")  # warm-up
+    warm_up(ac)
     print(json.dumps({"stage": "fly_speed", **fly_speed(prof, ac, args.truth_rate_hz,
                                                         args.repeat)}), flush=True)
 

@@ -78,6 +78,8 @@ def fly_speed(profile: Profile, aircraft: AircraftConfig, truth_rate_hz: float =
 
 def bench_stage(ctx, repeat: int) -> dict:
     """`harness bench` stage ``fly_speed``: cruise_1h (the quick profile with --quick) on
-    the c172x at a 200 Hz truth rate (one warm-up flight first: imports, numba cache)."""
-    fly(ctx.short, ctx.aircraft, truth_rate_hz=200.0)
+    the c172x at a 200 Hz truth rate (a warm-up flight in each mode first: imports and
+    the numba kernels of both modes loaded from the cache)."""
+    for mode in ("integrated", "inverted"):
+        fly(ctx.short, ctx.aircraft, truth_rate_hz=200.0, truth_increments=mode)
     return fly_speed(ctx.profile, ctx.aircraft, 200.0, repeat)
