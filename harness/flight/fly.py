@@ -84,9 +84,10 @@ class _Recorder:
 
     ``first_chunk``: the rows of the first block (default ``chunk``). A batch flight sizes
     it for the whole expected flight, so that :meth:`arrays` (``final``) hands that block
-    out as it is instead of concatenating: on this VM every fresh page costs CPU (about
-    5 ms per MB touched for the first time), and a copy of an hour's rows is 250 MB. Rows
-    never written are never touched, so an over-estimate costs address space only."""
+    out as it is instead of concatenating: a copy of an hour's rows is 250 MB of fresh
+    memory (2 s of CPU on this VM with numpy's huge pages, see :func:`small_pages`; still
+    ~0.1 s and the memory without them). Rows never written are never touched, so an
+    over-estimate costs address space only."""
 
     def __init__(self, n_cols: int, chunk: int = 60_000, first_chunk: int | None = None):
         self.n_cols, self.chunk = n_cols, chunk
