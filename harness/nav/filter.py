@@ -56,6 +56,10 @@ class InitialUncertainty:
     #: after a stationary levelling the tilt error is -(horizontal accelerometer bias) / g:
     #: fully correlated with the bias states (the body-to-NED attitude of the moment)
     levelled_C_nb: tuple | None = None
+    #: W_ie cos L (rad/s) when the heading came from a stationary gyrocompass (0: not):
+    #: its error is then -(east gyro bias) / (W_ie cos L) plus the window's noise, so it is
+    #: correlated with the gyro-bias states, as the levelled tilt is with the accelerometer's
+    gyrocompass_w_h_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,11 @@ class FilterOptions:
     heading_reset_mode: str = "course"
     heading_match_window_s: float = 4.0
     heading_match_max_sigma_rad: float = math.radians(5.0)
+    #: the tilt covariance the heading reset leaves: "residual" (the levelling relation
+    #: tilt = -b_a / g plus what the filter did not know beside it: the tilt's covariance
+    #: conditioned on the accelerometer bias) or "levelling" (the relation alone, as
+    #: before: claims the cross-track specific-force error known to 1e-4 rad g)
+    heading_reset_tilt: str = "residual"
     unmodelled_accel_m_s2: float = 0.0  # extra white specific-force noise (m/s^2/sqrt(Hz))
     unmodelled_gyro_rad_s: float = 0.0
     unmodelled: str = "spec"         # process noise for the unmodelled IMU errors: "spec"
@@ -148,10 +157,35 @@ def _p0(lay: StateLayout, C_en, unc: InitialUncertainty, spec) -> np.ndarray:
             unc.heading_rad**2]) @ C_en.T
         P[lay.ATT, lay.BA] = A @ Pb
         P[lay.BA, lay.ATT] = (A @ Pb).T
+        if unc.gyrocompass_w_h_rad_s > 0.0:
+            _gyrocompass_correlation(P, lay, C_en, unc)
     if lay.scale_factors:
         P[lay.SA, lay.SA] = np.eye(3) * max(spec.accel_scale_factor, 1e-9) ** 2
         P[lay.SG, lay.SG] = np.eye(3) * max(spec.gyro_scale_factor, 1e-9) ** 2
     return P
+
+
+def _gyrocompass_correlation(P, lay: StateLayout, C_en, unc: InitialUncertainty) -> None:
+    """A stationary gyrocompass reads the heading from the horizontal Earth rate its gyros
+    see, so it takes the east gyro bias for Earth rate: psi_D = G x_bg + n with
+    G = -C_nb[E, :] / (W_ie cos L) (x_bg = b - b_hat, b_hat = 0 at the start) and n the
+    window's noise (ARW, in-run drift, rocking). Without this term the fine alignment that
+    follows combines the coarse heading with its own gyrocompassing as two independent
+    measurements of the same bias, and claims a heading sigma below the bias limit
+    (intermediate, 20 seeds: errors 1.4x the claimed sigma). The heading's variance stays
+    the coarse one (G P_bg G^T + var n, var n >= 0: G is scaled down if the coarse sigma is
+    the smaller); the cross-covariance psi_e x_bg^T = d_e (G P_bg), d_e the ECEF down."""
+    C_nb = np.asarray(unc.levelled_C_nb)
+    G = -C_nb[1, :] / unc.gyrocompass_w_h_rad_s
+    Pbg = P[lay.BG, lay.BG]
+    var_b = float(G @ Pbg @ G)
+    cap = 0.99 * unc.heading_rad**2
+    if var_b > cap:
+        G = G * math.sqrt(cap / var_b)
+    d_e = C_en[:, 2]
+    cross = np.outer(d_e, G @ Pbg)
+    P[lay.ATT, lay.BG] = cross
+    P[lay.BG, lay.ATT] = cross.T
 
 
 class NumericalFailure(RuntimeError):
@@ -556,10 +590,23 @@ def _heading_reset(kf, ins, kv, kd, fix, lever, opts, moving_allowed, counts, tv
     # the tilt learned while standing used the wrong heading (Earth rate removed in the
     # wrong direction): re-open it to the levelling accuracy, -b_h / g
     A = _levelling_tilt(C_en.T @ C)
+    # what the filter knew of the tilt beside the bias relation (its covariance
+    # conditioned on the accelerometer bias): the levelling's residual. Without it the
+    # reset claims the cross-track specific-force error g psi_h + b_h known to ~1e-3 m/s^2;
+    # on a take-off roll that error is confounded with the heading through the
+    # along-track acceleration a (cross-track error rate: residual - a psi_D), and after
+    # lift-off a falls to ~0.3 m/s^2, so an unclaimed residual maps into the heading with
+    # gain 1/a (tests/nav/test_fine_alignment.py, tactical 3.7 -> 2.8 sigma)
+    P_tt, P_tb, Pb = Pn[np.ix_(tilt, tilt)], Pn[tilt, lay.BA], Pn[lay.BA, lay.BA]
+    resid = P_tt - P_tb @ np.linalg.solve(Pb, P_tb.T)
+    if opts.heading_reset_tilt == "levelling":
+        resid = np.zeros((2, 2))
+    elif opts.heading_reset_tilt != "residual":
+        raise ValueError(f"FilterOptions.heading_reset_tilt = {opts.heading_reset_tilt!r}; "
+                         "choose 'residual' or 'levelling'")
     for i in tilt:
         Pn[i, :] = Pn[:, i] = 0.0
-    Pb = Pn[lay.BA, lay.BA]
-    Pn[np.ix_(tilt, tilt)] = (A @ Pb @ A.T)[:2, :2] + np.eye(2) * 1e-8
+    Pn[np.ix_(tilt, tilt)] = (A @ Pb @ A.T)[:2, :2] + 0.5 * (resid + resid.T) + np.eye(2) * 1e-8
     Pn[tilt, lay.BA] = (A @ Pb)[:2]
     Pn[lay.BA, tilt] = Pn[tilt, lay.BA].T
     kf.P = M.T @ Pn @ M
