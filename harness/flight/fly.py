@@ -85,8 +85,8 @@ class _Recorder:
     ``first_chunk``: the rows of the first block (default ``chunk``). A batch flight sizes
     it for the whole expected flight, so that :meth:`arrays` (``final``) hands that block
     out as it is instead of concatenating: a copy of an hour's rows is 250 MB of fresh
-    memory (2 s of CPU on this VM with numpy's huge pages, see :func:`small_pages`; still
-    ~0.1 s and the memory without them). Rows never written are never touched, so an
+    memory (2 s of CPU on this VM with numpy's huge-page advice, which harness/__init__.py
+    switches off; still ~0.1 s and the memory without it). Rows never written are never touched, so an
     over-estimate costs address space only."""
 
     def __init__(self, n_cols: int, chunk: int = 60_000, first_chunk: int | None = None):
@@ -300,26 +300,6 @@ def fly_chunks(profile: Profile, aircraft: AircraftConfig, chunk_s: float,
                                 vibration, chunk_s, first_chunk_s))
 
 
-def small_pages() -> bool:
-    """Stop numpy asking the kernel for transparent huge pages for its large arrays (it
-    does by default, madvise(MADV_HUGEPAGE) on every allocation of 4 MB or more). On this
-    VM (THP "madvise", defrag "madvise") such a fault compacts memory synchronously: an
-    array of 350 MB touched for the first time costs 3.0-3.3 s of CPU with huge pages and
-    0.12-0.13 s with 4 KB pages (docs/physics.md, "Third pass"), and an hour's flight
-    allocates about 700 MB. Process-wide, as numpy's own NUMPY_MADVISE_HUGEPAGE=0 would
-    do; a NUMPY_MADVISE_HUGEPAGE set by the user is left alone. True when switched off."""
-    import os
-
-    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
-        return False
-    try:
-        from numpy._core.multiarray import _set_madvise_hugepage
-    except ImportError:  # numpy < 2 or a build without it: nothing to switch
-        return False
-    _set_madvise_hugepage(False)
-    return True
-
-
 def _expected_rows(maneuvers, rate: float) -> int:
     """Truth rows to reserve for a batch flight: 1.5 times the maneuvers' expected
     duration plus two minutes (a longer flight continues in 60,000-row blocks)."""
@@ -334,7 +314,6 @@ def _fly_gen(profile, aircraft, truth_rate_hz, seed, progress, truth_increments,
     from tqdm import tqdm
 
     wall0 = time.perf_counter()
-    small_pages()
     settings = profile.settings
     rate = float(truth_rate_hz or settings["truth_rate"])
     sub = sim_substeps(rate, settings["sim_substeps"], truth_increments)

@@ -70,17 +70,3 @@ def test_recorder_single_block_equals_the_concatenated_blocks(first):
     assert raw_a.tobytes() == raw_b.tobytes() and man_a.tobytes() == man_b.tobytes()
     assert raw_a.tobytes() == (rows * RECORD_SCALE).tobytes()
 
-
-def test_small_pages_switches_numpy_huge_page_advice_off(monkeypatch):
-    mod = pytest.importorskip("numpy._core.multiarray")
-    setter = mod._set_madvise_hugepage
-    before = setter(True)  # returns the previous setting; start from "on"
-    try:
-        monkeypatch.setenv("NUMPY_MADVISE_HUGEPAGE", "1")
-        assert fly_mod.small_pages() is False  # the user's explicit choice is kept
-        assert setter(True) is True
-        monkeypatch.delenv("NUMPY_MADVISE_HUGEPAGE")
-        assert fly_mod.small_pages() is True
-        assert setter(False) is False  # it was off
-    finally:
-        setter(before)
