@@ -390,7 +390,8 @@ def cmd_list(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from harness.cliargs import AT_LEAST_ONE, add_adaptive_flag, number
+    from harness.cliargs import (AT_LEAST_ONE, add_adaptive_flag, add_init_flags,
+                                 add_stationary_flag, number)
     from harness.config import SEED_RANGE, TRUTH_RATE_HZ
     from harness.units import Range
 
@@ -430,12 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="only the N highest satellites tracked in the window; repeatable")
     fly.add_argument("--scheme", help="navigation scheme: free, loose, tight or deep (deep: vector tracking on "
                      "the tracking receiver, implies --gnss-model tracking)")
-    fly.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
-                     help="truth (plus --init-*-error, or errors drawn from the filter's "
-                          "initial sigmas), gnss (airborne start from the first fix, heading "
-                          "from the track) or ground (stationary alignment, needs --align-s)")
-    fly.add_argument("--align-s", type=float,
-                     help="init ground: seconds stationary on the runway from the start")
+    add_init_flags(fly, "truth (plus --init-*-error, or errors drawn from the filter's "
+                        "initial sigmas), gnss (airborne start from the first fix, heading "
+                        "from the track) or ground (stationary alignment, needs --align-s)")
     fly.add_argument("--filter-states", type=int, default=15,
                      help="15 (position, velocity, attitude, biases) or 21 (+ scale factors)")
     fly.add_argument("--cov-rate-hz", type=float, default=10.0,
@@ -443,9 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--no-doppler", action="store_true",
                      help="tight: pseudoranges only (no range-rate measurements)")
     add_adaptive_flag(fly)
-    fly.add_argument("--stationary-updates", action="store_true",
-                     help="ZUPT + ZARU whenever the IMU and GNSS show the vehicle at rest "
-                          "(harness/nav/constraints.py; docs/constraints.md)")
+    add_stationary_flag(fly)
     fly.add_argument("--init-pos-error-m", default="0,0,0", help="N,E,D initial position error")
     fly.add_argument("--init-vel-error-m-s", default="0,0,0", help="N,E,D initial velocity error")
     fly.add_argument("--init-att-error-deg", default="0,0,0",

@@ -26,6 +26,22 @@ def number(kind: type = float, rng: Range = POSITIVE, unit: str = ""):
     return parse
 
 
+def add_init_flags(parser, init_help: str) -> None:
+    """``--init`` (the filter's start: truth, gnss or ground) and ``--align-s`` (its
+    stationary time), spelled alike in ``harness fly`` and ``harness stream``."""
+    parser.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
+                        help=init_help)
+    parser.add_argument("--align-s", type=float,
+                        help="init ground: seconds stationary on the runway from the start")
+
+
+def add_stationary_flag(parser) -> None:
+    """``--stationary-updates``: ZUPT + ZARU whenever the data show the vehicle at rest."""
+    parser.add_argument("--stationary-updates", action="store_true",
+                        help="ZUPT + ZARU whenever the IMU and GNSS show the vehicle at rest "
+                             "(harness/nav/constraints.py; docs/constraints.md)")
+
+
 def add_adaptive_flag(parser) -> None:
     """``--adaptive`` (fly and process): innovation-based adaptive R and IMU noise
     (harness.nav.adaptive); off unless given."""

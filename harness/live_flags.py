@@ -8,17 +8,13 @@ from __future__ import annotations
 def add_filter_flags(parser) -> None:
     """``harness stream``'s filter start and noise flags, as ``harness fly`` spells them:
     --init, --align-s, --adaptive, --stationary-updates (loose and tight; live or batch)."""
-    from harness.cliargs import add_adaptive_flag
+    from harness.cliargs import add_adaptive_flag, add_init_flags, add_stationary_flag
 
-    parser.add_argument("--init", default="truth", choices=("truth", "gnss", "ground"),
-                        help="filter start: truth (default), gnss (airborne, first fix) or "
-                             "ground (stationary alignment, needs --align-s); live, the "
-                             "first position goes out once the start is computed")
-    parser.add_argument("--align-s", type=float,
-                        help="init ground: seconds stationary on the runway from the start")
+    add_init_flags(parser, "filter start: truth (default), gnss (airborne, first fix) or "
+                           "ground (stationary alignment, needs --align-s); live, the first "
+                           "position goes out once the start is computed")
     add_adaptive_flag(parser)
-    parser.add_argument("--stationary-updates", action="store_true",
-                        help="ZUPT + ZARU whenever the vehicle is at rest (docs/constraints.md)")
+    add_stationary_flag(parser)
 
 
 def nav_options(args, build: bool = True) -> dict | None:
