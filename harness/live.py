@@ -385,7 +385,7 @@ def live_chunks(profile, aircraft, imu, gnss_cfg, seed: int, imu_rate_hz: float,
             flight.close()
             break
     if truth is not None:
-        yield _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav)
+        yield _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav, scheme)
 
 
 def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float, scheme: str):
@@ -401,7 +401,7 @@ def _gnss_stream(gnss_cfg, aircraft, rng, dt_truth: float, scheme: str):
     return GnssStream(gnss_cfg, aircraft.gnss_antenna_b_m, rng, dt_truth)
 
 
-def _frame_rows(gnss_stream, scheme: str = ""):
+def _frame_rows(gnss_stream, scheme: str):
     """The scalar tracking receiver's log rows of the chunk (popped, so it does not grow),
     or None: a deep run's tracking.parquet is its own receiver's log (the deep channel
     bank, aided by the filter), which the batch run writes over the scalar one and which
@@ -410,7 +410,7 @@ def _frame_rows(gnss_stream, scheme: str = ""):
     return None if scheme == "deep" else rows
 
 
-def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav) -> LiveChunk:
+def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav, scheme: str) -> LiveChunk:
     """The end of the record: the receiver's last outputs (the tracking receiver's, when
     the record was shorter than its start window) go to the navigation, then its end."""
     end_f, end_r = (gnss_stream.finish() if hasattr(gnss_stream, "finish") else
@@ -421,7 +421,7 @@ def _last_chunk(truth, imu_rows, fixes, raw, gnss_stream, nav) -> LiveChunk:
     else:
         end_f, end_r, out = fixes.iloc[:0], raw.iloc[:0], list(nav.finish())
     return LiveChunk(truth.iloc[:0], imu_rows.iloc[:0], end_f, end_r, *out,
-                     tracking=_frame_rows(gnss_stream, getattr(nav, "scheme", "")))
+                     tracking=_frame_rows(gnss_stream, scheme))
 
 
 def _joined(frames):
